@@ -1,0 +1,167 @@
+"""Artefact directories: manifests, format versions, hashes and atomic writes.
+
+Every artefact (dataset, encoder, index, policy bundle, sweep, report) is a directory with a
+``manifest.json`` naming its ``kind``, ``format_version``, what made it and from what. Writes go
+to a temporary sibling directory that is renamed into place only when complete, so a killed
+command leaves either the old artefact or none.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+from holodex_cli import __version__
+from holodex_cli.errors import FormatVersionError, InputError, OutputExistsError
+
+MANIFEST = "manifest.json"
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses, paths, numpy scalars/arrays and tuples to plain JSON types."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy scalars and arrays
+        return obj.tolist()
+    return obj
+
+
+def versions() -> dict[str, str]:
+    """Versions of the interpreter and the libraries that shape results."""
+    out = {"holodex": __version__, "python": platform.python_version()}
+    for name in ("numpy", "torch", "torchvision", "faiss", "mcap", "cv2", "mujoco"):
+        mod = sys.modules.get(name)
+        if mod is not None:
+            out[name] = str(getattr(mod, "__version__", "unknown"))
+    return out
+
+
+def provenance(command: str | None = None, inputs: dict[str, str | os.PathLike] | None = None,
+               hash_inputs: bool = True) -> dict[str, Any]:
+    """What made an artefact: command line, time, versions, and inputs with sha256.
+
+    ``inputs`` maps a role to a file or artefact directory; a directory is identified by
+    the sha256 of its manifest.
+    """
+    entries = {}
+    for role, p in (inputs or {}).items():
+        p = Path(p)
+        entry: dict[str, Any] = {"path": str(p.resolve())}
+        if hash_inputs:
+            target = p / MANIFEST if p.is_dir() else p
+            if target.exists():
+                entry["sha256"] = sha256_file(target)
+        entries[role] = entry
+    return {
+        "command": command if command is not None else " ".join(sys.argv),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "versions": versions(),
+        "inputs": entries,
+    }
+
+
+def write_json(path: str | os.PathLike, data: Any) -> None:
+    """Write JSON atomically (temp file + rename in the same directory)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(to_jsonable(data), f, indent=2, sort_keys=False)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_manifest(directory: str | os.PathLike, kind: str, format_version: int,
+                   **fields: Any) -> dict[str, Any]:
+    manifest = {"kind": kind, "format_version": format_version, **fields}
+    write_json(Path(directory) / MANIFEST, manifest)
+    return manifest
+
+
+def read_manifest(directory: str | os.PathLike, kind: str,
+                  supported_versions: tuple[int, ...]) -> dict[str, Any]:
+    """Read and check an artefact's manifest: right kind, a version this code can load."""
+    directory = Path(directory)
+    path = directory / MANIFEST
+    if not directory.exists():
+        raise InputError(f"no such {kind}", path=directory)
+    if not path.is_file():
+        raise InputError(f"not a holodex {kind} (no {MANIFEST})", path=directory)
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"unreadable manifest: {e}", path=path) from None
+    if manifest.get("kind") != kind:
+        raise InputError(f"is a holodex {manifest.get('kind')!r}, expected a {kind}", path=directory)
+    version = manifest.get("format_version")
+    if version not in supported_versions:
+        raise FormatVersionError(
+            f"{kind} format version {version} is not supported by holodex {__version__} "
+            f"(supported: {', '.join(map(str, supported_versions))}); re-create it with this version",
+            path=directory)
+    return manifest
+
+
+@contextlib.contextmanager
+def atomic_directory(out: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary sibling directory that replaces ``out`` only on success.
+
+    On any exception (or KeyboardInterrupt) the temporary directory is removed and ``out`` is
+    left untouched. With ``overwrite`` an existing ``out`` is replaced only after the new one is
+    complete.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise OutputExistsError(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
+    try:
+        yield tmp
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+            os.replace(out, trash / "old")
+            os.replace(tmp, out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def hash_tree(directory: str | os.PathLike, exclude: tuple[str, ...] = (MANIFEST,)) -> dict[str, str]:
+    """sha256 of every file under ``directory`` (relative posix path -> digest)."""
+    directory = Path(directory)
+    return {
+        p.relative_to(directory).as_posix(): sha256_file(p)
+        for p in sorted(directory.rglob("*"))
+        if p.is_file() and p.relative_to(directory).as_posix() not in exclude
+    }

@@ -1,0 +1,1 @@
+"""Thin typer wrappers, one module per subcommand; each defines ``register(app)``."""

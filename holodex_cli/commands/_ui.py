@@ -1,0 +1,77 @@
+"""Shared terminal plumbing for the typer commands: stderr console, progress bars, --json."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from typing import Any, Iterator
+
+from rich.console import Console
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                           TimeElapsedColumn, TimeRemainingColumn, TransferSpeedColumn)
+
+from holodex_cli.artifacts import to_jsonable
+
+err_console = Console(stderr=True)
+out_console = Console()
+
+_state = {"verbosity": 0, "debug": False}
+
+
+class _RichTask:
+    def __init__(self, progress: Progress, task_id: int):
+        self._progress = progress
+        self._id = task_id
+
+    def advance(self, amount: float = 1, **fields: Any) -> None:
+        info = "  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                         for k, v in fields.items())
+        if info:
+            self._progress.update(self._id, advance=amount, info=info)
+        else:
+            self._progress.update(self._id, advance=amount)
+
+    def set_total(self, total: float | None) -> None:
+        self._progress.update(self._id, total=total)
+
+
+@contextlib.contextmanager
+def rich_progress(description: str = "", total: float | None = None,
+                  unit: str = "it") -> Iterator[_RichTask]:
+    """A progress bar on stderr with throughput and ETA (hidden with -q)."""
+    if unit == "B":
+        rate = TransferSpeedColumn()
+    else:
+        rate = TextColumn("{task.fields[rate]}")
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn()
+               if unit != "B" else TextColumn("{task.percentage:>3.0f}%"), rate,
+               TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+               TextColumn("{task.fields[info]}")]
+    disable = _state["verbosity"] < 0
+    with Progress(*columns, console=err_console, disable=disable, transient=False) as progress:
+        task_id = progress.add_task(description, total=total, info="", rate="")
+        task = _RichTask(progress, task_id)
+        if unit != "B":
+            # rich's speed estimate, formatted in the task's own unit
+            orig_advance = task.advance
+
+            def advance(amount: float = 1, **fields: Any) -> None:
+                orig_advance(amount, **fields)
+                speed = progress.tasks[task_id].speed
+                if speed:
+                    progress.update(task_id, rate=f"{speed:.1f} {unit}/s")
+
+            task.advance = advance  # type: ignore[method-assign]
+        yield task
+
+
+def print_json(data: Any) -> None:
+    """The one JSON document a --json command prints on stdout."""
+    sys.stdout.write(json.dumps(to_jsonable(data), indent=2) + "\n")
+    sys.stdout.flush()
+
+
+def info(message: str) -> None:
+    if _state["verbosity"] >= 0:
+        err_console.print(message)

@@ -1,0 +1,69 @@
+"""VINN's action rule: weight the k nearest demo frames, move towards their future states.
+
+``a_t = sum_i w_i * s_{t*_i + k} - s_t`` (mode ``"current"``, the default) or the
+neighbour-relative ``sum_i w_i * (s_{t*_i + k} - s_{t*_i})`` (mode ``"relative"``), with
+``w = softmax(-d / T)`` over true Euclidean distances (VINN), uniform, or the single nearest.
+Pure numpy: used by the runtime, the offline evaluation and the ablation alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WEIGHTINGS = ("softmax", "uniform", "nearest")
+ACTION_MODES = ("current", "relative")
+
+
+def true_l2(squared: np.ndarray) -> np.ndarray:
+    """FAISS ``IndexFlatL2`` returns squared distances; VINN's softmax wants true ones."""
+    return np.sqrt(np.maximum(squared, 0.0))
+
+
+def neighbour_weights(distances: np.ndarray, weighting: str = "softmax",
+                      temperature: float = 1.0) -> np.ndarray:
+    """(Q, k) true distances, sorted ascending per row -> (Q, k) weights summing to 1.
+
+    Padding neighbours (FAISS returns -1 ids with infinite distance when fewer than k exist)
+    get weight 0 as long as the distance is given as ``inf``.
+    """
+    d = np.asarray(distances, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"distances must be (queries, k), got shape {d.shape}")
+    finite = np.isfinite(d)
+    if weighting == "nearest":
+        w = np.zeros_like(d)
+        w[np.arange(d.shape[0]), np.argmin(np.where(finite, d, np.inf), axis=1)] = 1.0
+        return w
+    if weighting == "uniform":
+        w = finite.astype(np.float64)
+    elif weighting == "softmax":
+        if temperature <= 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        logits = np.where(finite, -d / temperature, -np.inf)
+        logits -= logits.max(axis=1, keepdims=True)
+        w = np.exp(logits)
+    else:
+        raise ValueError(f"unknown weighting {weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray,
+                 next_index: np.ndarray, current: np.ndarray | None = None,
+                 mode: str = "current") -> np.ndarray:
+    """Actions for Q queries.
+
+    neighbours: (Q, k) row ids into the state table; weights: (Q, k); states: (N, D) table;
+    next_index: (N,) row k-ahead within each row's episode (already clamped); current: (Q, D)
+    robot states (mode ``"current"`` only).
+    """
+    neighbours = np.asarray(neighbours)
+    safe = np.where(neighbours < 0, 0, neighbours)  # padded ids carry weight 0
+    future = states[next_index[safe]].astype(np.float64)  # (Q, k, D)
+    w = np.asarray(weights, dtype=np.float64)[..., None]
+    if mode == "current":
+        if current is None:
+            raise ValueError("mode 'current' needs the current state")
+        return (w * future).sum(axis=1) - np.asarray(current, dtype=np.float64)
+    if mode == "relative":
+        return (w * (future - states[safe].astype(np.float64))).sum(axis=1)
+    raise ValueError(f"unknown action mode {mode!r}; choose one of {', '.join(ACTION_MODES)}")

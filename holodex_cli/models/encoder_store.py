@@ -1,0 +1,92 @@
+"""The encoder artefact: a bare backbone's weights plus everything needed to feed it.
+
+Directory layout::
+
+    manifest.json   kind "encoder": spec (below), training config, provenance, final figures
+    backbone.pt     the bare backbone's state dict (no wrapper prefixes), loaded strictly
+    curve.csv       the training curve (step, epoch, loss, ...), also in curve.json
+
+The spec records the architecture, the input size, channel order (always RGB), the
+normalisation and, per camera, how the dataset's frames were cut from the raw images, so that
+a live image can be prepared exactly as the training frames were.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from holodex_cli.artifacts import read_manifest, sha256_file, write_manifest
+from holodex_cli.errors import InputError
+from holodex_cli.models.backbones import build_backbone
+
+KIND = "encoder"
+FORMAT_VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+WEIGHTS = "backbone.pt"
+
+
+@dataclass
+class EncoderSpec:
+    arch: str
+    image_size: int  # square model input, pixels
+    feature_dim: int
+    cameras: list[str]
+    mean: list[float]  # per RGB channel, on [0, 1] pixel values
+    std: list[float]
+    channel_order: str = "RGB"
+    algo: str = "none"  # byol | simclr | vicreg | mocov3 | none (random init) | bc
+    # per camera: {"source_height", "source_width", "crop", "height", "width"} from the dataset
+    camera_preprocess: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "EncoderSpec":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def camera_preprocess_from_dataset(dataset: Any, cameras: list[str]) -> dict[str, dict[str, Any]]:
+    """How each camera's stored frames were made from the raw images (from the dataset)."""
+    out = {}
+    for name in cameras:
+        c = dataset.camera(name)
+        out[name] = {"source_height": c.source_height or c.height,
+                     "source_width": c.source_width or c.width,
+                     "crop": list(c.crop) if c.crop else None,
+                     "height": c.height, "width": c.width}
+    return out
+
+
+def save_encoder(directory: str | Path, backbone: nn.Module, spec: EncoderSpec,
+                 **manifest_fields: Any) -> dict[str, Any]:
+    """Write weights and manifest into ``directory`` (which the caller makes atomic)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in backbone.state_dict().items()}
+    torch.save(state, directory / WEIGHTS)
+    return write_manifest(directory, KIND, FORMAT_VERSION, spec=dataclasses.asdict(spec),
+                          weights_sha256=sha256_file(directory / WEIGHTS), **manifest_fields)
+
+
+def load_encoder(directory: str | Path, device: str | torch.device = "cpu"
+                 ) -> tuple[nn.Module, EncoderSpec, dict[str, Any]]:
+    """(backbone in eval mode, spec, manifest); the weights must match the architecture exactly."""
+    directory = Path(directory)
+    manifest = read_manifest(directory, KIND, SUPPORTED_VERSIONS)
+    spec = EncoderSpec.from_dict(manifest["spec"])
+    weights = directory / WEIGHTS
+    if not weights.is_file():
+        raise InputError(f"encoder is missing {WEIGHTS}", path=directory)
+    backbone = build_backbone(spec.arch)
+    state = torch.load(weights, map_location="cpu", weights_only=True)
+    result = backbone.load_state_dict(state, strict=False)
+    if result.missing_keys or result.unexpected_keys:
+        raise InputError(f"{WEIGHTS} does not match architecture {spec.arch}: missing "
+                         f"{result.missing_keys[:5]}, unexpected {result.unexpected_keys[:5]}",
+                         path=directory)
+    return backbone.to(device).eval(), spec, manifest

@@ -1,0 +1,66 @@
+import json
+
+import numpy as np
+import pytest
+
+from holodex_cli.errors import FormatVersionError, InputError, OutputExistsError, UsageError
+from holodex_cli.io.dataset import Dataset, next_indices
+from tests.synthetic import make_dataset
+
+
+def test_round_trip(tmp_path):
+    ds = make_dataset(tmp_path / "ds", episodes=3, frames=10, cameras=("a", "b"), depth=True)
+    assert ds.num_frames == 30 and len(ds.episodes) == 3
+    assert ds.cameras == ["a", "b"]
+    assert ds.images("a").shape == (30, 32, 32, 3) and ds.images("a").dtype == np.uint8
+    assert ds.depth("b").dtype == np.uint16
+    assert ds.states.shape == (30, 16)
+    assert list(ds.episode_index[9:11]) == [0, 1]
+    assert ds.images("a")[0, 0, 0].tolist() == [255, 0, 0]
+    np.testing.assert_array_equal(ds.rows([2]), np.arange(20, 30))
+
+
+def test_next_indices_clamp_within_episode(tmp_path):
+    ds = make_dataset(tmp_path / "ds", episodes=2, frames=4, skip=2)
+    assert ds.next_indices().tolist() == [2, 3, 3, 3, 6, 7, 7, 7]
+    assert ds.next_indices(1).tolist() == [1, 2, 3, 3, 5, 6, 7, 7]
+    with pytest.raises(UsageError):
+        next_indices(ds.episodes, -1)
+
+
+def test_refuses_existing_output(tmp_path):
+    make_dataset(tmp_path / "ds")
+    with pytest.raises(OutputExistsError, match="--overwrite"):
+        make_dataset(tmp_path / "ds")
+
+
+def test_failed_write_leaves_nothing(tmp_path):
+    from holodex_cli.artifacts import atomic_directory
+
+    with pytest.raises(RuntimeError):
+        with atomic_directory(tmp_path / "out") as tmp:
+            (tmp / "x").write_text("half")
+            raise RuntimeError("killed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_wrong_version_and_damage(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    m = json.loads((ds.path / "manifest.json").read_text())
+    (ds.path / "states.bin").write_bytes(b"\0" * 10)
+    with pytest.raises(InputError, match="damaged"):
+        Dataset.open(ds.path)
+    m["format_version"] = 99
+    (ds.path / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(FormatVersionError, match="format version 99"):
+        Dataset.open(ds.path)
+    with pytest.raises(InputError, match="no such dataset"):
+        Dataset.open(tmp_path / "nope")
+
+
+def test_unknown_camera_and_episode(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    with pytest.raises(UsageError, match="cameras: cam_1"):
+        ds.images("cam_9")
+    with pytest.raises(UsageError, match="no episode"):
+        ds.rows([7])
