@@ -11,8 +11,16 @@ import logging
 import sys
 from typing import Optional
 
-import click
 import typer
+
+try:  # typer >= 0.29 vendors click and raises its own exception classes
+    from typer import Abort as _Abort
+    from typer import Exit as _Exit
+    from typer._click.exceptions import ClickException as _ClickException
+except ImportError:  # older typer on top of click
+    from click.exceptions import Abort as _Abort
+    from click.exceptions import ClickException as _ClickException
+    from click.exceptions import Exit as _Exit
 
 from holodex_cli import __version__
 from holodex_cli.commands import _ui
@@ -87,11 +95,11 @@ def main(argv: list[str] | None = None) -> None:
         if _ui._state["debug"]:
             raise
         _fail(str(e), e.exit_code)
-    except click.exceptions.Exit as e:
+    except _Exit as e:
         sys.exit(e.exit_code)
-    except click.exceptions.Abort:
+    except _Abort:
         _fail("aborted", 130)
-    except click.ClickException as e:
+    except _ClickException as e:
         e.show()
         sys.exit(e.exit_code)
     except KeyboardInterrupt:

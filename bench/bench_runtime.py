@@ -1,0 +1,176 @@
+"""Runtime latency and index-building throughput (prints figures; no assertions).
+
+    /work/venv/bin/python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
+
+Per-action latency on 1 thread (torch and FAISS) with a random-init ResNet-18 at 128 px and
+indices of random 512-d embeddings, against the original Holo-Dex deployment approach measured
+in the same run (eager model, torch distances to every embedding, then a full sort). Also the
+search alone, and index building (frames embedded per second). Figures on shared cores are
+noisy: run it on an idle machine for numbers to quote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from holodex_cli.imageops import crop_resize, to_model_input  # noqa: E402
+from holodex_cli.knn.export import write_vinn_bundle  # noqa: E402
+from holodex_cli.knn.faiss_index import make_faiss_index, set_faiss_threads  # noqa: E402
+from holodex_cli.knn.retrieval import VinnOptions, next_rows  # noqa: E402
+from holodex_cli.models.backbones import build_backbone  # noqa: E402
+from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
+from holodex_cli.runtime import Policy  # noqa: E402
+
+RAW = (240, 320)
+CROP = (40, 0, 240, 240)
+STORED = (128, 128)
+DIM = 512
+STATE_DIM = 16
+
+
+def percentiles(times: list[float]) -> str:
+    a = np.asarray(times) * 1e3
+    return f"p50 {np.percentile(a, 50):6.2f} ms  p99 {np.percentile(a, 99):6.2f} ms  mean {a.mean():6.2f} ms"
+
+
+def timed(fn, calls: int, warmup: int = 20) -> list[float]:
+    for i in range(warmup):
+        fn(i)
+    out = []
+    for i in range(calls):
+        t = time.perf_counter()
+        fn(i)
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def make_bundle(root: Path, n: int, backbone, spec, rng) -> Path:
+    emb = rng.standard_normal((n, DIM)).astype(np.float32)
+    episode = (np.arange(n) // 100).astype(np.int32)
+    tables = {"state": rng.standard_normal((n, STATE_DIM)).astype(np.float32),
+              "next_row": next_rows(episode, 1), "episode": episode,
+              "frame": (np.arange(n) % 100).astype(np.int64), "dataset_row": np.arange(n, dtype=np.int64),
+              "timestamp": np.arange(n, dtype=np.int64) * 200_000_000}
+    pre = {"cam_1": {"source_height": RAW[0], "source_width": RAW[1], "crop": list(CROP),
+                     "height": STORED[0], "width": STORED[1]}}
+    out = root / f"bundle_{n}"
+    write_vinn_bundle(out, backbone=backbone, spec=spec, cameras=["cam_1"], camera_preprocess=pre,
+                      faiss_index=make_faiss_index(emb, "flat"), tables=tables,
+                      options=VinnOptions(k=5, k_ahead=1), joint_names=[f"j{i}" for i in range(STATE_DIM)],
+                      rate_hz=5.0)
+    return out
+
+
+class OriginalApproach:
+    """Holo-Dex's deployment loop: eager model, torch.norm to every embedding, full sort."""
+
+    def __init__(self, backbone, spec, embeddings: np.ndarray, k: int = 5):
+        self.model, self.spec, self.k = backbone, spec, k
+        self.db = torch.from_numpy(embeddings)
+
+    def search(self, q: torch.Tensor) -> torch.Tensor:
+        d = torch.norm(self.db - q, dim=1)
+        return torch.sort(d).indices[: self.k]
+
+    def act(self, image: np.ndarray) -> torch.Tensor:
+        frame = crop_resize(image[None], CROP, STORED)
+        with torch.no_grad():
+            x = to_model_input(torch.from_numpy(frame), self.spec.image_size, self.spec.mean, self.spec.std)
+            q = self.model(x)[0]
+        return self.search(q)
+
+
+def bench_latency(args, root: Path) -> None:
+    torch.set_num_threads(1)
+    set_faiss_threads(1)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    backbone = build_backbone("resnet18").eval()
+    spec = EncoderSpec(arch="resnet18", image_size=128, feature_dim=512, cameras=["cam_1"],
+                       mean=[0.485, 0.456, 0.406], std=[0.229, 0.224, 0.225])
+    images = rng.integers(0, 256, (8, *RAW, 3), dtype=np.uint8)
+    print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5, "
+          f"{args.calls} calls each")
+    for n in args.sizes:
+        path = make_bundle(root, n, backbone, spec, rng)
+        policy = Policy.load(path, threads=1)
+        states = rng.standard_normal((64, STATE_DIM))
+        queries = rng.standard_normal((64, DIM)).astype(np.float32)
+        ours_search = timed(lambda i: policy.neighbours(queries[i % 64], states[i % 64]), args.calls * 5)
+        orig = OriginalApproach(backbone, spec, np.asarray(policy.index.reconstruct_n(0, n)))
+        tq = torch.from_numpy(queries)
+        orig_search = timed(lambda i: orig.search(tq[i % 64]), max(args.calls // (1 + n // 20000), 100))
+        print(f"  N={n:>6}  search  ours (FAISS flat + VINN)  {percentiles(ours_search)}")
+        print(f"  N={n:>6}  search  original (norm + sort)    {percentiles(orig_search)}")
+        ours_act = timed(lambda i: policy.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
+        print(f"  N={n:>6}  act     ours (exported, CL)       {percentiles(ours_act)}  "
+              f"({1 / np.percentile(ours_act, 99):.0f} Hz at p99)")
+        orig_act = timed(lambda i: orig.act(images[i % 8]), args.calls)
+        print(f"  N={n:>6}  act     original                  {percentiles(orig_act)}")
+        if n == 10000 and args.variants:
+            for label, over in (("exported, contiguous", {"channels_last": False}),
+                                ("eager state_dict, CL", {"encoder": "state_dict"})):
+                p2 = Policy.load(path, threads=1, **over)
+                t = timed(lambda i: p2.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls // 2)
+                print(f"  N={n:>6}  act     ours ({label:<20}) {percentiles(t)}")
+            stored = crop_resize(images, CROP, STORED)
+            t = timed(lambda i: policy.act({"cam_1": stored[i % 8]}, states[i % 64]), args.calls // 2)
+            print(f"  N={n:>6}  act     ours (stored-size input)  {percentiles(t)}")
+        shutil.rmtree(path)
+
+
+def bench_build(args, root: Path) -> None:
+    from holodex_cli.artifacts import atomic_directory
+    from holodex_cli.knn.build import build_index
+    from holodex_cli.knn.index_store import IndexConfig
+    from holodex_cli.models.encoder_store import camera_preprocess_from_dataset, save_encoder
+    from tests.synthetic import make_dataset
+
+    ds = make_dataset(root / "ds", episodes=4, frames=64, size=128)
+    torch.manual_seed(0)
+    backbone = build_backbone("resnet18")
+    spec = EncoderSpec(arch="resnet18", image_size=128, feature_dim=512, cameras=["cam_1"],
+                       mean=[0.485, 0.456, 0.406], std=[0.229, 0.224, 0.225],
+                       camera_preprocess=camera_preprocess_from_dataset(ds, ["cam_1"]))
+    with atomic_directory(root / "enc") as tmp:
+        save_encoder(tmp, backbone, spec)
+    print(f"index building, ResNet-18 @128 px, {ds.num_frames} frames, batch 64")
+    for threads in args.build_threads:
+        s = build_index(root / "ds", root / "enc", root / f"idx_{threads}",
+                        IndexConfig(batch_size=64, threads=threads))
+        print(f"  threads={threads}: {s['frames_per_second']:.1f} frames/s embedded "
+              f"({s['embed_seconds']:.2f} s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=1000)
+    ap.add_argument("--sizes", default="1000,10000,100000")
+    ap.add_argument("--no-variants", dest="variants", action="store_false")
+    ap.add_argument("--build-threads", default="1,2")
+    ap.add_argument("--skip-build", action="store_true")
+    args = ap.parse_args()
+    args.sizes = [int(s) for s in args.sizes.split(",") if s]
+    args.build_threads = [int(s) for s in args.build_threads.split(",") if s]
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} torch threads; cores may be shared")
+    root = Path(tempfile.mkdtemp(prefix="holodex_bench_"))
+    try:
+        bench_latency(args, root)
+        if not args.skip_build:
+            bench_build(args, root)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""The sweep's integration points with the other stages, one small function each.
+
+train-encoder (issue 4), frame embedding (build-index), the policy runtime (export) and the sim
+(closed-loop scoring) are called only from here, so a change in one of them touches one
+function.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from holodex_cli.errors import UsageError
+from holodex_cli.models.backbones import build_backbone
+from holodex_cli.models.encoder_store import (EncoderSpec, camera_preprocess_from_dataset,
+                                              load_encoder)
+from holodex_cli.progress import ProgressFactory, null_progress
+
+log = logging.getLogger(__name__)
+
+
+# -- encoders ------------------------------------------------------------------------------------
+class _DropMessage(logging.Filter):
+    def __init__(self, text: str):
+        super().__init__()
+        self.text = text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.text not in record.getMessage()
+
+
+def train_encoder(dataset_path: Path, algo: str, seed: int, episodes: Sequence[int],
+                  cameras: Sequence[str], config: Any, out: Path,
+                  progress: ProgressFactory = null_progress) -> None:
+    """Train ``algo`` on ``episodes`` only (never the held-out ones) into encoder dir ``out``.
+
+    No per-epoch validation (the sweep scores every encoder itself); a checkpoint left by a
+    killed sweep is resumed.
+    """
+    from holodex_cli.models import trainer
+    from holodex_cli.models.checkpoint import checkpoint_dir
+    from holodex_cli.models.train_config import TrainConfig
+
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    fixed = {"dataset", "out", "algo", "cameras", "episodes", "val_episodes", "seed", "resume",
+             "overwrite"}
+    bad = sorted(k for k in config.encoder_options if k not in fields or k in fixed)
+    if bad:
+        raise UsageError(f"encoder option(s) {', '.join(bad)} cannot be set for the sweep; "
+                         f"settable: {', '.join(sorted(fields - fixed))}")
+    steps = None if config.encoder_epochs is not None else config.encoder_steps
+    options: dict[str, Any] = {
+        "backbone": config.backbone, "image_size": config.image_size,
+        "batch_size": config.encoder_batch_size, "device": config.device,
+        "steps": steps, "epochs": None if config.encoder_epochs is None else int(config.encoder_epochs),
+        "val_every": 0,
+        "log_every": max(1, min(10, (steps or 200) // 20)),
+        **config.encoder_options,
+    }
+    cfg = TrainConfig(dataset=str(dataset_path), out=str(out), algo=algo, cameras=list(cameras),
+                      episodes=list(episodes), val_episodes=[], seed=int(seed),
+                      resume=checkpoint_dir(out).is_dir(), overwrite=out.exists(), **options)
+    quiet = _DropMessage("training without validation")  # the sweep validates by itself
+    log_ = logging.getLogger(trainer.__name__)
+    log_.addFilter(quiet)
+    try:
+        trainer.train_encoder(cfg, progress=progress)
+    finally:
+        log_.removeFilter(quiet)
+
+
+def load_trained_encoder(path: Path) -> tuple[torch.nn.Module, EncoderSpec, dict[str, Any]]:
+    return load_encoder(path)
+
+
+def encoder_curve(path: Path) -> Any:
+    """The training curve an encoder directory stores (curve.json), or None."""
+    p = Path(path) / "curve.json"
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def random_encoder(arch: str, image_size: int, cameras: list[str], dataset: Any, seed: int,
+                   mean: list[float], std: list[float]) -> tuple[torch.nn.Module, EncoderSpec]:
+    """A randomly initialised backbone (the reference every trained encoder must beat)."""
+    torch.manual_seed(seed)
+    backbone = build_backbone(arch).eval()
+    spec = EncoderSpec(arch=arch, image_size=image_size, feature_dim=int(backbone.feature_dim),
+                       cameras=list(cameras), mean=list(mean), std=list(std), algo="none",
+                       camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)))
+    return backbone, spec
+
+
+def embed_rows(backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any, cameras: list[str],
+               device: str = "cpu", progress: ProgressFactory = null_progress) -> np.ndarray:
+    """One embedding per dataset row (cameras concatenated), exactly as build-index embeds."""
+    from holodex_cli.knn.embedding import embed_dataset
+
+    return embed_dataset(backbone.to(device), spec, dataset, cameras, dataset.rows(),
+                         device=device, progress=progress)
+
+
+# -- policy bundles (what the sim scores: the artefact a robot would load) -------------------------
+def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any,
+                      cameras: list[str], rows: np.ndarray, embeddings: np.ndarray, *, k: int,
+                      weighting: str, temperature: float, mode: str, source: dict[str, Any]) -> None:
+    """A VINN bundle over ``rows`` (whole episodes) into ``directory`` (made atomic by the caller)."""
+    from holodex_cli.knn.export import write_vinn_bundle
+    from holodex_cli.knn.faiss_index import make_faiss_index
+    from holodex_cli.knn.retrieval import VinnOptions
+
+    rows = np.asarray(rows, dtype=np.int64)
+    to_local = np.full(dataset.num_frames, -1, dtype=np.int64)
+    to_local[rows] = np.arange(len(rows))
+    episode = np.asarray(dataset.episode_index[rows], dtype=np.int32)
+    starts = {e.index: e.start for e in dataset.episodes}
+    tables = {
+        "state": np.asarray(dataset.states[rows], dtype=np.float32),
+        "next_row": to_local[np.asarray(dataset.next_indices())[rows]],
+        "episode": episode,
+        "frame": rows - np.array([starts[int(e)] for e in episode], dtype=np.int64),
+        "dataset_row": rows,
+        "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
+    }
+    options = VinnOptions(k=int(k), weighting=weighting, temperature=float(temperature), mode=mode,
+                          k_ahead=int(dataset.skip)).validate()
+    write_vinn_bundle(directory, backbone=backbone, spec=spec, cameras=list(cameras),
+                      camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)),
+                      faiss_index=make_faiss_index(embeddings, "flat"), tables=tables,
+                      options=options, joint_names=list(dataset.joint_names),
+                      rate_hz=float(dataset.hz), source=source)
+
+
+def write_bc_policy(directory: Path, model: Any, dataset: Any, source: dict[str, Any]) -> None:
+    """A BC / BC-Rep bundle into ``directory`` (made atomic by the caller)."""
+    from holodex_cli.models.bc_bundle import write_bc_bundle
+
+    write_bc_bundle(directory, model,
+                    camera_preprocess=camera_preprocess_from_dataset(dataset, model.cameras),
+                    joint_names=list(dataset.joint_names), rate_hz=float(dataset.hz),
+                    k_ahead=int(dataset.skip), source=source)
+
+
+def load_policy(path: Path) -> Any:
+    """The runtime's policy for a bundle (VINN or BC), exactly as ``holodex act`` loads it."""
+    import holodex_cli.runtime.bc  # noqa: F401  - makes sure the "bc" type is registered
+    from holodex_cli.runtime import Policy
+
+    return Policy.load(path)
+
+
+# -- sim -------------------------------------------------------------------------------------------
+def sim_unavailable_reason() -> str | None:
+    """None when closed-loop scoring can run here, else why not."""
+    try:
+        import mujoco  # noqa: F401
+
+        from holodex_cli.sim import evaluate  # noqa: F401
+    except ImportError as e:
+        return f"the sim extra is not importable ({e}); install holodex[sim]"
+    return None
+
+
+def dataset_sim_task(dataset: Any) -> str | None:
+    """The sim task a dataset was recorded from (episode metadata ``holodex.sim.task``)."""
+    tasks = {((ep.metadata or {}).get("holodex.sim") or {}).get("task") for ep in dataset.episodes}
+    tasks.discard(None)
+    if len(tasks) > 1:
+        log.warning("dataset mixes sim tasks %s; pass --sim-task", sorted(tasks))
+        return None
+    return next(iter(tasks), None)
+
+
+def check_sim_task(task: str) -> None:
+    from holodex_cli.sim import tasks
+
+    known = tasks.TASKS
+    if task not in known:
+        raise UsageError(f"unknown sim task {task!r}; choose one of {', '.join(known)}")
+
+
+def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
+                 progress: ProgressFactory = null_progress) -> dict[str, Any]:
+    """Closed-loop success of ``policy`` on ``objects`` ("train" or "unseen")."""
+    from holodex_cli.sim import evaluate
+
+    result = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects,
+                      progress=progress)
+    return {"objects": objects, "episodes": int(result.episodes),
+            "successes": int(result.successes), "rate": float(result.success_rate),
+            "ci95": [float(result.ci_low), float(result.ci_high)],
+            "outcomes": [bool(o) for o in result.outcomes]}

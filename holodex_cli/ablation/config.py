@@ -1,0 +1,175 @@
+"""The sweep's configuration: grid axes, the protocol that fixes every cell's value, parsing.
+
+Grid axes (algorithms, policies, dataset sizes, number of seeds) say which cells to run; a
+rerun may extend them and reuse the cells already on disk. Everything else is *protocol* (how
+a cell is computed: split, backbone, steps, k values, sim episodes); a sweep directory holds
+cells of one protocol only, checked by its fingerprint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from holodex_cli.errors import UsageError
+
+SSL_ALGOS = ("byol", "simclr", "vicreg", "mocov3")
+POLICIES = ("vinn", "bc", "bc-rep")
+GRID_FIELDS = ("algos", "policies", "demos", "seeds")
+# Execution details that do not change a cell's numbers (not part of the fingerprint).
+EXECUTION_FIELDS = ("device", "keep_policies", "neighbour_queries")
+
+# Names that appear in cells besides the SSL algorithms and the requested policies.
+RANDOM_ENCODER = "random"  # randomly initialised encoder (reference for VINN)
+MEAN_POLICY = "mean"  # mean-action predictor (reference)
+NO_ENCODER = "none"  # the mean predictor uses no encoder
+SCRATCH = "scratch"  # end-to-end BC trains its own encoder
+
+
+@dataclass
+class SweepConfig:
+    """Everything ``holodex ablate`` needs; saved in the sweep's manifest."""
+
+    algos: list[str] = field(default_factory=lambda: list(SSL_ALGOS))
+    policies: list[str] = field(default_factory=lambda: list(POLICIES))
+    demos: list[int | str] = field(default_factory=lambda: [1, 2, 5, 10, "all"])
+    seeds: int = 3  # seed values seed, seed+1, ...
+    seed: int = 0
+    k: list[int] = field(default_factory=lambda: [1, 3, 5, 10, 20])
+    policy_k: int | None = None  # k of the VINN policy in tables and the sim (default: 5 or nearest)
+    weighting: str = "softmax"
+    temperature: float = 1.0
+    # offline VINN prediction: "relative" = weighted neighbours' own actions s_{t*+k} - s_{t*}
+    # (VINN's offline protocol); "current" = sum w s_{t*+k} - s_t (the deployed rule)
+    offline_mode: str = "relative"
+    sim_mode: str = "current"  # action rule of the VINN policy scored in the sim
+    val_episodes: int | None = None  # held out per seed (default: 20% of episodes, >= 1)
+    cameras: list[str] | None = None  # default: the dataset's first camera
+    backbone: str = "resnet18"
+    image_size: int = 96
+    encoder_steps: int | None = 200
+    encoder_epochs: float | None = None
+    encoder_batch_size: int = 32
+    encoder_options: dict[str, Any] = field(default_factory=dict)  # passed to train-encoder
+    bc_steps: int = 300
+    bc_epochs: float | None = None
+    bc_batch_size: int = 32
+    bc_lr: float = 3e-4
+    bc_use_state: bool = False
+    sim_task: str | None = None  # set from the dataset when it was recorded by the sim
+    sim_episodes: int = 10
+    sim_unseen: bool = True
+    neighbour_queries: int = 4  # held-out frames kept for the report's neighbour strips
+    keep_policies: bool = False  # keep every cell's policy bundle in SWEEP/policies/
+    device: str = "cpu"
+
+    def resolved_policy_k(self) -> int:
+        if self.policy_k is not None:
+            return int(self.policy_k)
+        return 5 if 5 in self.k else min(self.k, key=lambda v: abs(v - 5))
+
+    def protocol(self) -> dict[str, Any]:
+        """The fields that determine cell values (not the grid axes, not execution details)."""
+        d = dataclasses.asdict(self)
+        for name in GRID_FIELDS + EXECUTION_FIELDS:
+            d.pop(name)
+        d["policy_k"] = self.resolved_policy_k()
+        return d
+
+    def fingerprint(self) -> str:
+        blob = json.dumps(self.protocol(), sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "SweepConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def split_list(text: str | Sequence[Any]) -> list[str]:
+    if isinstance(text, str):
+        return [p.strip() for p in text.split(",") if p.strip()]
+    return [str(p).strip() for p in text]
+
+
+def parse_algos(text: str | Sequence[str]) -> list[str]:
+    algos = [a.lower() for a in split_list(text)]
+    unknown = [a for a in algos if a not in SSL_ALGOS]
+    if unknown or not algos:
+        raise UsageError(f"unknown algorithm(s) {', '.join(unknown) or '(none given)'} in "
+                         f"--algos; choose from {', '.join(SSL_ALGOS)}")
+    return list(dict.fromkeys(algos))
+
+
+def parse_policies(text: str | Sequence[str]) -> list[str]:
+    pols = [p.lower() for p in split_list(text)]
+    unknown = [p for p in pols if p not in POLICIES]
+    if unknown or not pols:
+        raise UsageError(f"unknown policy(ies) {', '.join(unknown) or '(none given)'} in "
+                         f"--policies; choose from {', '.join(POLICIES)}")
+    return list(dict.fromkeys(pols))
+
+
+def parse_demos(text: str | Sequence[Any]) -> list[int | str]:
+    out: list[int | str] = []
+    for p in split_list(text):
+        if p.lower() == "all":
+            out.append("all")
+            continue
+        try:
+            v = int(p)
+        except ValueError:
+            raise UsageError(f"--demos entry {p!r} is not a number or 'all'") from None
+        if v < 1:
+            raise UsageError(f"--demos entries must be >= 1, got {v}")
+        out.append(v)
+    if not out:
+        raise UsageError("--demos is empty; give e.g. 1,2,5,10,all")
+    return list(dict.fromkeys(out))
+
+
+def parse_ks(text: str | Sequence[Any]) -> list[int]:
+    try:
+        ks = sorted({int(p) for p in split_list(text)})
+    except ValueError:
+        raise UsageError(f"--k must be comma-separated integers, got {text!r}") from None
+    if not ks or ks[0] < 1:
+        raise UsageError(f"--k values must be >= 1, got {text!r}")
+    return ks
+
+
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """``"i/n"`` (0-based i, as array-job task ids usually are) -> (i, n)."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(p) for p in text.split("/"))
+    except ValueError:
+        raise UsageError(f"--shard must look like i/n (e.g. 0/4), got {text!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise UsageError(f"--shard {text}: need 0 <= i < n")
+    return i, n
+
+
+def validate(config: SweepConfig) -> SweepConfig:
+    """Check a config built in code the same way the CLI's parsers check options."""
+    config.algos = parse_algos(config.algos)
+    config.policies = parse_policies(config.policies)
+    config.demos = parse_demos(config.demos)
+    config.k = parse_ks(config.k)
+    if config.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, got {config.seeds}")
+    if config.val_episodes is not None and config.val_episodes < 1:
+        raise UsageError(f"--val-episodes must be >= 1 (held-out episodes are the test set), "
+                         f"got {config.val_episodes}")
+    if config.sim_episodes < 0:
+        raise UsageError(f"--sim-episodes must be >= 0, got {config.sim_episodes}")
+    for name in ("offline_mode", "sim_mode"):
+        if getattr(config, name) not in ("current", "relative"):
+            raise UsageError(f"{name} must be 'current' or 'relative', got {getattr(config, name)!r}")
+    if config.weighting not in ("softmax", "uniform", "nearest"):
+        raise UsageError(f"unknown weighting {config.weighting!r}; choose softmax, uniform or nearest")
+    return config

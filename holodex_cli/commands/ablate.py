@@ -1,0 +1,91 @@
+"""``holodex ablate``: which representation, which policy, how many demos, on your own data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("ablate")
+    def ablate(
+        paths: List[Path] = typer.Argument(..., help="DATASET (from ingest); with --merge: the shard sweep directories to combine."),
+        out: Path = typer.Option(..., "--out", help="Sweep directory (created, or resumed when it exists)."),
+        algos: str = typer.Option("byol,simclr,vicreg,mocov3", "--algos", help="Self-supervised encoders to compare."),
+        policies: str = typer.Option("vinn,bc,bc-rep", "--policies", help="Policies: vinn, bc (end to end), bc-rep (head on the frozen encoder)."),
+        demos: str = typer.Option("1,2,5,10,all", "--demos", help="Dataset sizes in demos ('all' = every training episode)."),
+        seeds: int = typer.Option(3, "--seeds", help="Number of seeds (seed values --seed, --seed+1, ...): split, subsets, training."),
+        seed: int = typer.Option(0, "--seed", help="First seed value."),
+        k: str = typer.Option("1,3,5,10,20", "--k", help="VINN neighbour counts scored offline (one search for all)."),
+        policy_k: Optional[int] = typer.Option(None, "--policy-k", help="k of the VINN policy in tables and the sim (default 5, or the nearest in --k)."),
+        val_episodes: Optional[int] = typer.Option(None, "--val-episodes", help="Held-out episodes per seed (default 20%, at least 1)."),
+        camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s), repeatable (default: the dataset's first)."),
+        backbone: str = typer.Option("resnet18", "--backbone", help="Backbone of every encoder and of BC: resnet18, resnet34, resnet50, small."),
+        image_size: int = typer.Option(96, "--image-size", help="Model input size, pixels."),
+        steps: Optional[int] = typer.Option(200, "--steps", help="Encoder training steps."),
+        epochs: Optional[int] = typer.Option(None, "--epochs", help="Encoder training epochs (instead of --steps)."),
+        batch_size: int = typer.Option(32, "--batch-size", help="Encoder training batch size."),
+        bc_steps: int = typer.Option(300, "--bc-steps", help="BC / BC-Rep head training steps."),
+        bc_epochs: Optional[float] = typer.Option(None, "--bc-epochs", help="BC training epochs over its subset (instead of --bc-steps)."),
+        bc_batch_size: int = typer.Option(32, "--bc-batch-size", help="BC batch size."),
+        bc_lr: float = typer.Option(3e-4, "--bc-lr", help="BC learning rate (AdamW)."),
+        bc_state: bool = typer.Option(False, "--bc-state", help="Also feed the joint state to the BC head."),
+        weighting: str = typer.Option("softmax", "--weighting", help="VINN weighting: softmax, uniform or nearest."),
+        temperature: float = typer.Option(1.0, "--temperature", help="VINN softmax temperature."),
+        offline_mode: str = typer.Option("relative", "--offline-mode", help="Offline VINN prediction: relative (neighbours' own actions, VINN's protocol) or current (sum w s[t*+k] - s_t)."),
+        sim_task: Optional[str] = typer.Option(None, "--sim-task", help="Score policies in closed loop on this sim task (default: the task the dataset was recorded from)."),
+        sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: no sim)."),
+        no_unseen: bool = typer.Option(False, "--no-unseen", help="Score on the training objects only."),
+        shard: Optional[str] = typer.Option(None, "--shard", help="Run only slice i/n (0-based, e.g. $SLURM_ARRAY_TASK_ID/8); merge with --merge."),
+        keep_policies: bool = typer.Option(False, "--keep-policies", help="Keep every cell's policy bundle in SWEEP/policies/ (for holodex act / sim eval)."),
+        device: str = typer.Option("cpu", "--device", help="Torch device: cpu, cuda, mps, auto."),
+        merge: bool = typer.Option(False, "--merge", help="Combine the shard directories given as PATHS into --out."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Start the sweep again (or replace a merged one)."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Train one encoder per algorithm and seed, then score VINN, BC and BC-Rep for every dataset size and k; resumable and shardable."""
+        from holodex_cli.commands import _ui
+        from holodex_cli.errors import UsageError
+
+        if merge:
+            from holodex_cli.ablation import merge_sweeps
+
+            summary = merge_sweeps(paths, out, overwrite=overwrite)
+            if as_json:
+                _ui.print_json(summary)
+            else:
+                _ui.info(f"merged {len(paths)} sweep(s) into {out}: {summary['cells']} cells; "
+                         f"next: holodex report {out} --out REPORT")
+            return
+        if len(paths) != 1:
+            raise UsageError("give exactly one DATASET (or --merge with shard directories)")
+        from holodex_cli.ablation import SweepConfig, run_sweep
+        from holodex_cli.ablation.config import (parse_algos, parse_demos, parse_ks,
+                                                 parse_policies, parse_shard)
+
+        if epochs is not None:
+            steps = None
+        cfg = SweepConfig(
+            algos=parse_algos(algos), policies=parse_policies(policies), demos=parse_demos(demos),
+            seeds=seeds, seed=seed, k=parse_ks(k), policy_k=policy_k, weighting=weighting,
+            temperature=temperature, offline_mode=offline_mode, val_episodes=val_episodes,
+            cameras=list(camera) if camera else None, backbone=backbone, image_size=image_size,
+            encoder_steps=steps, encoder_epochs=epochs, encoder_batch_size=batch_size,
+            bc_steps=bc_steps, bc_epochs=bc_epochs, bc_batch_size=bc_batch_size, bc_lr=bc_lr,
+            bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,
+            sim_unseen=not no_unseen, keep_policies=keep_policies, device=device)
+        summary = run_sweep(paths[0], out, cfg, shard=parse_shard(shard), overwrite=overwrite,
+                            progress=_ui.rich_progress)
+        if as_json:
+            _ui.print_json(summary)
+            return
+        c = summary["counters"]
+        where = f" (shard {summary['shard']})" if summary["shard"] else ""
+        _ui.info(f"{out}{where}: {summary['cells_computed']} cells computed, "
+                 f"{summary['cells_skipped']} already done; {c['encoder_trainings']} encoder "
+                 f"trainings, {c['embedding_passes']} embedding passes, {c['bc_trainings']} BC "
+                 f"trainings, {c['sim_evaluations']} sim evaluations in {summary['wall_s']:.0f} s")
+        _ui.info(f"{summary['sim']['note']}")
+        _ui.info(f"results: {summary['results']}; next: holodex report {out} --out REPORT")

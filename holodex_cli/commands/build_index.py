@@ -1,0 +1,43 @@
+"""``holodex build-index``: embed a dataset's frames with an encoder into a searchable index."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("build-index")
+    def build_index(
+        dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
+        encoder: Path = typer.Option(..., "--encoder", help="Encoder directory (from train-encoder)."),
+        out: Path = typer.Option(..., "--out", help="Index directory to write."),
+        episodes: Optional[str] = typer.Option(None, "--episodes", help="Episodes to index, e.g. 0,2,5-9 (default: all)."),
+        camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s) to embed, repeatable; several are concatenated (default: the encoder's)."),
+        index: str = typer.Option("flat", "--index", help="FAISS index: flat (exact), hnsw or ivf (approximate, for large databases)."),
+        k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead for the next-row table (default: the dataset's skip)."),
+        batch_size: int = typer.Option(64, "--batch-size", help="Frames per encoder batch."),
+        device: str = typer.Option("cpu", "--device", help="Torch device for embedding."),
+        threads: Optional[int] = typer.Option(None, "--threads", help="Torch/FAISS threads (default: library default)."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing index."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Embed every frame of the chosen episodes and store embeddings, a FAISS index and the state tables."""
+        from holodex_cli.commands import _ui
+        from holodex_cli.commands._episodes import parse_episodes
+        from holodex_cli.knn.build import build_index as run
+        from holodex_cli.knn.index_store import IndexConfig
+
+        cfg = IndexConfig(cameras=list(camera) if camera else None, episodes=parse_episodes(episodes),
+                          index_type=index, k_ahead=k_ahead, batch_size=batch_size, device=device,
+                          threads=threads)
+        summary = run(dataset, encoder, out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
+        summary.pop("manifest", None)
+        if as_json:
+            _ui.print_json(summary)
+        else:
+            _ui.info(f"wrote {out}: {summary['rows']} frames of {summary['episodes']} episodes, "
+                     f"{summary['embedding_dim']}-d ({', '.join(summary['cameras'])}), "
+                     f"{summary['index_type']} index, {summary['frames_per_second']} frames/s")

@@ -1,0 +1,42 @@
+"""``holodex export``: an index -> a self-contained VINN policy bundle for the runtime."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("export")
+    def export(
+        index: Path = typer.Argument(..., help="Index directory (from build-index)."),
+        out: Path = typer.Option(..., "--out", help="Policy bundle directory to write."),
+        k: Optional[int] = typer.Option(None, "--k", help="Neighbours per action (default 5)."),
+        weighting: Optional[str] = typer.Option(None, "--weighting", help="softmax (VINN, default), uniform or nearest."),
+        temperature: Optional[float] = typer.Option(None, "--temperature", help="Softmax temperature T (default 1.0)."),
+        mode: Optional[str] = typer.Option(None, "--mode", help="current: sum w s[t*+k] - s_t (default); relative: sum w (s[t*+k] - s[t*])."),
+        k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead in the neighbour's episode (default: the index's)."),
+        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (Holo-Dex: 10 with --k 1)."),
+        state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
+        candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Write the encoder (torch.export program + state dict), preprocessing, FAISS index, state tables and options."""
+        from holodex_cli.commands import _ui
+        from holodex_cli.knn.export import export_policy
+
+        options = {"k": k, "weighting": weighting, "temperature": temperature, "mode": mode,
+                   "k_ahead": k_ahead, "buffer": buffer, "state_weight": state_weight,
+                   "candidates": candidates}
+        summary = export_policy(index, out, options, overwrite=overwrite, progress=_ui.rich_progress)
+        if as_json:
+            _ui.print_json(summary)
+        else:
+            o = summary["options"]
+            _ui.info(f"wrote {out}: vinn policy over {summary['rows']} frames ({summary['index_type']}), "
+                     f"k={o['k']} {o['weighting']} T={o['temperature']} mode={o['mode']} "
+                     f"k_ahead={o['k_ahead']} buffer={o['buffer']} state_weight={o['state_weight']}, "
+                     f"{summary['size_bytes'] / 1e6:.1f} MB")

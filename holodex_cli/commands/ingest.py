@@ -1,0 +1,71 @@
+"""``holodex ingest``: recordings -> an aligned dataset (thin wrapper over holodex_cli.io.ingest)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from holodex_cli.commands import _ui
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("ingest")
+    def ingest_command(
+        sources: List[Path] = typer.Argument(..., help="MCAP files, rosbag2 folders, ROS 1 .bag / ROS 2 .db3 "
+                                                        "files, or folders of them; one episode each."),
+        out: Path = typer.Option(..., "--out", "-o", help="Dataset directory to create."),
+        camera: List[str] = typer.Option([], "--camera", help="Camera topic, TOPIC[=NAME]; repeatable. "
+                                         "Default: every colour image topic, named by its first path component."),
+        depth: List[str] = typer.Option([], "--depth", help="Depth topic for a camera, TOPIC=CAMERA; repeatable. "
+                                        "Default: a 16UC1/32FC1 topic under the camera's first path component."),
+        no_depth: bool = typer.Option(False, "--no-depth", help="Store no depth."),
+        state: Optional[str] = typer.Option(None, "--state", help="sensor_msgs/JointState topic of the robot state."),
+        command: Optional[str] = typer.Option(None, "--command", help="Commanded joint state topic (optional)."),
+        hz: float = typer.Option(5.0, "--hz", help="Rate of the dataset's timeline."),
+        state_sync: str = typer.Option("linear", "--state-sync", help="State at a tick: linear | nearest."),
+        tolerance: Optional[float] = typer.Option(None, "--tolerance", help="Max camera frame age in seconds "
+                                                  "(default: 3 frame periods); older ticks are dropped."),
+        min_motion: float = typer.Option(0.0, "--min-motion", help="Keep a tick only if the joints moved this "
+                                         "much (L2, rad) since the last kept one."),
+        skip: int = typer.Option(1, "--skip", help="Frame-skip k stored as the policies' default."),
+        crop: List[str] = typer.Option([], "--crop", help="x,y,w,h for every camera or CAMERA=x,y,w,h; repeatable."),
+        size: Optional[int] = typer.Option(None, "--size", help="Store images at S x S."),
+        time_source: str = typer.Option("auto", "--time-source", help="Message time: auto (header.stamp when "
+                                        "sane, else log time) | header | log."),
+        salvage: bool = typer.Option(False, "--salvage", help="Keep the readable prefix of truncated files "
+                                     "(exit code 5)."),
+        fail_on_nan: bool = typer.Option(False, "--fail-on-nan", help="Fail on NaN/inf joint states "
+                                         "instead of dropping them."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataset."),
+        json_out: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Turn raw recordings into an aligned, memory-mapped dataset."""
+        from holodex_cli.errors import LossyResult
+        from holodex_cli.io.ingest import IngestConfig, ingest
+        from holodex_cli.io.ingest_options import parse_cameras, parse_crops, parse_depth
+
+        cfg = IngestConfig(cameras=parse_cameras(camera), depth=parse_depth(depth), no_depth=no_depth,
+                           state=state, command=command, hz=hz, state_sync=state_sync, tolerance=tolerance,
+                           min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size,
+                           time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan)
+        try:
+            summary = ingest(sources, out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
+        except LossyResult as e:
+            _report(e.result, json_out)
+            raise
+        _report(summary, json_out)
+
+
+def _report(summary: dict, json_out: bool) -> None:
+    if json_out:
+        _ui.print_json(summary)
+        return
+    cams = ", ".join(summary["topics"]["cameras"])
+    _ui.info(f"ingested {summary['num_episodes']} episode(s), {summary['num_frames']} frames "
+             f"(cameras: {cams}) -> {summary['dataset']}")
+    if summary["dropped_ticks"]:
+        _ui.info("dropped ticks: " + ", ".join(f"{k}: {v}" for k, v in summary["dropped_ticks"].items()))
+    for s in summary["skipped_episodes"]:
+        _ui.info(f"[yellow]skipped[/] {s['source']}: {s['reason']}")

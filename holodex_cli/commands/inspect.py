@@ -1,0 +1,88 @@
+"""``holodex inspect``: what a recording or a dataset holds (thin wrapper over holodex_cli.io.inspect)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from holodex_cli.commands import _ui
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("inspect")
+    def inspect_command(
+        path: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .bag, .db3), a folder "
+                                              "of them, or a holodex dataset."),
+        json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+    ) -> None:
+        """Show topics, rates and images of a recording, or the contents of a dataset."""
+        from holodex_cli.io.inspect import inspect_path
+
+        report = inspect_path(path, progress=_ui.rich_progress)
+        if json_out:
+            _ui.print_json(report)
+        elif report["kind"] == "recordings":
+            for r in report["recordings"]:
+                _print_recording(r)
+        elif report["kind"] == "recording":
+            _print_recording(report)
+        elif report["kind"] == "dataset":
+            _print_dataset(report)
+        else:
+            _ui.out_console.print_json(data=report)
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1024 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return str(n)
+
+
+def _print_recording(r: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    con = _ui.out_console
+    con.print(f"[bold]{r['path']}[/]  {r['format']}, {_size(r['size_bytes'])}, {r['message_count']} messages, "
+              f"{r['duration_s']} s", highlight=False)
+    if r["truncated"]:
+        con.print(f"[yellow]{r['truncated']}[/]", highlight=False)
+    table = Table(box=None, pad_edge=False)
+    for col in ("topic", "type", "enc", "count", "rate Hz", "span s", "image / joints"):
+        numeric = col in ("count", "rate Hz", "span s")
+        table.add_column(col, justify="right" if numeric else "left", no_wrap=numeric, overflow="fold")
+    for t in r["topics"]:
+        extra = ""
+        if "image" in t:
+            im = t["image"]
+            extra = f"{im.get('width', '?')}x{im.get('height', '?')} {im['encoding']}"
+        elif "joints" in t:
+            extra = f"{len(t['joints'])} joints"
+        if "undecodable" in t:
+            extra = "[red]undecodable[/]"
+        table.add_row(t["topic"], t["type"], t["encoding"], str(t["count"]), str(t.get("rate_hz", "")),
+                      str(t.get("span_s", "")), extra)
+    con.print(table)
+    for topic, reason in r["undecodable"].items():
+        con.print(f"[red]undecodable[/] {topic}: {reason}", highlight=False)
+    if r["metadata"]:
+        con.print("metadata: " + ", ".join(r["metadata"]), highlight=False)
+
+
+def _print_dataset(d: dict[str, Any]) -> None:
+    con = _ui.out_console
+    con.print(f"[bold]{d['path']}[/]  dataset v{d['format_version']}, {_size(d['size_on_disk'])}", highlight=False)
+    con.print(f"episodes {d['episodes']}, frames {d['frames']}, {d['hz']} Hz, k = {d['k']}, "
+              f"commands: {'yes' if d['has_commands'] else 'no'}", highlight=False)
+    for c in d["cameras"]:
+        con.print(f"camera {c['name']}: {c['width']}x{c['height']} RGB from {c['topic']} "
+                  f"({c['encoding']}, source {c['source_size'][1]}x{c['source_size'][0]}"
+                  f"{', crop ' + str(tuple(c['crop'])) if c['crop'] else ''})"
+                  f"{', depth from ' + c['depth_topic'] if c['depth'] else ''}", highlight=False)
+    con.print(f"state: {d['state_dim']} joints: {', '.join(d['joint_names'])}", highlight=False)
+    prov = d.get("provenance") or {}
+    if prov:
+        con.print(f"made by: {prov.get('command', '?')} at {prov.get('created', '?')}", highlight=False)

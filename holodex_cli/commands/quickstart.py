@@ -1,0 +1,52 @@
+"""``holodex quickstart``: ingest -> encoder -> index -> policy -> evaluation -> report on data_samples/."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("quickstart")
+    def quickstart(
+        out: Path = typer.Option(Path("holodex-quickstart"), "--out", help="Directory for every artefact of the run."),
+        data: Optional[Path] = typer.Option(None, "--data", help="Recordings to use instead of the bundled data_samples/."),
+        algo: str = typer.Option("byol", "--algo", help="Self-supervised method: byol, simclr, vicreg, mocov3."),
+        backbone: str = typer.Option("small", "--backbone", help="small (quick) or resnet18/34/50."),
+        steps: int = typer.Option(300, "--steps", help="Encoder training steps."),
+        sim_episodes: int = typer.Option(5, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: none)."),
+        seed: int = typer.Option(0, "--seed", help="Seed for the split, the training and the sim."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out directory."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Run the whole pipeline on the bundled sample recordings and print where the report is."""
+        from holodex_cli.ablation.config import parse_algos
+        from holodex_cli.commands import _ui
+        from holodex_cli.quickstart import QuickstartConfig, run_quickstart
+
+        cfg = QuickstartConfig(data=str(data) if data else None, algo=parse_algos(algo)[0],
+                               backbone=backbone, encoder_steps=steps, sim_episodes=sim_episodes,
+                               seed=seed)
+        s = run_quickstart(out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
+        if as_json:
+            _ui.print_json(s)
+            return
+        h = s["headline"]
+        lines = [f"quickstart finished in {s['wall_s']:.0f} s "
+                 f"({', '.join(f'{k} {v:.0f} s' for k, v in s['timings_s'].items())})",
+                 f"held-out action MSE with {h['demos']} demos (lower is better):"]
+        names = {"vinn": f"VINN ({algo})", "bc_rep": f"BC-Rep ({algo})", "bc": "BC",
+                 "random_init": "VINN, random-init encoder", "mean_action": "mean action"}
+        for key, name in names.items():
+            if key in h:
+                e = h[key]
+                succ = "".join(f", {o.split('_', 1)[1]} objects {v}" for o, v in e.items()
+                               if o.startswith("success_"))
+                lines.append(f"  {name:<28} {e['mse']:.3f}{succ}")
+        lines += [f"  ({s['sim']['note']})",
+                  f"policy bundle: {s['policy']}  (try: holodex act {s['policy']} {s['dataset']})",
+                  f"report: {s['report']}"]
+        for line in lines:
+            _ui.info(line)

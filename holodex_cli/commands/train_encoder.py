@@ -1,0 +1,98 @@
+"""``holodex train-encoder``: self-supervised image encoder (BYOL, SimCLR, VICReg, MoCo v3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def _method_options(pairs: list[str]) -> dict:
+    from holodex_cli.errors import UsageError
+
+    out: dict = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--opt {pair!r}: expected KEY=VALUE, e.g. --opt proj_hidden_dim=1024")
+        for cast in (int, float):
+            try:
+                out[key] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train-encoder")
+    def train_encoder(
+        dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
+        algo: str = typer.Option("byol", "--algo", help="byol, simclr, vicreg or mocov3."),
+        out: Path = typer.Option(..., "--out", help="Encoder directory to write."),
+        camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s) to train on, repeatable; every camera's frames are samples (default: all)."),
+        backbone: str = typer.Option("resnet18", "--backbone", help="resnet18, resnet34, resnet50 or small (a tiny CNN for quick runs)."),
+        pretrained: Optional[Path] = typer.Option(None, "--pretrained", help="Local torchvision-format weights to start from (nothing is downloaded)."),
+        image_size: int = typer.Option(96, "--image-size", help="Square model input, pixels (frames are resized once)."),
+        epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the training frames (default 100)."),
+        steps: Optional[int] = typer.Option(None, "--steps", help="Optimiser steps instead of --epochs."),
+        batch_size: int = typer.Option(64, "--batch-size", help="Images per step and process."),
+        lr: Optional[float] = typer.Option(None, "--lr", help="Learning rate (default: adam 3e-4; sgd 0.05, lars 0.2 per 256 images)."),
+        optimizer: str = typer.Option("adam", "--optimizer", help="adam, sgd or lars."),
+        weight_decay: Optional[float] = typer.Option(None, "--weight-decay", help="Weight decay (default: adam 0, sgd 1e-4, lars 1.5e-6)."),
+        schedule: str = typer.Option("cosine", "--schedule", help="LR schedule after warm-up: cosine or constant."),
+        augment: str = typer.Option("holodex", "--augment", help="holodex (jitter, grayscale, blur) or vinn (adds random resized crop)."),
+        device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or mps."),
+        precision: str = typer.Option("auto", "--precision", help="auto, fp32, bf16 or fp16 (fp16: GPU only)."),
+        channels_last: bool = typer.Option(True, "--channels-last/--no-channels-last", help="channels_last memory format."),
+        episodes: Optional[str] = typer.Option(None, "--episodes", help="Training episodes, e.g. 0-7,9 (default: all but --val-episodes)."),
+        val_episodes: Optional[str] = typer.Option(None, "--val-episodes", help="Held-out episodes for validation, or 'none' (default: the rest, or the last 20%)."),
+        val_every: int = typer.Option(1, "--val-every", help="Epochs between validations (0: only at the end)."),
+        checkpoint_every: int = typer.Option(500, "--checkpoint-every", help="Steps between checkpoints in OUT.ckpt/ (0: none)."),
+        keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints", help="Keep OUT.ckpt/ after success."),
+        resume: bool = typer.Option(False, "--resume", help="Continue from the newest checkpoint in OUT.ckpt/."),
+        seed: int = typer.Option(0, "--seed", help="Random seed."),
+        threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch/FAISS (default: cores / processes)."),
+        opt: Optional[List[str]] = typer.Option(None, "--opt", help="Method option KEY=VALUE, repeatable (e.g. proj_hidden_dim=1024, tau_base=0.97, temperature=0.1)."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing encoder."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
+    ) -> None:
+        """Train a self-supervised encoder on the training episodes' frames."""
+        import sys
+
+        from holodex_cli.commands import _ui
+        from holodex_cli.models.train_config import TrainConfig, parse_index_list
+        from holodex_cli.models.trainer import train_encoder as run
+
+        cfg = TrainConfig(
+            dataset=str(dataset), out=str(out), algo=algo, cameras=list(camera or []),
+            backbone=backbone, pretrained=str(pretrained) if pretrained else None,
+            image_size=image_size, epochs=epochs, steps=steps, batch_size=batch_size, lr=lr,
+            optimizer=optimizer, weight_decay=weight_decay, lr_schedule=schedule, augment=augment,
+            device=device, precision=precision, channels_last=channels_last,
+            episodes=parse_index_list(episodes), val_episodes=parse_index_list(val_episodes),
+            val_every=val_every, checkpoint_every=checkpoint_every,
+            keep_checkpoints=keep_checkpoints, resume=resume, seed=seed, num_threads=threads,
+            method_options=_method_options(list(opt or [])), overwrite=overwrite)
+        result = run(cfg, progress=_ui.rich_progress, command=" ".join(sys.argv))
+        if result.out is None:  # a non-zero torchrun rank: rank 0 reports
+            return
+        last = (result.validation or {}).get("last")
+        summary = {"out": str(result.out), "algo": cfg.algo, "backbone": cfg.backbone,
+                   "steps": result.steps, "final_loss": result.final_loss,
+                   "images_per_s": result.images_per_s, "device": result.config.device,
+                   "precision": result.config.precision, "validation": result.validation}
+        if as_json:
+            _ui.print_json(summary)
+        else:
+            val = ""
+            if last:
+                val = (f"; held-out action MSE@k={last['k']} {last['mse_at_k']:.3f} "
+                       f"(untrained {last['baseline_mse_at_k']:.3f}, mean action "
+                       f"{last['mean_action_mse']:.3f})")
+            _ui.info(f"wrote {result.out}: {cfg.algo} {cfg.backbone}, {result.steps} steps, "
+                     f"loss {result.final_loss:.4f}, {result.images_per_s:.0f} images/s on "
+                     f"{result.config.device}/{result.config.precision}{val}")

@@ -1,0 +1,181 @@
+"""Stream alignment: per-message time choice, sorting, the common timeline, latest-frame
+lookup with a tolerance, state interpolation, and the min-motion filter. Pure numpy.
+
+All times are int64 nanoseconds. Every stream is sorted (stable) and de-duplicated before it
+is used; the timeline runs at ``hz`` over the span where every stream has data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MAX_STAMP_LATENCY_NS = 1_000_000_000  # header.stamp further than this from log_time: other clock
+
+
+@dataclass
+class SortedStream:
+    times: np.ndarray  # int64, strictly increasing
+    index: np.ndarray  # int64, position of each kept sample in the input (file) order
+    out_of_order: int = 0  # samples that came earlier in time than their predecessor
+    duplicates: int = 0  # samples dropped because another had the same time (the last is kept)
+
+
+def choose_times(stamps: np.ndarray, log_times: np.ndarray, mode: str = "auto") -> tuple[np.ndarray, str]:
+    """Per-message times of one topic and where they came from (``header.stamp`` or ``log_time``).
+
+    ``auto`` uses ``header.stamp`` when it is sane for the topic: set (non-zero) on at least 90% of
+    messages and on the recorder's clock (median |log_time - stamp| <= 1 s). Messages without a
+    stamp then use their log time. ``header`` forces stamps where set; ``log`` forces log time.
+    """
+    stamps = np.asarray(stamps, np.int64)
+    log_times = np.asarray(log_times, np.int64)
+    has = stamps > 0
+    if mode == "log" or not has.any():
+        return log_times.copy(), "log_time"
+    if mode == "auto":
+        latency = np.median(np.abs(log_times[has] - stamps[has]))
+        if has.mean() < 0.9 or latency > MAX_STAMP_LATENCY_NS:
+            return log_times.copy(), "log_time"
+    return np.where(has, stamps, log_times), "header.stamp"
+
+
+def sort_stream(times: np.ndarray) -> SortedStream:
+    """Stable sort by time; of samples with equal times the last in file order is kept."""
+    times = np.asarray(times, np.int64)
+    if times.size == 0:
+        return SortedStream(times, np.zeros(0, np.int64))
+    out_of_order = int(np.count_nonzero(np.diff(times) < 0))
+    order = np.argsort(times, kind="stable")
+    t = times[order]
+    keep = np.ones(t.size, bool)
+    keep[:-1] = t[1:] != t[:-1]
+    return SortedStream(t[keep], order[keep].astype(np.int64), out_of_order, int(t.size - keep.sum()))
+
+
+def median_interval(times: np.ndarray) -> int | None:
+    """Median spacing of a sorted stream in ns (None with fewer than 2 samples)."""
+    return int(np.median(np.diff(times))) if len(times) >= 2 else None
+
+
+def timeline(streams: list[np.ndarray], hz: float) -> np.ndarray:
+    """Ticks at ``hz`` from the latest stream start to the earliest stream end (inclusive)."""
+    if not streams or any(len(s) == 0 for s in streams):
+        return np.zeros(0, np.int64)
+    start = max(int(s[0]) for s in streams)
+    end = min(int(s[-1]) for s in streams)
+    if end < start:
+        return np.zeros(0, np.int64)
+    period = int(round(1e9 / hz))
+    return start + np.arange((end - start) // period + 1, dtype=np.int64) * period
+
+
+def latest_at_or_before(times: np.ndarray, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the latest sample at or before each tick, and its age (ns); -1 / max age if none."""
+    idx = np.searchsorted(times, ticks, side="right") - 1
+    age = np.where(idx >= 0, ticks - times[np.maximum(idx, 0)], np.iinfo(np.int64).max)
+    return idx.astype(np.int64), age.astype(np.int64)
+
+
+def interpolate(times: np.ndarray, values: np.ndarray, ticks: np.ndarray,
+                mode: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """Values at ``ticks`` (linear between neighbours, or the nearest sample) and the gap (ns)
+    each value rests on: the bracketing interval (linear) or the distance to the sample (nearest).
+    """
+    n = len(times)
+    if n == 0:
+        raise ValueError("cannot interpolate an empty stream")
+    if n == 1 or mode == "nearest":
+        hi = np.clip(np.searchsorted(times, ticks, side="left"), 0, n - 1)
+        lo = np.clip(hi - 1, 0, n - 1)
+        pick = np.where(np.abs(times[lo] - ticks) <= np.abs(times[hi] - ticks), lo, hi)
+        return values[pick].astype(np.float64), np.abs(times[pick] - ticks)
+    i = np.clip(np.searchsorted(times, ticks, side="right") - 1, 0, n - 2)
+    t0, t1 = times[i], times[i + 1]
+    w = np.clip((ticks - t0) / (t1 - t0).astype(np.float64), 0.0, 1.0)[:, None]
+    v = values[i] + w * (values[i + 1] - values[i])
+    gap = np.where((ticks >= t0) & (ticks <= t1), t1 - t0, np.maximum(np.abs(ticks - t0), np.abs(ticks - t1)))
+    return v, gap
+
+
+def min_motion_mask(states: np.ndarray, threshold: float) -> np.ndarray:
+    """Keep a row only when the state moved >= threshold (L2) since the last kept row."""
+    keep = np.zeros(len(states), bool)
+    if len(states) == 0:
+        return keep
+    if threshold <= 0:
+        keep[:] = True
+        return keep
+    last = states[0]
+    keep[0] = True
+    for i in range(1, len(states)):
+        if np.linalg.norm(states[i] - last) >= threshold:
+            keep[i] = True
+            last = states[i]
+    return keep
+
+
+@dataclass
+class AlignInput:
+    """The sorted streams of one episode."""
+
+    frames: dict[str, np.ndarray]  # slot ("image:cam" / "depth:cam") -> sorted times
+    frame_tolerance_ns: dict[str, int]
+    state_times: np.ndarray
+    states: np.ndarray  # (n, D) float64
+    state_max_gap_ns: int
+    command_times: np.ndarray | None = None
+    commands: np.ndarray | None = None
+
+
+@dataclass
+class Alignment:
+    """The kept rows of one episode (indices refer to the sorted streams)."""
+
+    ticks: np.ndarray  # every tick of the timeline
+    kept: np.ndarray  # tick numbers of the kept rows
+    frame_index: dict[str, np.ndarray]  # slot -> index into its sorted stream, per kept row
+    frame_age_ns: dict[str, np.ndarray]
+    states: np.ndarray  # (n_kept, D)
+    commands: np.ndarray | None
+    dropped: dict[str, int] = field(default_factory=dict)  # reason -> ticks dropped
+    filtered_min_motion: int = 0
+
+
+def align(inp: AlignInput, hz: float, *, state_sync: str = "linear", min_motion: float = 0.0) -> Alignment:
+    streams = [*inp.frames.values(), inp.state_times]
+    if inp.command_times is not None:
+        streams.append(inp.command_times)
+    ticks = timeline(streams, hz)
+    ok = np.ones(len(ticks), bool)
+    dropped: dict[str, int] = {}
+    index: dict[str, np.ndarray] = {}
+    ages: dict[str, np.ndarray] = {}
+    for slot, times in inp.frames.items():
+        idx, age = latest_at_or_before(times, ticks)
+        stale = (age > inp.frame_tolerance_ns[slot]) & ok
+        if stale.any():
+            dropped[f"stale {slot}"] = int(stale.sum())
+        ok &= ~stale
+        index[slot], ages[slot] = idx, age
+    states = np.zeros((len(ticks), inp.states.shape[1]))
+    if len(ticks):
+        states, gap = interpolate(inp.state_times, inp.states, ticks, state_sync)
+        bad = (gap > inp.state_max_gap_ns) & ok
+        if bad.any():
+            dropped["state gap"] = int(bad.sum())
+        ok &= ~bad
+    commands = None
+    if inp.command_times is not None and inp.commands is not None:
+        cidx, _ = latest_at_or_before(inp.command_times, ticks)  # commands are held until replaced
+        commands = inp.commands[np.maximum(cidx, 0)]
+    candidates = np.flatnonzero(ok)
+    keep = min_motion_mask(states[candidates], min_motion)
+    kept = candidates[keep]
+    return Alignment(
+        ticks=ticks, kept=kept,
+        frame_index={s: i[kept] for s, i in index.items()},
+        frame_age_ns={s: a[kept] for s, a in ages.items()},
+        states=states[kept], commands=None if commands is None else commands[kept],
+        dropped=dropped, filtered_min_motion=int(len(candidates) - keep.sum()))

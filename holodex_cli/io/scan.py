@@ -1,0 +1,161 @@
+"""Pass 1 of ingest: read the selected streams' timing and the joint states, but no pixels.
+
+Image messages are decoded only far enough to read their stamp (their pixel bytes are dropped
+at once), so memory holds a few integers per frame however long the recording is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from holodex_cli.errors import InputError
+from holodex_cli.io.align import SortedStream, choose_times, sort_stream
+from holodex_cli.io import cdr_fast
+from holodex_cli.io.messages import IMAGE_KINDS, JointMessage, normalise_type, stamp_ns, to_joints
+from holodex_cli.io.recording import Recording, UndecodableTopic
+
+
+@dataclass
+class Stream:
+    """One topic's samples after the time choice, sorted and de-duplicated."""
+
+    topic: str
+    time_source: str  # "header.stamp" or "log_time"
+    sorted: SortedStream
+    ordinals: np.ndarray  # file-order ordinal of each sorted sample
+    count: int  # messages read (before dropping)
+    values: np.ndarray | None = None  # joints: (n, D) positions of the sorted samples
+    names: list[str] | None = None  # joints: order of the value columns
+    nonfinite: int = 0  # joints: messages dropped for NaN/inf positions
+    malformed: int = 0  # joints: messages dropped for an empty or mis-sized position
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.sorted.times
+
+
+class _JointCollector:
+    def __init__(self, topic: str, fail_on_nan: bool, path: Any):
+        self.topic, self.fail_on_nan, self.path = topic, fail_on_nan, path
+        self.names: list[str] | None = None
+        self._reorder: dict[tuple[str, ...], np.ndarray | None] = {}
+        self.rows: list[np.ndarray] = []
+        self.keep_ordinals: list[int] = []
+        self.nonfinite = 0
+        self.malformed = 0
+
+    def add(self, j: JointMessage, ordinal: int) -> bool:
+        names = tuple(j.names) if j.names else tuple(f"j{i}" for i in range(j.position.size))
+        if self.names is None:
+            if j.position.size == 0 or len(names) != j.position.size:
+                self.malformed += 1
+                return False
+            self.names = list(names)
+            self._reorder[names] = None
+        perm = self._reorder.get(names, False)
+        if perm is False:
+            if sorted(names) != sorted(self.names):
+                raise InputError(f"{self.topic}: message {ordinal} has joints {list(names)}, the first "
+                                 f"message had {self.names}; the joint set must not change", path=self.path)
+            pos = {n: i for i, n in enumerate(names)}
+            perm = np.array([pos[n] for n in self.names])
+            self._reorder[names] = perm
+        if j.position.size != len(self.names):
+            self.malformed += 1
+            return False
+        position = j.position if perm is None else j.position[perm]
+        if not np.isfinite(position).all():
+            if self.fail_on_nan:
+                raise InputError(f"{self.topic}: message {ordinal} has non-finite joint positions "
+                                 f"{position.tolist()}; without --fail-on-nan such messages are dropped",
+                                 path=self.path)
+            self.nonfinite += 1
+            return False
+        self.rows.append(position)
+        return True
+
+
+def _is_ros2(rec: Recording, topic: str, type_name: str) -> bool:
+    info = rec.topics()[topic]
+    return info.encoding == "cdr" and normalise_type(info.type) == type_name
+
+
+def _stamp_reader(rec: Recording, topic: str) -> Callable[[bytes], int | None]:
+    """The cheapest way to an image message's stamp: the CDR header fast path, else decode."""
+    dec = rec.decoder(topic)
+    if _is_ros2(rec, topic, "sensor_msgs/Image") or _is_ros2(rec, topic, "sensor_msgs/CompressedImage"):
+        def fast(data: bytes) -> int | None:
+            stamp = cdr_fast.header_stamp(data)
+            return stamp if stamp is not None else stamp_ns(dec(bytes(data)))
+        return fast
+    return lambda data: stamp_ns(dec(bytes(data)))
+
+
+def _joint_reader(rec: Recording, topic: str) -> Callable[[bytes], JointMessage]:
+    dec = rec.decoder(topic)
+    if _is_ros2(rec, topic, "sensor_msgs/JointState"):
+        def fast(data: bytes) -> JointMessage:
+            msg = cdr_fast.joint_state(data)
+            return msg if msg is not None else to_joints(dec(bytes(data)))
+        return fast
+    return lambda data: to_joints(dec(bytes(data)))
+
+
+def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_on_nan: bool = False,
+         on_progress: Callable[[int], None] | None = None) -> dict[str, Stream]:
+    """Read timing (and joint positions) of ``topics``; one sorted :class:`Stream` per topic."""
+    infos = rec.topics()
+    stamp_of: dict[str, Callable[[bytes], int | None]] = {}
+    joints: dict[str, _JointCollector] = {}
+    decoders: dict[str, Callable[[bytes], JointMessage]] = {}
+    for t in topics:
+        try:
+            if infos[t].kind in IMAGE_KINDS:
+                stamp_of[t] = _stamp_reader(rec, t)
+            else:
+                decoders[t] = _joint_reader(rec, t)
+                joints[t] = _JointCollector(t, fail_on_nan, rec.path)
+        except UndecodableTopic as e:
+            raise InputError(f"topic {t} cannot be decoded: {e}", path=rec.path) from None
+    stamps: dict[str, list[int]] = {t: [] for t in topics}
+    logs: dict[str, list[int]] = {t: [] for t in topics}
+    ordinals: dict[str, list[int]] = {t: [] for t in topics}
+    counts = dict.fromkeys(topics, 0)
+    for i, m in enumerate(rec.messages(topics)):
+        counts[m.topic] += 1
+        try:
+            if m.topic in stamp_of:
+                stamp = stamp_of[m.topic](m.data)
+            else:
+                msg = decoders[m.topic](m.data)
+                if not joints[m.topic].add(msg, m.ordinal):
+                    continue
+                stamp = msg.stamp_ns
+        except InputError:
+            raise
+        except Exception as e:
+            raise InputError(f"topic {m.topic}: message {m.ordinal} does not decode "
+                             f"({type(e).__name__}: {e})", path=rec.path) from None
+        stamps[m.topic].append(stamp or 0)
+        logs[m.topic].append(m.log_time)
+        ordinals[m.topic].append(m.ordinal)
+        if on_progress is not None and i % 512 == 0:
+            on_progress(rec.stats.bytes_read)
+    if on_progress is not None:
+        on_progress(rec.stats.bytes_read)
+    out: dict[str, Stream] = {}
+    for t in topics:
+        times, source = choose_times(np.array(stamps[t], np.int64), np.array(logs[t], np.int64), time_source)
+        s = sort_stream(times)
+        stream = Stream(t, source, s, np.array(ordinals[t], np.int64)[s.index], counts[t])
+        if t in joints:
+            jc = joints[t]
+            d = len(jc.names or [])
+            values = np.array(jc.rows, np.float64).reshape(-1, d) if jc.rows else np.zeros((0, d))
+            stream.values, stream.names = values[s.index], jc.names
+            stream.nonfinite, stream.malformed = jc.nonfinite, jc.malformed
+        out[t] = stream
+    return out

@@ -1,0 +1,153 @@
+"""Command-line SRC arguments -> recordings, one per episode.
+
+A source is an MCAP file, a ROS 1 ``.bag``, a ROS 2 ``.db3``, a rosbag2 folder (``metadata.yaml``
+plus its storage files: one episode even when split), or a folder of any of those (one episode
+each, in name order).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+from holodex_cli.errors import InputError
+from holodex_cli.io.recording import ConcatRecording, Recording
+
+log = logging.getLogger(__name__)
+
+RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
+
+
+@dataclass
+class Source:
+    path: Path
+    kind: str  # "mcap", "rosbag2-mcap", "rosbag2-sqlite3", "ros1-bag"
+    files: list[Path] = field(default_factory=list)
+    name: str = ""
+    compressed: bool = False  # rosbag2 per-file/per-message compression
+
+    def open(self, *, salvage: bool = False) -> Recording:
+        from holodex_cli.io.mcap_source import McapRecording
+
+        if self.kind == "mcap":
+            return McapRecording(self.path, salvage=salvage)
+        if self.kind == "rosbag2-mcap":
+            parts: list[Recording] = [McapRecording(f, salvage=salvage) for f in self.files]
+            return parts[0] if len(parts) == 1 else ConcatRecording(self.path, parts, "rosbag2-mcap",
+                                                                     salvage=salvage)
+        from holodex_cli.io.rosbags_source import Ros1BagRecording, Rosbag2SqliteRecording
+
+        if self.kind == "ros1-bag":
+            return Ros1BagRecording(self.path, salvage=salvage)
+        return Rosbag2SqliteRecording(self.path, self.files, compressed=self.compressed, salvage=salvage)
+
+
+def _natural_key(p: Path) -> list:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
+
+
+def _rosbag2_info(folder: Path) -> tuple[str, list[str], bool]:
+    """storage_identifier, relative_file_paths and whether compressed, from metadata.yaml.
+
+    A minimal reader for the machine-written file (no YAML library is needed for these keys).
+    """
+    text = (folder / "metadata.yaml").read_text(errors="replace")
+    storage = re.search(r"^\s*storage_identifier:\s*['\"]?([\w-]+)", text, re.M)
+    files: list[str] = []
+    block = re.search(r"^(\s*)relative_file_paths:\s*\n((?:\1\s*-\s*.+\n?)+)", text, re.M)
+    if block:
+        files = [re.sub(r"^\s*-\s*", "", line).strip().strip("'\"")
+                 for line in block.group(2).splitlines() if line.strip()]
+    mode = re.search(r"^\s*compression_mode:\s*['\"]?(\w*)", text, re.M)
+    compressed = bool(mode and mode.group(1).lower() not in ("", "none"))
+    return (storage.group(1) if storage else ""), files, compressed
+
+
+def _rosbag2_source(folder: Path) -> Source:
+    storage, rel, compressed = _rosbag2_info(folder)
+    if rel:
+        files = [folder / Path(r).name for r in rel]
+        missing = [f.name for f in files if not f.exists()]
+        if missing and not compressed:
+            raise InputError(f"rosbag2 folder lists missing files: {', '.join(missing)}", path=folder)
+    else:
+        files = sorted((p for p in folder.iterdir() if p.suffix in (".mcap", ".db3")), key=_natural_key)
+    if not storage:
+        storage = "mcap" if any(f.suffix == ".mcap" for f in files) else "sqlite3"
+    if storage == "mcap":
+        if compressed:
+            raise InputError("rosbag2 file/message compression of MCAP storage is not supported; "
+                             "use MCAP's own chunk compression (ros2 bag record --storage-preset-profile)",
+                             path=folder)
+        return Source(folder, "rosbag2-mcap", files, folder.name)
+    if storage == "sqlite3":
+        return Source(folder, "rosbag2-sqlite3", files, folder.name, compressed=compressed)
+    raise InputError(f"rosbag2 storage {storage!r} is not supported (mcap or sqlite3)", path=folder)
+
+
+def _file_source(path: Path) -> Source:
+    suffix = path.suffix.lower()
+    if suffix not in RECORDING_SUFFIXES:
+        with open(path, "rb") as f:
+            head = f.read(13)
+        suffix = ".mcap" if head.startswith(b"\x89MCAP") else ".bag" if head.startswith(b"#ROSBAG") else suffix
+    if suffix == ".mcap":
+        return Source(path, "mcap", [path], path.stem)
+    if suffix == ".bag":
+        return Source(path, "ros1-bag", [path], path.stem)
+    if suffix == ".db3":
+        compressed = False
+        if (path.parent / "metadata.yaml").exists():
+            compressed = _rosbag2_info(path.parent)[2]
+        return Source(path.parent if compressed else path, "rosbag2-sqlite3", [path], path.stem,
+                      compressed=compressed)
+    raise InputError("unsupported recording type (expected .mcap, .bag, .db3 or a rosbag2 folder "
+                     "with metadata.yaml)", path=path)
+
+
+def source_for(path: str | Path) -> Source:
+    """One path that is a single recording (a file or a rosbag2 folder)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file or directory", path=path)
+    if path.is_dir():
+        if (path / "metadata.yaml").exists():
+            return _rosbag2_source(path)
+        raise InputError("not a recording: a folder needs a metadata.yaml (rosbag2) to be one; "
+                         "pass the files inside it", path=path)
+    return _file_source(path)
+
+
+def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:
+    """Expand SRC arguments into sources (folders of recordings become one source per entry)."""
+    out: list[Source] = []
+    seen: set[Path] = set()
+    for p in map(Path, paths):
+        if not p.exists():
+            raise InputError("no such file or directory", path=p)
+        if p.is_dir() and not (p / "metadata.yaml").exists():
+            entries = sorted((c for c in p.iterdir()
+                              if (c.is_file() and c.suffix.lower() in RECORDING_SUFFIXES)
+                              or (c.is_dir() and (c / "metadata.yaml").exists())), key=_natural_key)
+            if not entries:
+                raise InputError("no recordings here (.mcap, .bag, .db3 files or rosbag2 folders)", path=p)
+            found = [source_for(c) for c in entries]
+        else:
+            found = [source_for(p)]
+        for s in found:
+            key = s.path.resolve()
+            if key in seen:
+                log.warning("%s given twice; ingesting it once", s.path)
+                continue
+            seen.add(key)
+            out.append(s)
+    names: dict[str, int] = {}
+    for s in out:  # unique episode names
+        n = names.get(s.name, 0)
+        names[s.name] = n + 1
+        if n:
+            s.name = f"{s.name}_{n + 1}"
+    return out

@@ -1,0 +1,168 @@
+"""``build-index``: embed a dataset's frames with an encoder and store them for nearest-neighbour search."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance, sha256_file,
+                                   write_manifest)
+from holodex_cli.errors import IntegrityError, UsageError
+from holodex_cli.io.dataset import Dataset
+from holodex_cli.knn import index_store as store
+from holodex_cli.knn.index_store import IndexConfig
+from holodex_cli.knn.embedding import embed_dataset
+from holodex_cli.knn.faiss_index import (INDEX_TYPES, make_faiss_index, search_params,
+                                         set_faiss_threads, write_index)
+from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
+                                              load_encoder)
+from holodex_cli.progress import ProgressFactory, null_progress
+
+log = logging.getLogger(__name__)
+
+
+def resolve_cameras(requested: list[str] | None, spec: EncoderSpec, dataset: Dataset) -> list[str]:
+    """--camera names, else the encoder's training cameras, else every camera of the dataset."""
+    if requested:
+        cams = list(dict.fromkeys(requested))
+        for c in cams:
+            dataset.camera(c)  # UsageError naming the dataset's cameras
+            if spec.cameras and c not in spec.cameras:
+                log.warning("encoder was trained on %s, not %s; embedding %s with it anyway",
+                            ", ".join(spec.cameras), c, c)
+        return cams
+    if spec.cameras:
+        missing = [c for c in spec.cameras if c not in dataset.cameras]
+        if missing:
+            raise UsageError(f"the encoder was trained on camera(s) {', '.join(spec.cameras)} but the "
+                             f"dataset has {', '.join(dataset.cameras)}; choose with --camera",
+                             path=dataset.path)
+        return list(spec.cameras)
+    return dataset.cameras
+
+
+def _resolve_device(device: str) -> torch.device:
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise UsageError(f"unknown device {device!r}; use cpu or cuda") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError(f"device {device!r} asked for but CUDA is not available; use --device cpu")
+    return dev
+
+
+def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | Path,
+                config: IndexConfig | None = None, *, overwrite: bool = False,
+                progress: ProgressFactory = null_progress, command: str | None = None) -> dict[str, Any]:
+    """Embed the chosen episodes' frames and write an index directory; returns a summary."""
+    cfg = dataclasses.replace(config) if config is not None else IndexConfig()
+    if cfg.index_type not in INDEX_TYPES:
+        raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of {', '.join(INDEX_TYPES)}")
+    if cfg.batch_size < 1:
+        raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
+    device = _resolve_device(cfg.device)
+    dataset = Dataset.open(dataset_path)
+    encoder_path = Path(encoder_path)
+    backbone, spec, enc_manifest = load_encoder(encoder_path, device)
+    weights_sha = sha256_file(encoder_path / WEIGHTS)
+    if enc_manifest.get("weights_sha256") not in (None, weights_sha):
+        raise IntegrityError(f"{WEIGHTS} does not match the sha256 in its manifest; the encoder was "
+                             f"altered, re-train or restore it", path=encoder_path)
+
+    cfg.cameras = resolve_cameras(cfg.cameras, spec, dataset)
+    episodes = sorted(set(cfg.episodes)) if cfg.episodes is not None else [e.index for e in dataset.episodes]
+    rows = dataset.rows(episodes)
+    if len(rows) == 0:
+        raise UsageError("no frames to index: the chosen episodes are empty", path=dataset.path)
+    cfg.episodes = episodes
+    cfg.k_ahead = dataset.skip if cfg.k_ahead is None else int(cfg.k_ahead)
+    if cfg.k_ahead < 0:
+        raise UsageError(f"--k-ahead must be >= 0, got {cfg.k_ahead}")
+    if cfg.index_type == "ivf" and cfg.ivf_nlist and cfg.ivf_nlist > len(rows):
+        raise UsageError(f"--ivf-nlist {cfg.ivf_nlist} exceeds the {len(rows)} frames to index")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+        set_faiss_threads(cfg.threads)
+
+    preprocess = camera_preprocess_from_dataset(dataset, cfg.cameras)
+    for cam in cfg.cameras:
+        trained = spec.camera_preprocess.get(cam)
+        if trained is not None and trained != preprocess[cam]:
+            log.warning("camera %s: the encoder's training frames were prepared as %s, the dataset's "
+                        "as %s", cam, trained, preprocess[cam])
+
+    t0 = time.perf_counter()
+    embeddings = embed_dataset(backbone, spec, dataset, cfg.cameras, rows,
+                               batch_size=cfg.batch_size, device=device, progress=progress)
+    embed_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    index = make_faiss_index(embeddings, cfg.index_type, hnsw_m=cfg.hnsw_m,
+                             hnsw_ef_construction=cfg.hnsw_ef_construction,
+                             hnsw_ef_search=cfg.hnsw_ef_search, ivf_nlist=cfg.ivf_nlist,
+                             ivf_nprobe=cfg.ivf_nprobe)
+    index_s = time.perf_counter() - t1
+
+    # per-row tables, in index-row space
+    to_index_row = np.full(dataset.num_frames, -1, dtype=np.int64)
+    to_index_row[rows] = np.arange(len(rows))
+    next_row = to_index_row[np.asarray(dataset.next_indices(cfg.k_ahead))[rows]]
+    assert (next_row >= 0).all(), "k-ahead rows left their episode"  # whole episodes are indexed
+    starts = {e.index: e.start for e in dataset.episodes}
+    episode = np.asarray(dataset.episode_index[rows], dtype=np.int32)
+    tables = {
+        "state": np.asarray(dataset.states[rows], dtype=np.float32),
+        "next_row": next_row.astype(np.int64),
+        "episode": episode,
+        "frame": (rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)).astype(np.int64),
+        "dataset_row": rows.astype(np.int64),
+        "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
+    }
+
+    frames = len(rows) * len(cfg.cameras)
+    with atomic_directory(out, overwrite) as tmp:
+        np.save(tmp / store.EMBEDDINGS, embeddings)
+        write_index(index, tmp / store.FAISS_FILE)
+        (tmp / "tables").mkdir()
+        for name, arr in tables.items():
+            np.save(tmp / store.table_file(name), arr)
+        (tmp / store.ENCODER_DIR).mkdir()
+        for name in (MANIFEST, WEIGHTS):
+            shutil.copy2(encoder_path / name, tmp / store.ENCODER_DIR / name)
+        manifest = write_manifest(
+            tmp, store.KIND, store.FORMAT_VERSION,
+            config=dataclasses.asdict(cfg),
+            num_rows=len(rows),
+            num_episodes=len(episodes),
+            embedding_dim=int(embeddings.shape[1]),
+            feature_dim=spec.feature_dim,
+            cameras=cfg.cameras,
+            camera_preprocess=preprocess,
+            joint_names=dataset.joint_names,
+            hz=dataset.hz,
+            skip=dataset.skip,
+            index={"type": cfg.index_type, "params": search_params(index)},
+            encoder={"path": str(encoder_path.resolve()),
+                     "manifest_sha256": sha256_file(encoder_path / MANIFEST),
+                     "weights_sha256": weights_sha, "spec": dataclasses.asdict(spec)},
+            dataset={"path": str(Path(dataset_path).resolve()),
+                     "manifest_sha256": sha256_file(Path(dataset_path) / MANIFEST),
+                     "num_frames": dataset.num_frames, "num_episodes": len(dataset.episodes)},
+            timing={"embed_seconds": embed_s, "frames_per_second": frames / max(embed_s, 1e-9),
+                    "index_seconds": index_s},
+            provenance=provenance(command, {"dataset": dataset_path, "encoder": encoder_path}),
+            files=hash_tree(tmp),
+        )
+    log.info("indexed %d frames of %d episodes (%s) at %.1f frames/s", len(rows), len(episodes),
+             ", ".join(cfg.cameras), frames / max(embed_s, 1e-9))
+    return {"path": str(out), "rows": len(rows), "episodes": len(episodes), "cameras": cfg.cameras,
+            "embedding_dim": int(embeddings.shape[1]), "index_type": cfg.index_type,
+            "k_ahead": cfg.k_ahead, "embed_seconds": round(embed_s, 3),
+            "frames_per_second": round(frames / max(embed_s, 1e-9), 1), "manifest": manifest}
+

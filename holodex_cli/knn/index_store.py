@@ -1,0 +1,118 @@
+"""The index artefact: frame embeddings, a FAISS index over them, and the per-row tables.
+
+Directory layout (row i of every table is FAISS id i; an episode's frames are contiguous and in
+frame order)::
+
+    manifest.json         kind "index": IndexConfig, encoder + dataset identity, files' sha256
+    embeddings.npy        float32 (N, E)   one embedding per camera, concatenated in camera order
+    index.faiss           faiss.write_index of a flat | hnsw | ivf L2 index over embeddings.npy
+    tables/state.npy      float32 (N, D)   joint state, order = manifest["joint_names"]
+    tables/next_row.npy   int64   (N,)     row k_ahead later in the same episode (clamped)
+    tables/episode.npy    int32   (N,)     episode number in the dataset
+    tables/frame.npy      int64   (N,)     frame number within the episode
+    tables/dataset_row.npy int64  (N,)     row in the dataset
+    tables/timestamp.npy  int64   (N,)     ns, the dataset's tick time
+    encoder/              a copy of the encoder artefact (manifest.json + backbone.pt)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.artifacts import read_manifest, sha256_file
+from holodex_cli.errors import IntegrityError, InputError
+
+KIND = "index"
+FORMAT_VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+EMBEDDINGS = "embeddings.npy"
+FAISS_FILE = "index.faiss"
+ENCODER_DIR = "encoder"
+TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
+
+
+def table_file(name: str) -> str:
+    return f"tables/{name}.npy"
+
+
+@dataclass
+class IndexConfig:
+    """What ``build-index`` was asked for, resolved (None fields filled in from the inputs)."""
+
+    cameras: list[str] | None = None  # None: the encoder's cameras (or all the dataset's)
+    episodes: list[int] | None = None  # None: every episode
+    index_type: str = "flat"  # flat | hnsw | ivf
+    k_ahead: int | None = None  # None: the dataset's skip
+    batch_size: int = 64
+    device: str = "cpu"
+    threads: int | None = None  # torch and FAISS threads while building; None: library default
+    hnsw_m: int = 32
+    hnsw_ef_construction: int = 40
+    hnsw_ef_search: int = 64
+    ivf_nlist: int | None = None  # None: about sqrt(N)
+    ivf_nprobe: int = 8
+
+
+@dataclass
+class IndexArtifact:
+    """A loaded index directory (tables memory-mapped)."""
+
+    path: Path
+    manifest: dict[str, Any]
+    tables: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def config(self) -> IndexConfig:
+        return IndexConfig(**self.manifest["config"])
+
+    @property
+    def num_rows(self) -> int:
+        return int(self.manifest["num_rows"])
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.manifest["joint_names"])
+
+    def embeddings(self) -> np.ndarray:
+        return np.load(self.path / EMBEDDINGS, mmap_mode="r")
+
+    def faiss_index(self):
+        from holodex_cli.knn.faiss_index import read_index
+
+        return read_index(self.path / FAISS_FILE)
+
+    @property
+    def encoder_dir(self) -> Path:
+        return self.path / ENCODER_DIR
+
+
+def verify_files(directory: Path, files: dict[str, str], what: str) -> None:
+    """Every file listed with its sha256 must exist and match (IntegrityError otherwise)."""
+    for rel, digest in files.items():
+        p = directory / rel
+        if not p.is_file():
+            raise IntegrityError(f"{what} is missing {rel}; rebuild it", path=directory)
+        if sha256_file(p) != digest:
+            raise IntegrityError(f"{rel} failed its sha256 check: the {what} was altered or "
+                                 f"damaged; rebuild it", path=directory)
+
+
+def load_index(path: str | Path, *, verify: bool = True) -> IndexArtifact:
+    path = Path(path)
+    manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
+    if verify:
+        verify_files(path, manifest.get("files", {}), "index")
+    art = IndexArtifact(path, manifest)
+    for name in TABLES:
+        f = path / table_file(name)
+        if not f.is_file():
+            raise InputError(f"index is missing {table_file(name)}; rebuild it", path=path)
+        art.tables[name] = np.load(f, mmap_mode="r")
+        if len(art.tables[name]) != art.num_rows:
+            raise InputError(f"{table_file(name)} has {len(art.tables[name])} rows, manifest says "
+                             f"{art.num_rows}; rebuild the index", path=path)
+    return art

@@ -1,0 +1,197 @@
+"""``act``: replay a dataset's episodes through a policy bundle, frame by frame, like a robot would.
+
+Every frame goes through ``Policy.act`` (images at the dataset's stored size, the dataset's
+state as the current state), with ``reset()`` at each episode start. When the frames are the
+ones the bundle was built from (same dataset manifest sha256, episode indexed), a
+self-retrieval check runs beside it with a pure-image, single-nearest variant of the policy:
+
+- the query's distance to its own stored embedding is ~0 (``tolerance``: float noise from
+  batch-1 vs batched convolutions), and
+- the nearest neighbour is the frame itself, and its action is exactly
+  ``s_{t+k} - s_t`` computed from the *dataset* (so the bundle's tables are checked too).
+
+A nearest neighbour that is another frame at the same distance (a duplicate image) is counted
+as a tie, not a failure.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from holodex_cli.artifacts import MANIFEST, sha256_file
+from holodex_cli.errors import HolodexError, UsageError
+from holodex_cli.io.dataset import Dataset
+from holodex_cli.progress import ProgressFactory, null_progress
+
+SELF_TOLERANCE = 1e-4  # relative to the stored embedding's norm (plus 1e-6 absolute)
+
+
+@dataclass
+class ReplayResult:
+    episode: np.ndarray  # (N,) int
+    frame: np.ndarray  # (N,) int
+    dataset_row: np.ndarray  # (N,) int
+    actions: np.ndarray  # (N, D) float64
+    nearest_row: np.ndarray  # (N,) index row of the first neighbour behind each action
+    nearest_distance: np.ndarray  # (N,) its distance
+    joint_names: list[str]
+    options: dict[str, Any]
+    self_check: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        return {"frames": int(len(self.frame)), "episodes": sorted({int(e) for e in self.episode}),
+                "options": self.options, "self_retrieval": self.self_check, "notes": self.notes,
+                "action_abs_mean": float(np.abs(self.actions).mean()) if len(self.actions) else None}
+
+
+def _index_rows_for(policy, dataset: Dataset) -> np.ndarray | None:
+    """Dataset row -> index row when the bundle was built from this dataset, else None."""
+    src = policy.bundle.manifest.get("source", {}).get("dataset", {})
+    if src.get("manifest_sha256") != sha256_file(dataset.path / MANIFEST):
+        return None
+    lookup = np.full(dataset.num_frames, -1, dtype=np.int64)
+    lookup[policy.tables["dataset_row"]] = np.arange(policy.num_rows)
+    return lookup
+
+
+def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable[int] | None = None,
+           overrides: dict[str, Any] | None = None, *, check: bool = True,
+           progress: ProgressFactory = null_progress) -> ReplayResult:
+    from holodex_cli.runtime import Policy
+
+    try:
+        policy = Policy.load(policy_path, **(overrides or {}))
+    except HolodexError:
+        raise
+    except ValueError as e:  # a bad override: the user's option
+        raise UsageError(str(e)) from None
+    if Path(dataset_path).is_file():
+        raise UsageError("act replays a dataset directory; turn the recording into one with "
+                         "`holodex ingest` first", path=dataset_path)
+    dataset = Dataset.open(dataset_path)
+    if dataset.joint_names != policy.joint_names:
+        raise UsageError(f"the dataset's joints ({len(dataset.joint_names)}) differ from the policy's "
+                         f"({len(policy.joint_names)}); replay the dataset the bundle was made for",
+                         path=dataset.path)
+    for cam in policy.cameras:
+        shape = dataset.image_shape(cam)[:2]  # UsageError when the camera is missing
+        if shape not in (policy.stored_shapes[cam], policy.camera_shapes[cam]):
+            raise UsageError(f"camera {cam}: dataset frames are {shape}, the policy takes "
+                             f"{policy.camera_shapes[cam]} (raw) or {policy.stored_shapes[cam]} (stored)",
+                             path=dataset.path)
+    eps = [e.index for e in dataset.episodes] if episodes is None else list(episodes)
+    rows = dataset.rows(eps)
+    lookup = _index_rows_for(policy, dataset) if check and hasattr(policy, "variant") else None
+    notes = []
+    if check and lookup is None:
+        notes.append("frames are not from the dataset this bundle was built from: no self-retrieval check")
+    probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current") \
+        if lookup is not None else None
+    k_ahead = policy.vinn_options.k_ahead if hasattr(policy, "vinn_options") else None
+    expected_next = np.asarray(dataset.next_indices(k_ahead)) if probe is not None else None
+
+    n, d = len(rows), len(policy.joint_names)
+    actions = np.zeros((n, d), dtype=np.float64)
+    nearest_row = np.full(n, -1, dtype=np.int64)
+    nearest_d = np.full(n, np.nan)
+    chk = {"frames_checked": 0, "self_hits": 0, "duplicate_ties": 0, "misses": 0,
+           "action_mismatches": 0, "max_self_distance": 0.0, "not_in_index": 0}
+    images = {cam: dataset.images(cam) for cam in policy.cameras}
+    states, ep_of = dataset.states, dataset.episode_index
+    starts = {e.index: e.start for e in dataset.episodes}
+    prev_ep = None
+    with progress("replaying frames", total=n, unit="frames") as task:
+        for i, r in enumerate(rows):
+            ep = int(ep_of[r])
+            if ep != prev_ep:
+                policy.reset()
+                prev_ep = ep
+            state = policy.check_state(states[r])
+            emb = policy.embed({cam: images[cam][r] for cam in policy.cameras})
+            actions[i] = policy.act_on_embedding(emb, state)
+            why = policy.explain()
+            if why:
+                nearest_row[i], nearest_d[i] = why[0]["row"], why[0]["distance"]
+            if probe is not None:
+                _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk)
+            task.advance(1)
+    self_check = None
+    if probe is not None:
+        chk["tolerance"] = SELF_TOLERANCE
+        chk["k_ahead"] = int(k_ahead)
+        chk["passed"] = (chk["frames_checked"] > 0 and chk["misses"] == 0
+                         and chk["action_mismatches"] == 0)
+        self_check = chk
+    episode = np.asarray(ep_of[rows], dtype=np.int64)
+    frame = rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)
+    return ReplayResult(episode, frame, rows.astype(np.int64), actions, nearest_row, nearest_d,
+                        list(policy.joint_names), policy.options(), self_check, notes)
+
+
+def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np.ndarray,
+                 expected_next: int, chk: dict[str, Any]) -> None:
+    if row < 0:
+        chk["not_in_index"] += 1
+        return
+    chk["frames_checked"] += 1
+    stored = probe.stored_embedding(row)
+    self_d = float(np.linalg.norm(emb.astype(np.float64) - stored))
+    chk["max_self_distance"] = max(chk["max_self_distance"], self_d)
+    tol = SELF_TOLERANCE * float(np.linalg.norm(stored)) + 1e-6
+    action = probe.act_on_embedding(emb, state)
+    nb = probe.explain()[0]
+    if self_d > tol:
+        chk["misses"] += 1
+    elif nb["row"] == row:
+        chk["self_hits"] += 1
+        expected = states[expected_next].astype(np.float64) - state  # from the dataset itself
+        if not np.array_equal(action, expected):
+            chk["action_mismatches"] += 1
+    elif nb["image_distance"] <= self_d + tol:
+        chk["duplicate_ties"] += 1
+    else:
+        chk["misses"] += 1
+
+
+def write_actions(result: ReplayResult, out: str | Path) -> Path:
+    """Write the per-frame actions atomically as .npz or .csv (chosen by the suffix)."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".npz", ".csv"):
+        raise UsageError(f"--out must end in .npz or .csv, got {out.name!r}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            if suffix == ".npz":
+                np.savez(f, episode=result.episode, frame=result.frame, dataset_row=result.dataset_row,
+                         action=result.actions, nearest_row=result.nearest_row,
+                         nearest_distance=result.nearest_distance,
+                         joint_names=np.array(result.joint_names))
+            else:
+                text = io.StringIO()
+                w = csv.writer(text)
+                w.writerow(["episode", "frame", "dataset_row", "nearest_row", "nearest_distance",
+                            *(f"action.{j}" for j in result.joint_names)])
+                for i in range(len(result.frame)):
+                    w.writerow([int(result.episode[i]), int(result.frame[i]), int(result.dataset_row[i]),
+                                int(result.nearest_row[i]), repr(float(result.nearest_distance[i])),
+                                *(repr(float(v)) for v in result.actions[i])])
+                f.write(text.getvalue().encode())
+        os.replace(tmp, out)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return out

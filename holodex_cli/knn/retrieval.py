@@ -1,0 +1,163 @@
+"""Choosing the neighbours behind a VINN action: FAISS search, state term, recency buffer.
+
+One query goes through three steps:
+
+1. **Fetch** candidates from FAISS by image-embedding distance. Without the extras below exactly
+   ``k`` are fetched. With a recency buffer of B, ``k + B`` are fetched so that ``k`` remain
+   after the buffer's ids are dropped. With a state term, ``candidates`` are fetched (default
+   ``max(64, 4 (k + B))``).
+2. **Re-rank** (only with ``state_weight`` λ > 0, T-Dex's idea): the distance becomes
+   ``‖e − e_i‖ + λ ‖s − s_i‖`` (both true Euclidean), and candidates are re-sorted by it. Only
+   the fetched candidates are re-ranked, so a frame whose image is far but whose state is very
+   close can be missed; raise ``candidates`` to widen the net (``candidates >= N`` is exact).
+3. **Filter** (only with ``buffer`` B > 0, Holo-Dex's): drop the ids among the last B
+   neighbours that contributed to an action (weight > 0), then keep the best ``k``. With k = 1
+   this is "do not re-pick the last B picks". If everything fetched is in the buffer (an index
+   of at most B frames), the buffer is ignored for that query rather than returning nothing.
+
+Imports numpy and faiss only (the runtime uses it).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import faiss
+import numpy as np
+
+from holodex_cli.knn.vinn import ACTION_MODES, WEIGHTINGS, true_l2
+
+
+@dataclass
+class VinnOptions:
+    """The VINN policy's options; set at export, overridable at load."""
+
+    k: int = 5
+    weighting: str = "softmax"  # softmax (VINN) | uniform | nearest
+    temperature: float = 1.0  # softmax temperature T, in embedding-distance units
+    mode: str = "current"  # current: sum w s_{t*+k} - s_t; relative: sum w (s_{t*+k} - s_{t*})
+    k_ahead: int | None = None  # steps ahead in the neighbour's episode; None = dataset skip
+    buffer: int = 0  # recency buffer size B (Holo-Dex used 10 with k = 1); 0 = off
+    state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
+    candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
+
+    def validate(self) -> "VinnOptions":
+        """Raise ValueError naming the bad option; returns self."""
+        def need(ok: bool, message: str) -> None:
+            if not ok:
+                raise ValueError(message)
+
+        need(isinstance(self.k, (int, np.integer)) and self.k >= 1, f"k must be an integer >= 1, got {self.k!r}")
+        need(self.weighting in WEIGHTINGS,
+             f"unknown weighting {self.weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
+        need(np.isfinite(self.temperature) and self.temperature > 0,
+             f"temperature must be > 0, got {self.temperature!r}")
+        need(self.mode in ACTION_MODES, f"unknown action mode {self.mode!r}; choose one of {', '.join(ACTION_MODES)}")
+        need(self.k_ahead is None or (isinstance(self.k_ahead, (int, np.integer)) and self.k_ahead >= 0),
+             f"k_ahead must be an integer >= 0, got {self.k_ahead!r}")
+        need(isinstance(self.buffer, (int, np.integer)) and self.buffer >= 0,
+             f"buffer must be an integer >= 0, got {self.buffer!r}")
+        need(np.isfinite(self.state_weight) and self.state_weight >= 0,
+             f"state_weight must be >= 0, got {self.state_weight!r}")
+        need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
+             f"candidates must be an integer >= 1, got {self.candidates!r}")
+        return self
+
+    def replace(self, **changes: Any) -> "VinnOptions":
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown VINN option(s) {', '.join(unknown)}; options: {', '.join(sorted(names))}")
+        return dataclasses.replace(self, **changes).validate()
+
+    def fetch_count(self) -> int:
+        base = self.k + self.buffer
+        if self.state_weight > 0:
+            return max(base, self.candidates or max(64, 4 * base))
+        return base
+
+
+def next_rows(episode: np.ndarray, k: int) -> np.ndarray:
+    """Row ``k`` ahead of each row within its run of equal episode ids, clamped at the run's end.
+
+    The index tables keep each episode's frames contiguous and in order, so this recomputes the
+    k-ahead table for any k without the dataset.
+    """
+    episode = np.asarray(episode)
+    n = len(episode)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    change = np.flatnonzero(episode[1:] != episode[:-1]) + 1
+    ends = np.concatenate([change, [n]]) - 1  # last row of each run
+    run_of_row = np.repeat(np.arange(len(ends)), np.diff(np.concatenate([[0], ends + 1])))
+    return np.minimum(np.arange(n, dtype=np.int64) + int(k), ends[run_of_row]).astype(np.int64)
+
+
+class Neighbours(NamedTuple):
+    ids: np.ndarray  # (k,) rows into the tables, best first
+    distances: np.ndarray  # (k,) the ranking distance (image + λ·state), true Euclidean
+    image_distances: np.ndarray  # (k,) ‖e − e_i‖
+    state_distances: np.ndarray  # (k,) ‖s − s_i‖ (computed even when λ = 0)
+
+
+class RecencyBuffer:
+    """The last B neighbour ids that contributed to an action."""
+
+    def __init__(self, size: int):
+        self._ids: collections.deque[int] = collections.deque(maxlen=max(int(size), 0))
+
+    def add(self, ids: np.ndarray) -> None:
+        if self._ids.maxlen:
+            self._ids.extend(int(i) for i in ids)
+
+    def contains(self, ids: np.ndarray) -> np.ndarray:
+        held = set(self._ids)
+        return np.fromiter((int(i) in held for i in ids), dtype=bool, count=len(ids))
+
+    def clear(self) -> None:
+        self._ids.clear()
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+
+class NeighbourSearch:
+    """Steps 1-3 above for one query at a time, over a FAISS index and its state table."""
+
+    def __init__(self, index: faiss.Index, states: np.ndarray, options: VinnOptions):
+        self.index = index
+        self.states = np.asarray(states, dtype=np.float32)
+        self.options = options
+        self.buffer = RecencyBuffer(options.buffer)
+
+    def search(self, embedding: np.ndarray, state: np.ndarray) -> Neighbours:
+        """``embedding``: (E,) float32; ``state``: (D,) current robot state."""
+        opts = self.options
+        q = np.ascontiguousarray(embedding, dtype=np.float32).reshape(1, -1)
+        fetch = min(opts.fetch_count(), self.index.ntotal)
+        sq, ids = self.index.search(q, fetch)
+        keep = ids[0] >= 0  # FAISS pads with -1 when it finds fewer
+        ids = ids[0][keep].astype(np.int64)
+        image_d = true_l2(sq[0][keep].astype(np.float64))
+        state_d = np.linalg.norm(self.states[ids].astype(np.float64) - np.asarray(state, np.float64),
+                                 axis=1)
+        dist = image_d + opts.state_weight * state_d if opts.state_weight > 0 else image_d
+        if opts.state_weight > 0:
+            order = np.argsort(dist, kind="stable")
+            ids, dist, image_d, state_d = ids[order], dist[order], image_d[order], state_d[order]
+        if len(self.buffer):
+            fresh = ~self.buffer.contains(ids)
+            if fresh.any():
+                ids, dist, image_d, state_d = ids[fresh], dist[fresh], image_d[fresh], state_d[fresh]
+        k = opts.k
+        return Neighbours(ids[:k], dist[:k], image_d[:k], state_d[:k])
+
+    def remember(self, ids: np.ndarray, weights: np.ndarray) -> None:
+        """Put the neighbours that shaped the last action into the recency buffer."""
+        self.buffer.add(np.asarray(ids)[np.asarray(weights) > 0])
+
+    def reset(self) -> None:
+        self.buffer.clear()

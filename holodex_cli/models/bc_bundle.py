@@ -1,0 +1,94 @@
+"""Export a trained BC / BC-Rep model as a policy bundle (``policy.type`` "bc").
+
+Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder as a ``torch.export``
+program plus its bare state dict, the preprocessing, joint names and rate, sha256 of every
+file; the BC part is the exported head (``holodex_cli.runtime.bc``). ``holodex act`` and
+``holodex sim eval`` load it through ``holodex_cli.runtime.Policy`` like any other bundle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from holodex_cli.artifacts import atomic_directory, hash_tree, provenance, write_manifest
+from holodex_cli.models.bc import BCHead, BCModel
+from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
+from holodex_cli.runtime import bundle as fmt
+from holodex_cli.runtime.bc import HEAD_PROGRAM, HEAD_STATE
+
+MAX_BATCH = 65536
+
+
+def export_head_program(head: BCHead, input_dim: int, state_dim: int, path: Path) -> None:
+    """torch.export the head with a dynamic batch; check it against eager."""
+    gen = torch.Generator().manual_seed(0)
+    example = (torch.randn(2, input_dim, generator=gen), torch.randn(2, state_dim, generator=gen))
+    batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
+    with torch.no_grad():
+        program = torch.export.export(head.eval(), example,
+                                      dynamic_shapes=({0: batch}, {0: batch}))
+        torch.export.save(program, str(path))
+        want, got = head(*example), torch.export.load(str(path)).module()(*example)
+    err = float((want - got).abs().max())
+    if not err <= 1e-4 * (float(want.abs().max()) + 1e-6):
+        raise RuntimeError(f"the exported BC head differs from eager by {err:.3g}")
+
+
+def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess: dict[str, Any],
+                    joint_names: list[str], rate_hz: float, k_ahead: int,
+                    source: dict[str, Any] | None = None, command: str | None = None
+                    ) -> dict[str, Any]:
+    """Write a BC bundle into ``directory`` (which the caller makes atomic)."""
+    from holodex_cli.knn.export import export_encoder_program
+
+    directory = Path(directory)
+    net = model.net.eval()
+    (directory / "encoder").mkdir(parents=True, exist_ok=True)
+    export_encoder_program(net.encoder, model.image_size, directory / fmt.ENCODER_PROGRAM)
+    torch.save({k: v.detach().cpu().clone() for k, v in net.encoder.state_dict().items()},
+               directory / fmt.ENCODER_STATE)
+    (directory / "bc").mkdir(exist_ok=True)
+    head = BCHead(net)
+    input_dim = net.feature_dim * net.num_cameras
+    export_head_program(head, input_dim, net.state_dim, directory / HEAD_PROGRAM)
+    torch.save({k: v.detach().cpu().clone() for k, v in head.state_dict().items()},
+               directory / HEAD_STATE)
+    variant = "bc-rep" if model.frozen_encoder else "bc"
+    return write_manifest(
+        directory, fmt.KIND, fmt.FORMAT_VERSION,
+        policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
+        encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
+                 "arch": model.arch, "feature_dim": net.feature_dim,
+                 "image_size": model.image_size, "mean": list(model.mean), "std": list(model.std),
+                 "channel_order": "RGB", "algo": model.encoder_algo,
+                 "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",
+                 "torch_version": torch.__version__},
+        preprocess={"cameras": list(model.cameras), "camera_preprocess": camera_preprocess,
+                    "channel_order": "RGB"},
+        joint_names=list(joint_names),
+        rate_hz=float(rate_hz),
+        bc={"head": HEAD_PROGRAM, "head_state": HEAD_STATE, "variant": variant,
+            "input_dim": input_dim, "state_dim": net.state_dim, "use_state": net.use_state,
+            "k_ahead": int(k_ahead), "frozen_encoder": model.frozen_encoder,
+            "final_loss": model.curve[-1]["loss"] if model.curve else None},
+        source=source or {},
+        config=dataclasses.asdict(model.config),
+        provenance=provenance(command),
+        files=hash_tree(directory),
+    )
+
+
+def export_bc(model: BCModel, dataset: Any, out: str | Path, *, overwrite: bool = False,
+              source: dict[str, Any] | None = None, command: str | None = None) -> dict[str, Any]:
+    """Write ``model`` as a bundle at ``out`` (atomic); preprocessing and joints from ``dataset``."""
+    with atomic_directory(out, overwrite) as tmp:
+        manifest = write_bc_bundle(
+            tmp, model, camera_preprocess=camera_preprocess_from_dataset(dataset, model.cameras),
+            joint_names=list(dataset.joint_names), rate_hz=float(dataset.hz),
+            k_ahead=int(dataset.skip), source=source, command=command)
+    return {"path": str(out), "type": "bc", "variant": manifest["bc"]["variant"],
+            "cameras": list(model.cameras), "files": manifest["files"]}

@@ -1,0 +1,186 @@
+"""The encoder-training configuration and its resolution (defaults that depend on the inputs).
+
+``TrainConfig`` is what the user asked for; :func:`resolve` fills every ``None`` (device,
+precision, learning rate, episode split, ...) so that the manifest records what actually ran.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from holodex_cli.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+OPTIMIZERS = ("adam", "sgd", "lars")
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+DEVICES = ("auto", "cpu", "cuda", "mps")
+SCHEDULES = ("cosine", "constant")
+
+# lr for adam is absolute; for sgd / lars it is per 256 images of global batch (linear scaling)
+DEFAULT_LR = {"adam": 3e-4, "sgd": 0.05, "lars": 0.2}
+DEFAULT_WEIGHT_DECAY = {"adam": 0.0, "sgd": 1e-4, "lars": 1.5e-6}
+
+# Fields that may differ between a run and its --resume without changing the result.
+RESUME_FREE_FIELDS = ("resume", "overwrite", "checkpoint_every", "keep_checkpoints", "out",
+                      "num_threads", "val_every")
+
+
+@dataclass
+class TrainConfig:
+    dataset: str
+    out: str
+    algo: str = "byol"
+    cameras: list[str] = field(default_factory=list)  # empty: every camera of the dataset
+    backbone: str = "resnet18"
+    pretrained: str | None = None
+    image_size: int = 96
+    epochs: int | None = None  # exactly one of epochs / steps; neither: 100 epochs
+    steps: int | None = None
+    batch_size: int = 64  # per process
+    lr: float | None = None
+    optimizer: str = "adam"
+    weight_decay: float | None = None
+    lr_schedule: str = "cosine"
+    warmup_steps: int | None = None  # None: 5% of the steps
+    augment: str = "holodex"
+    device: str = "auto"
+    precision: str = "auto"  # auto: bf16 where the hardware has it (CUDA, AVX512-BF16/AMX CPUs)
+    channels_last: bool | None = None  # None: on
+    episodes: list[int] | None = None  # training episodes; None: all but val_episodes
+    val_episodes: list[int] | None = None  # None: the complement of episodes, or the last 20%
+    val_every: int = 1  # epochs between validations (0: only at the end)
+    val_k: int = 5  # the k reported as the headline validation figure
+    val_k_max: int = 10
+    val_weighting: str = "softmax"
+    val_temperature: float = 1.0
+    val_mode: str = "current"  # knn.offline mode: "current" (deployed rule) or "relative"
+    checkpoint_every: int = 500  # steps; 0: never
+    keep_checkpoints: bool = False  # keep OUT.ckpt/ after a successful run
+    log_every: int = 10
+    seed: int = 0
+    resume: bool = False
+    overwrite: bool = False
+    num_threads: int | None = None  # torch / FAISS CPU threads; None: all cores
+    method_options: dict[str, Any] = field(default_factory=dict)
+
+
+def parse_index_list(text: str | None) -> list[int] | None:
+    """``"0-3,7"`` -> [0, 1, 2, 3, 7]; ``"none"`` or ``""`` -> []; None -> None."""
+    if text is None:
+        return None
+    text = text.strip()
+    if text.lower() in ("", "none"):
+        return []
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise UsageError(f"bad episode list {text!r}: use numbers and ranges like 0-7,9") from None
+    return out
+
+
+def resolve_device(name: str) -> torch.device:
+    if name not in DEVICES:
+        raise UsageError(f"unknown device {name!r}; choose one of {', '.join(DEVICES)}")
+    if name == "auto":
+        if torch.cuda.is_available():
+            return torch.device("cuda")
+        if getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
+            return torch.device("mps")
+        return torch.device("cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda: no CUDA device is available; use --device cpu")
+    if name == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+        raise UsageError("--device mps: MPS is not available; use --device cpu")
+    return torch.device(name)
+
+
+def cpu_has_fast_bf16() -> bool:
+    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
+        fn = getattr(torch.cpu, probe, None)
+        try:
+            if fn is not None and fn():
+                return True
+        except Exception:  # noqa: BLE001 - a probe that fails means "unknown": stay with fp32
+            pass
+    return False
+
+
+def resolve_precision(name: str, device: torch.device) -> str:
+    if name not in PRECISIONS:
+        raise UsageError(f"unknown precision {name!r}; choose one of {', '.join(PRECISIONS)}")
+    if name == "auto":
+        if device.type == "cuda":
+            return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+        if device.type == "cpu":
+            return "bf16" if cpu_has_fast_bf16() else "fp32"
+        return "fp32"
+    if name == "fp16" and device.type == "cpu":
+        raise UsageError("--precision fp16 needs a GPU; use bf16 (or fp32) on the CPU")
+    return name
+
+
+def split_episodes(num_episodes: int, episodes: list[int] | None,
+                   val_episodes: list[int] | None) -> tuple[list[int], list[int]]:
+    """Training and held-out episode numbers; they never overlap."""
+    every = list(range(num_episodes))
+    if episodes is None and val_episodes is None:
+        n_val = int(round(0.2 * num_episodes)) if num_episodes >= 2 else 0
+        n_val = max(1, n_val) if num_episodes >= 2 else 0
+        return every[:num_episodes - n_val], every[num_episodes - n_val:]
+    if episodes is None:
+        held = set(val_episodes or [])
+        episodes = [e for e in every if e not in held]
+    if val_episodes is None:
+        used = set(episodes)
+        val_episodes = [e for e in every if e not in used]
+    overlap = sorted(set(episodes) & set(val_episodes))
+    if overlap:
+        raise UsageError(f"episodes {overlap} are in both --episodes and --val-episodes; "
+                         "held-out episodes must never reach the encoder")
+    if not episodes:
+        raise UsageError("no training episodes left; check --episodes / --val-episodes")
+    return list(episodes), list(val_episodes)
+
+
+def validate(c: TrainConfig) -> None:
+    """Checks that need no data."""
+    if c.optimizer not in OPTIMIZERS:
+        raise UsageError(f"unknown optimizer {c.optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+    if c.lr_schedule not in SCHEDULES:
+        raise UsageError(f"unknown lr schedule {c.lr_schedule!r}; choose one of {', '.join(SCHEDULES)}")
+    if c.epochs is not None and c.steps is not None:
+        raise UsageError("give either --epochs or --steps, not both")
+    for name in ("epochs", "steps"):
+        v = getattr(c, name)
+        if v is not None and v <= 0:
+            raise UsageError(f"--{name} must be > 0, got {v}")
+    if c.batch_size < 2:
+        raise UsageError(f"--batch-size must be >= 2 (batch statistics), got {c.batch_size}")
+    if c.image_size < 16:
+        raise UsageError(f"--image-size must be >= 16, got {c.image_size}")
+    if c.lr is not None and not c.lr > 0:
+        raise UsageError(f"--lr must be > 0, got {c.lr}")
+
+
+def fingerprint(c: TrainConfig) -> dict[str, Any]:
+    """The fields that determine the result (for checking that --resume continues the same run)."""
+    d = dataclasses.asdict(c)
+    for k in RESUME_FREE_FIELDS:
+        d.pop(k, None)
+    return d

@@ -1,0 +1,49 @@
+"""Validation during encoder training: VINN's offline action error on held-out episodes.
+
+Every training frame (all cameras) is embedded as the neighbour database, every held-out frame
+is a query; with several cameras a row's embedding is the concatenation of its cameras'
+features (camera order as configured). See :mod:`holodex_cli.knn.offline`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from holodex_cli.knn.offline import OfflineResult, local_next, offline_eval
+from holodex_cli.models.embed import embed
+
+
+class Validator:
+    def __init__(self, dataset, num_cameras: int, train_rows: np.ndarray, val_rows: np.ndarray,
+                 train_frames: torch.Tensor, val_frames: torch.Tensor, *, ks: list[int],
+                 weighting: str = "softmax", temperature: float = 1.0, mode: str = "current",
+                 batch_size: int = 256,
+                 threads: int | None = None):
+        states = np.asarray(dataset.states, dtype=np.float64)
+        nxt = np.asarray(dataset.next_indices())
+        self.train_states, self.val_states = states[train_rows], states[val_rows]
+        self.train_next = local_next(train_rows, nxt)
+        self.val_next = local_next(val_rows, nxt)
+        self.num_cameras = num_cameras
+        self.train_frames, self.val_frames = train_frames, val_frames
+        self.ks, self.weighting, self.temperature, self.mode = ks, weighting, temperature, mode
+        self.batch_size, self.threads = batch_size, threads
+
+    def _rows(self, backbone: nn.Module, spec, frames: torch.Tensor, device, precision: str,
+              channels_last: bool) -> np.ndarray:
+        feats = embed(backbone, spec, frames, self.batch_size, device, precision=precision,
+                      channels_last=channels_last)
+        c = self.num_cameras
+        per_cam = feats.reshape(c, -1, feats.shape[1])  # camera-major, see models.frames
+        return np.concatenate(list(per_cam), axis=1)
+
+    def __call__(self, backbone: nn.Module, spec, device, precision: str = "fp32",
+                 channels_last: bool = False) -> OfflineResult:
+        train = self._rows(backbone, spec, self.train_frames, device, precision, channels_last)
+        val = self._rows(backbone, spec, self.val_frames, device, precision, channels_last)
+        return offline_eval(train, self.train_states, self.train_next, val, self.val_states,
+                            self.val_next, ks=self.ks, weighting=self.weighting,
+                            temperature=self.temperature, mode=self.mode,
+                            threads=self.threads)

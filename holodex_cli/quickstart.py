@@ -1,0 +1,172 @@
+"""``holodex quickstart``: the whole pipeline on the bundled ``data_samples/``, in minutes.
+
+ingest -> train an encoder (small and quick) -> build the index -> export the policy ->
+offline evaluation (held-out action MSE beside the mean-action predictor and a random-init
+encoder) -> closed-loop sim evaluation when the sim extra is installed -> report.
+
+The encoder training, offline and closed-loop evaluation run as a one-algorithm sweep (the
+ablation stage's protocol, so the report reads like the full study's), and the encoder it
+trained is indexed and exported as the deployable policy. Output directory::
+
+    OUT/dataset  OUT/sweep (encoder in sweep/encoders/)  OUT/index  OUT/policy  OUT/report
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.errors import InputError, OutputExistsError
+from holodex_cli.progress import ProgressFactory, null_progress
+
+log = logging.getLogger(__name__)
+DATA_DIR = "data_samples"
+
+
+@dataclass
+class QuickstartConfig:
+    """Small settings that still learn something on data_samples/ within a few minutes on a CPU."""
+
+    data: str | None = None  # recordings (default: the repository's data_samples/)
+    algo: str = "byol"
+    backbone: str = "small"
+    image_size: int = 64
+    camera: str | None = None  # default: the dataset's first camera
+    encoder_steps: int = 300
+    encoder_batch_size: int = 32
+    policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep"])
+    demos: list[int | str] = field(default_factory=lambda: [2, "all"])
+    k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
+    bc_steps: int = 300
+    sim_episodes: int = 5  # per policy and object set (0: no closed-loop scores)
+    seed: int = 0
+    device: str = "cpu"
+
+
+def find_data_samples(data: str | Path | None = None) -> Path:
+    """``data``, else ``data_samples/`` in the current directory or beside the package."""
+    import holodex_cli
+
+    if data is not None:
+        p = Path(data)
+        if not p.exists():
+            raise InputError("no such recordings directory", path=p)
+        return p
+    candidates = [Path.cwd() / DATA_DIR, Path(holodex_cli.__file__).resolve().parents[1] / DATA_DIR]
+    for p in candidates:
+        if p.is_dir() and any(p.iterdir()):
+            return p
+    raise InputError(f"no {DATA_DIR}/ found (looked in {', '.join(str(c) for c in candidates)}); "
+                     f"pass --data DIR with recordings, or regenerate the samples with holodex sim "
+                     f"record")
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    if out.exists():
+        if not overwrite:
+            raise OutputExistsError(out)
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+
+
+def _sweep_config(cfg: QuickstartConfig, camera: str | None) -> Any:
+    from holodex_cli.ablation import SweepConfig
+
+    return SweepConfig(algos=[cfg.algo], policies=list(cfg.policies), demos=list(cfg.demos),
+                       seeds=1, seed=cfg.seed, k=list(cfg.k), backbone=cfg.backbone,
+                       image_size=cfg.image_size, encoder_steps=cfg.encoder_steps,
+                       encoder_batch_size=cfg.encoder_batch_size, bc_steps=cfg.bc_steps,
+                       sim_episodes=cfg.sim_episodes, cameras=[camera] if camera else None,
+                       device=cfg.device)
+
+
+def _headline(cells: list[dict[str, Any]], algo: str, largest: int) -> dict[str, Any]:
+    def get(policy: str, a: str) -> dict[str, Any] | None:
+        return next((c for c in cells if c["policy"] == policy and c["algo"] == a
+                     and c["demos"] == largest), None)
+
+    out: dict[str, Any] = {"demos": largest}
+    for key, (policy, a) in {"vinn": ("vinn", algo), "bc_rep": ("bc-rep", algo),
+                             "bc": ("bc", "scratch"), "random_init": ("vinn", "random"),
+                             "mean_action": ("mean", "none")}.items():
+        c = get(policy, a)
+        if c is None:
+            continue
+        entry: dict[str, Any] = {"mse": c["mse"]}
+        for objects, r in (c.get("sim") or {}).items():
+            if isinstance(r, dict):
+                entry[f"success_{objects}"] = f"{r['successes']}/{r['episodes']}"
+        out[key] = entry
+    return out
+
+
+def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
+                   overwrite: bool = False, progress: ProgressFactory = null_progress
+                   ) -> dict[str, Any]:
+    """Run the whole pipeline into ``out``; returns where everything is and the headline figures."""
+    from holodex_cli.ablation import run_sweep
+    from holodex_cli.ablation.store import load_sweep
+    from holodex_cli.io.dataset import Dataset
+    from holodex_cli.io.ingest import IngestConfig, ingest
+    from holodex_cli.knn.build import build_index
+    from holodex_cli.knn.export import export_policy
+    from holodex_cli.knn.index_store import IndexConfig
+    from holodex_cli.reporting.report import build_report
+    from holodex_cli.runtime import Policy
+
+    cfg = dataclasses.replace(config) if config is not None else QuickstartConfig()
+    data = find_data_samples(cfg.data)
+    out = Path(out)
+    _prepare_out(out, overwrite)
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal t
+        now = time.perf_counter()
+        timings[name] = round(now - t, 2)
+        t = now
+
+    ingest([data], out / "dataset", IngestConfig(), progress=progress)
+    dataset = Dataset.open(out / "dataset")
+    camera = cfg.camera or dataset.cameras[0]
+    lap("ingest")
+
+    sweep = run_sweep(out / "dataset", out / "sweep", _sweep_config(cfg, camera), progress=progress)
+    lap("train_and_evaluate")
+
+    results = load_sweep([out / "sweep"])
+    split = results.manifest["splits"][str(cfg.seed)]
+    encoder = out / "sweep" / "encoders" / f"{cfg.algo}-s{cfg.seed}"
+    build_index(out / "dataset", encoder, out / "index",
+                IndexConfig(cameras=[camera], episodes=sorted(split["train"])), progress=progress)
+    k = results.manifest["protocol"]["policy_k"]
+    export_policy(out / "index", out / "policy", {"k": k}, progress=progress)
+    lap("index_and_export")
+
+    # the exported bundle answers like the sweep's VINN policy: act on one held-out frame
+    policy = Policy.load(out / "policy")
+    row = int(dataset.rows(split["val"][:1])[0])
+    action = policy.act({camera: np.asarray(dataset.images(camera)[row])}, dataset.states[row])
+    check = {"held_out_row": row, "action_norm": float(np.linalg.norm(action)),
+             "nearest": policy.explain()[0] if policy.explain() else None}
+
+    report = build_report([out / "sweep"], out / "report", progress=progress)
+    lap("report")
+    largest = max(c["demos"] for c in results.cells)
+    return {
+        "out": str(out), "data": str(data), "dataset": str(out / "dataset"),
+        "encoder": str(encoder), "index": str(out / "index"), "policy": str(out / "policy"),
+        "sweep": str(out / "sweep"), "report": report["html"], "report_md": report["markdown"],
+        "episodes": {"train": split["train"], "held_out": split["val"]},
+        "sim": sweep["sim"], "headline": _headline(results.cells, cfg.algo, largest),
+        "policy_check": check, "counters": sweep["counters"], "timings_s": timings,
+        "wall_s": round(sum(timings.values()), 2), "config": dataclasses.asdict(cfg),
+    }

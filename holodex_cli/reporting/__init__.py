@@ -1,0 +1,1 @@
+"""Turning sweep results into tables, figures and a report (``holodex report``)."""

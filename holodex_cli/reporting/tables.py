@@ -1,0 +1,195 @@
+"""The report's tables, built from sweep cells: plain data, rendered to Markdown, CSV or rich.
+
+- MSE: held-out action MSE (z-scored) per method x dataset size, mean ± std over seeds.
+- Success: closed-loop successes pooled over seeds with a Wilson 95% interval, per method x
+  dataset size on the training objects, and on unseen objects, the shape of the paper's table.
+- Error vs k: VINN's MSE per encoder x k at the largest dataset size.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Any, Iterable
+
+ALGO_NAMES = {"byol": "BYOL", "simclr": "SimCLR", "vicreg": "VICReg", "mocov3": "MoCo v3",
+              "random": "random-init encoder"}
+POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3}
+ALGO_ORDER = {"byol": 0, "simclr": 1, "vicreg": 2, "mocov3": 3, "scratch": 4, "random": 5, "none": 6}
+
+
+def method_label(policy: str, algo: str) -> str:
+    if policy == "mean":
+        return "Mean action (ref.)"
+    if policy == "bc":
+        return "BC"
+    name = ALGO_NAMES.get(algo, algo)
+    if algo == "random":
+        return "VINN (random-init, ref.)"
+    return f"{'VINN' if policy == 'vinn' else 'BC-Rep'} ({name})"
+
+
+def method_key(policy: str, algo: str) -> tuple[int, int]:
+    return POLICY_ORDER.get(policy, 9) + (4 if algo == "random" else 0), ALGO_ORDER.get(algo, 9)
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score 95% interval of a binomial proportion (sensible at 0/n and n/n)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    n = len(values)
+    m = sum(values) / n
+    s = math.sqrt(sum((v - m) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
+    return m, s
+
+
+@dataclass
+class Table:
+    title: str
+    columns: list[str]
+    rows: list[list[str]]  # display strings, first column is the row label
+    records: list[dict[str, Any]] = field(default_factory=list)  # long-form numbers (CSV)
+    note: str = ""
+
+    def to_markdown(self) -> str:
+        head = "| " + " | ".join(self.columns) + " |"
+        sep = "|" + "|".join(["---"] + [":---:"] * (len(self.columns) - 1)) + "|"
+        body = ["| " + " | ".join(r) + " |" for r in self.rows]
+        out = [f"**{self.title}**", "", head, sep, *body]
+        if self.note:
+            out += ["", f"_{self.note}_"]
+        return "\n".join(out)
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        if self.records:
+            w = csv.DictWriter(buf, fieldnames=list(self.records[0]), lineterminator="\n")
+            w.writeheader()
+            w.writerows(self.records)
+        return buf.getvalue()
+
+
+def _sizes(cells: Iterable[dict[str, Any]]) -> list[tuple[int, str]]:
+    return sorted({(int(c["demos"]), str(c.get("demos_label", c["demos"]))) for c in cells})
+
+
+def _size_header(demos: int, label: str) -> str:
+    return f"all ({demos}) demos" if label == "all" else f"{demos} demo{'s' if demos != 1 else ''}"
+
+
+def mse_table(cells: list[dict[str, Any]], k: int | None = None) -> Table:
+    groups: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    for c in cells:
+        if c.get("mse") is not None:
+            groups[(c["policy"], c["algo"], int(c["demos"]))].append(float(c["mse"]))
+    sizes = _sizes(cells)
+    methods = sorted({(p, a) for p, a, _ in groups}, key=lambda m: method_key(*m))
+    rows, records = [], []
+    for policy, algo in methods:
+        row = [method_label(policy, algo)]
+        for d, label in sizes:
+            vals = groups.get((policy, algo, d))
+            if not vals:
+                row.append("–")
+                continue
+            m, s = mean_std(vals)
+            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            records.append({"policy": policy, "algo": algo, "demos": d, "demos_label": label,
+                            "mse_mean": m, "mse_std": s, "seeds": len(vals)})
+        rows.append(row)
+    kk = f" (VINN at k = {k})" if k else ""
+    return Table(title=f"Held-out action MSE, z-scored per dimension{kk}",
+                 columns=["method"] + [_size_header(d, lab) for d, lab in sizes], rows=rows,
+                 records=records,
+                 note="mean ± std over seeds; lower is better; a useful policy beats the "
+                      "mean-action predictor and the random-init encoder")
+
+
+def _pooled(cells: list[dict[str, Any]], objects: str) -> dict[tuple[str, str, int], list[int]]:
+    out: dict[tuple[str, str, int], list[int]] = defaultdict(lambda: [0, 0, 0])
+    for c in cells:
+        sim = c.get("sim") or {}
+        r = sim.get(objects)
+        if r:
+            acc = out[(c["policy"], c["algo"], int(c["demos"]))]
+            acc[0] += int(r["successes"])
+            acc[1] += int(r["episodes"])
+            acc[2] += 1
+    return out
+
+
+def success_table(cells: list[dict[str, Any]]) -> Table | None:
+    """Successes / trials (pooled over seeds) with 95% intervals; None without sim results."""
+    train, unseen = _pooled(cells, "train"), _pooled(cells, "unseen")
+    if not train and not unseen:
+        return None
+    sizes = _sizes(c for c in cells if c.get("sim"))
+    methods = sorted({(p, a) for p, a, _ in list(train) + list(unseen)}, key=lambda m: method_key(*m))
+    task = next((c["sim"].get("task") for c in cells if c.get("sim")), "")
+    columns = ["method"]
+    for d, label in sizes:
+        columns.append(f"{_size_header(d, label)}: training objects")
+        if unseen:
+            columns.append(f"{_size_header(d, label)}: unseen objects")
+    rows, records = [], []
+    for policy, algo in methods:
+        row = [method_label(policy, algo)]
+        for d, label in sizes:
+            for objects, table in (("train", train), ("unseen", unseen)):
+                if objects == "unseen" and not unseen:
+                    continue
+                acc = table.get((policy, algo, d))
+                if not acc or acc[1] == 0:
+                    row.append("–")
+                    continue
+                s, n, seeds = acc
+                lo, hi = wilson(s, n)
+                row.append(f"{s}/{n} [{lo:.2f}–{hi:.2f}]")
+                records.append({"policy": policy, "algo": algo, "demos": d, "demos_label": label,
+                                "objects": objects, "successes": s, "episodes": n,
+                                "rate": s / n, "ci95_low": lo, "ci95_high": hi, "seeds": seeds})
+        rows.append(row)
+    return Table(title=f"Closed-loop success on sim task {task}", columns=columns, rows=rows,
+                 records=records,
+                 note="successes / episodes pooled over seeds, [Wilson 95% interval]")
+
+
+def mse_vs_k_table(cells: list[dict[str, Any]]) -> Table | None:
+    vinn = [c for c in cells if c["policy"] == "vinn" and c.get("mse_by_k")]
+    if not vinn:
+        return None
+    largest = max(int(c["demos"]) for c in vinn)
+    vinn = [c for c in vinn if int(c["demos"]) == largest]
+    ks = sorted({int(k) for c in vinn for k in c["mse_by_k"]})
+    by: dict[tuple[str, int], list[float]] = defaultdict(list)
+    for c in vinn:
+        for k, v in c["mse_by_k"].items():
+            by[(c["algo"], int(k))].append(float(v))
+    algos = sorted({a for a, _ in by}, key=lambda a: ALGO_ORDER.get(a, 9))
+    rows, records = [], []
+    for a in algos:
+        row = [method_label("vinn", a)]
+        for k in ks:
+            vals = by.get((a, k))
+            if not vals:
+                row.append("–")
+                continue
+            m, s = mean_std(vals)
+            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            records.append({"algo": a, "k": k, "demos": largest, "mse_mean": m, "mse_std": s,
+                            "seeds": len(vals)})
+        rows.append(row)
+    return Table(title=f"VINN held-out MSE vs k ({largest} demos)",
+                 columns=["encoder"] + [f"k = {k}" for k in ks], rows=rows, records=records,
+                 note="mean ± std over seeds")

@@ -1,0 +1,241 @@
+"""The runtime's base class: bundle loading, input validation, preprocessing and the encoder.
+
+``Policy.load(path, **overrides)`` reads the bundle, checks every file's sha256, and builds the
+class registered for its ``policy.type`` (``POLICY_TYPES``). A type subclass implements
+``_configure`` (read its own files and options) and ``act_on_embedding`` (embedding + state ->
+action); everything about images lives here, so every type sees its inputs prepared the same way.
+
+Image rule, per camera: an image of the *raw* camera size (``camera_shapes``) is cropped and
+resized exactly as ingest did (``imageops.crop_resize``); an image already at the dataset's
+*stored* size (``stored_shapes``) is taken as is, so replaying dataset frames reproduces the
+index. Any other shape is a ValueError. Then ``imageops.to_model_input`` resizes to the
+encoder's input size and normalises. Imports numpy and torch (and faiss in the VINN type) only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+import torch
+
+from holodex_cli.imageops import crop_resize, to_model_input
+from holodex_cli.runtime.bundle import ENCODER_PROGRAM, ENCODER_STATE, Bundle, BundleError, read_bundle
+
+# policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.
+POLICY_TYPES: dict[str, str] = {"vinn": "holodex_cli.runtime.vinn:VinnPolicy",
+                                "bc": "holodex_cli.runtime.bc:BCPolicy"}
+CHANNEL_ORDERS = ("RGB", "BGR")
+
+
+@dataclass
+class RuntimeOptions:
+    """Options of the runtime itself (not of the policy); given to ``Policy.load``."""
+
+    threads: int = 1  # torch and FAISS intra-op threads (set process-wide at load)
+    encoder: str = "exported"  # exported (torch.export program) | state_dict (needs the model code)
+    channels_last: bool | None = None  # channels-last encoder input; None: as exported (yes)
+
+    def validate(self) -> "RuntimeOptions":
+        if not isinstance(self.threads, (int, np.integer)) or self.threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {self.threads!r}")
+        if self.encoder not in ("exported", "state_dict"):
+            raise ValueError(f"encoder must be 'exported' or 'state_dict', got {self.encoder!r}")
+        if self.channels_last not in (None, True, False):
+            raise ValueError(f"channels_last must be True, False or None, got {self.channels_last!r}")
+        return self
+
+
+RUNTIME_OPTIONS = tuple(f.name for f in dataclasses.fields(RuntimeOptions))
+
+
+def policy_class(policy_type: str) -> type["Policy"]:
+    if policy_type not in POLICY_TYPES:
+        raise BundleError(f"policy type {policy_type!r} is not supported by this runtime "
+                          f"(supported: {', '.join(POLICY_TYPES)}); update holodex")
+    module, name = POLICY_TYPES[policy_type].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+class Policy:
+    """A loaded policy bundle; implements ``holodex_cli.policy.PolicyLike``."""
+
+    policy_type: ClassVar[str] = ""
+    option_names: ClassVar[tuple[str, ...]] = ()  # the type's overridable options
+
+    cameras: list[str]
+    camera_shapes: dict[str, tuple[int, int]]  # raw (height, width) per camera
+    stored_shapes: dict[str, tuple[int, int]]  # the dataset's stored (height, width) per camera
+    joint_names: list[str]
+    rate_hz: float
+
+    @classmethod
+    def load(cls, path: str | Path, *, verify: bool = True, **overrides: Any) -> "Policy":
+        """Load a bundle; ``overrides`` replace export-time options (e.g. ``k=1``) or set
+        runtime options (``threads``, ``encoder``, ``channels_last``)."""
+        bundle = read_bundle(path, verify=verify)
+        impl = policy_class(bundle.policy_type)
+        if not issubclass(impl, cls):
+            raise BundleError(f"is a {bundle.policy_type!r} policy, not a {cls.__name__}", path=path)
+        unknown = sorted(set(overrides) - set(RUNTIME_OPTIONS) - set(impl.option_names))
+        if unknown:
+            raise ValueError(f"unknown option(s) {', '.join(unknown)}; {bundle.policy_type} policies "
+                             f"take {', '.join(impl.option_names)} and runtime options "
+                             f"{', '.join(RUNTIME_OPTIONS)}")
+        runtime = RuntimeOptions(**{k: v for k, v in overrides.items() if k in RUNTIME_OPTIONS})
+        policy_overrides = {k: v for k, v in overrides.items() if k not in RUNTIME_OPTIONS}
+        return impl(bundle, runtime.validate(), policy_overrides)
+
+    def __init__(self, bundle: Bundle, runtime: RuntimeOptions, overrides: dict[str, Any]):
+        self.bundle = bundle
+        self.runtime = runtime
+        m = bundle.manifest
+        torch.set_num_threads(int(runtime.threads))
+        pre = m["preprocess"]
+        self.cameras = list(pre["cameras"])
+        cams = pre["camera_preprocess"]
+        self.camera_shapes = {c: (int(cams[c]["source_height"]), int(cams[c]["source_width"]))
+                              for c in self.cameras}
+        self.stored_shapes = {c: (int(cams[c]["height"]), int(cams[c]["width"])) for c in self.cameras}
+        self._crops = {c: tuple(cams[c]["crop"]) if cams[c].get("crop") else None for c in self.cameras}
+        self.joint_names = list(m["joint_names"])
+        self.rate_hz = float(m["rate_hz"])
+        enc = m["encoder"]
+        self.image_size = int(enc["image_size"])
+        self.mean = [float(v) for v in enc["mean"]]
+        self.std = [float(v) for v in enc["std"]]
+        self.embedding_dim = int(enc["feature_dim"]) * len(self.cameras)
+        if runtime.channels_last is None:
+            runtime.channels_last = enc.get("memory_format") == "channels_last"
+        self._encoder = self._load_encoder(enc)
+        self._configure(m, overrides)
+
+    # -- hooks for policy types ----------------------------------------------------------
+    def _configure(self, manifest: dict[str, Any], overrides: dict[str, Any]) -> None:
+        """Read the type's own files and options (``overrides`` are the type's options)."""
+        raise NotImplementedError
+
+    def act_on_embedding(self, embedding: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """(E,) float32 embedding and validated (D,) float64 state -> (D,) float64 action."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget per-episode memory before a new episode."""
+
+    def explain(self) -> list[dict[str, Any]]:
+        """What the last action was based on."""
+        return []
+
+    def options(self) -> dict[str, Any]:
+        """The policy's effective options."""
+        return {}
+
+    # -- public API ------------------------------------------------------------------------
+    def act(self, images: Mapping[str, np.ndarray], state: np.ndarray, *,
+            channel_order: str = "RGB") -> np.ndarray:
+        """Images (camera -> HxWx3 uint8) and the current joint state -> joint-space action.
+
+        ``channel_order`` declares the images' order: "RGB" (default) or "BGR" (converted).
+        The robot moves towards ``state + action`` (float64, order = ``joint_names``).
+        """
+        s = self.check_state(state)
+        return self.act_on_embedding(self.embed(images, channel_order=channel_order), s)
+
+    def embed(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB") -> np.ndarray:
+        """The (E,) float32 embedding the policy searches with (cameras concatenated)."""
+        x = self.model_input(images, channel_order=channel_order)
+        with torch.inference_mode():
+            feats = self._encoder(x)
+        return feats.float().reshape(-1).numpy()
+
+    def model_input(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB") -> torch.Tensor:
+        """Validated, preprocessed (C, 3, S, S) float32 encoder input, one row per camera."""
+        if channel_order not in CHANNEL_ORDERS:
+            raise ValueError(f"channel_order must be 'RGB' or 'BGR', got {channel_order!r}")
+        if not isinstance(images, Mapping):
+            raise ValueError(f"images must be a dict of camera name -> HxWx3 uint8 array, got "
+                             f"{type(images).__name__}")
+        unknown = [c for c in images if c not in self.cameras]
+        if unknown:
+            raise ValueError(f"unknown camera(s) {', '.join(map(repr, unknown))}; this policy takes "
+                             f"{', '.join(self.cameras)}")
+        parts = []
+        for cam in self.cameras:
+            if cam not in images:
+                raise ValueError(f"missing image for camera {cam!r}; this policy takes "
+                                 f"{', '.join(self.cameras)}")
+            frame = self._prepare(cam, images[cam], channel_order)
+            parts.append(to_model_input(torch.from_numpy(frame), self.image_size, self.mean, self.std))
+        x = parts[0] if len(parts) == 1 else torch.cat(parts)
+        if self.runtime.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return x
+
+    def check_state(self, state: np.ndarray) -> np.ndarray:
+        """(D,) float64 copy of a valid state; ValueError naming what is wrong otherwise."""
+        try:
+            s = np.array(state, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"state must be {len(self.joint_names)} numbers, got "
+                             f"{type(state).__name__}") from None
+        if s.shape != (len(self.joint_names),):
+            raise ValueError(f"state must have shape ({len(self.joint_names)},) in the order "
+                             f"{self.joint_names[0]} .. {self.joint_names[-1]}, got shape {s.shape}")
+        bad = np.flatnonzero(~np.isfinite(s))
+        if len(bad):
+            raise ValueError(f"state contains NaN or inf at index {bad.tolist()} "
+                             f"({', '.join(self.joint_names[i] for i in bad[:3])})")
+        return s
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": self.policy_type, "path": str(self.bundle.path), "cameras": self.cameras,
+                "camera_shapes": self.camera_shapes, "stored_shapes": self.stored_shapes,
+                "joint_names": self.joint_names, "rate_hz": self.rate_hz,
+                "image_size": self.image_size, "options": self.options(),
+                "runtime": dataclasses.asdict(self.runtime)}
+
+    # -- internals -------------------------------------------------------------------------
+    def _prepare(self, cam: str, image: Any, channel_order: str) -> np.ndarray:
+        if not isinstance(image, np.ndarray):
+            raise ValueError(f"camera {cam!r}: image must be a numpy array, got {type(image).__name__}")
+        if image.dtype != np.uint8:
+            raise ValueError(f"camera {cam!r}: image dtype {image.dtype}, expected uint8 (0-255)")
+        raw, stored = self.camera_shapes[cam], self.stored_shapes[cam]
+        if channel_order == "BGR" and image.ndim == 3:
+            image = image[..., ::-1]
+        if not (image.flags.writeable and image.flags.c_contiguous):
+            image = np.array(image)  # torch.from_numpy wants a writable, contiguous array
+        if image.shape == (*stored, 3):
+            return image[None]
+        if image.shape == (*raw, 3):
+            return crop_resize(image[None], self._crops[cam], stored)
+        raise ValueError(f"camera {cam!r}: image shape {tuple(image.shape)} is neither the raw camera "
+                         f"size {(*raw, 3)} nor the dataset's stored size {(*stored, 3)}")
+
+    def _load_encoder(self, enc: dict[str, Any]):
+        if self.runtime.encoder == "exported":
+            path = self.bundle.file(enc.get("program", ENCODER_PROGRAM))
+            try:
+                program = torch.export.load(str(path))
+            except Exception as e:  # noqa: BLE001 - any failure here means an unusable bundle
+                raise BundleError(f"cannot load the exported encoder ({e.__class__.__name__}: {e}); it "
+                                  f"was exported with torch {enc.get('torch_version')}, this is "
+                                  f"torch {torch.__version__}", path=path) from None
+            module = program.module()
+            if self.runtime.channels_last:
+                module = module.to(memory_format=torch.channels_last)
+            return module
+        from holodex_cli.models.backbones import build_backbone  # needs the model code (torchvision)
+
+        net = build_backbone(enc["arch"])
+        state = torch.load(self.bundle.file(enc.get("state_dict", ENCODER_STATE)), map_location="cpu",
+                           weights_only=True)
+        net.load_state_dict(state, strict=True)
+        net = net.eval()
+        if self.runtime.channels_last:
+            net = net.to(memory_format=torch.channels_last)
+        return net

@@ -1,0 +1,100 @@
+"""The VINN policy type: nearest demo frames by embedding, move towards their future states.
+
+Bundle files: ``index/index.faiss`` and ``tables/{state,next_row,episode,frame,dataset_row,
+timestamp}.npy`` (row i = FAISS id i). See ``holodex_cli.knn.retrieval`` for how neighbours
+are chosen (state term, recency buffer) and ``holodex_cli.knn.vinn`` for the action rule.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.knn.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
+from holodex_cli.knn.retrieval import NeighbourSearch, Neighbours, VinnOptions, next_rows
+from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
+from holodex_cli.runtime.base import Policy
+from holodex_cli.runtime.bundle import BundleError
+
+TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
+SEARCH_OPTIONS = ("ef_search", "nprobe")  # recall knobs of hnsw / ivf indices
+
+
+class VinnPolicy(Policy):
+    policy_type = "vinn"
+    option_names = tuple(f.name for f in dataclasses.fields(VinnOptions)) + SEARCH_OPTIONS
+
+    def _configure(self, manifest: dict[str, Any], overrides: dict[str, Any]) -> None:
+        v = manifest["vinn"]
+        set_faiss_threads(self.runtime.threads)
+        self.index = read_index(self.bundle.file(v["index"]))
+        self.tables = {name: np.load(self.bundle.file(v["tables"][name])) for name in TABLES}
+        n = self.index.ntotal
+        if self.index.d != self.embedding_dim or any(len(t) != n for t in self.tables.values()):
+            raise BundleError(f"index ({n} x {self.index.d}) and tables "
+                              f"({ {k: len(t) for k, t in self.tables.items()} }) disagree with the "
+                              f"encoder's {self.embedding_dim}-d embeddings; re-export",
+                              path=self.bundle.path)
+        self.tables["state"] = np.ascontiguousarray(self.tables["state"], dtype=np.float32)
+        self._export_k_ahead = int(v["k_ahead"])
+        search = {k: overrides.pop(k) for k in SEARCH_OPTIONS if k in overrides}
+        set_search_params(self.index, **search)
+        base = VinnOptions(**manifest["policy"]["options"])
+        self._set_options(base.replace(**overrides))
+
+    def _set_options(self, opts: VinnOptions) -> None:
+        if opts.k_ahead is None:
+            opts = dataclasses.replace(opts, k_ahead=self._export_k_ahead)
+        self.vinn_options = opts
+        self.next_row = (self.tables["next_row"] if opts.k_ahead == self._export_k_ahead
+                         else next_rows(self.tables["episode"], opts.k_ahead))
+        self.search = NeighbourSearch(self.index, self.tables["state"], opts)
+        self._last: list[dict[str, Any]] = []
+
+    def variant(self, **overrides: Any) -> "VinnPolicy":
+        """A copy with other VINN options that shares the encoder, index and tables."""
+        other = copy.copy(self)
+        other._set_options(self.vinn_options.replace(**overrides))
+        return other
+
+    def options(self) -> dict[str, Any]:
+        return dataclasses.asdict(self.vinn_options)
+
+    @property
+    def num_rows(self) -> int:
+        return int(self.index.ntotal)
+
+    def neighbours(self, embedding: np.ndarray, state: np.ndarray) -> Neighbours:
+        return self.search.search(embedding, state)
+
+    def act_on_embedding(self, embedding: np.ndarray, state: np.ndarray) -> np.ndarray:
+        opts = self.vinn_options
+        nb = self.search.search(embedding, state)
+        w = neighbour_weights(nb.distances[None], opts.weighting, opts.temperature)[0]
+        action = vinn_actions(nb.ids[None], w[None], self.tables["state"], self.next_row,
+                              current=state[None], mode=opts.mode)[0]
+        self.search.remember(nb.ids, w)
+        t = self.tables
+        self._last = [
+            {"rank": r, "row": int(i), "episode": int(t["episode"][i]), "frame": int(t["frame"][i]),
+             "dataset_row": int(t["dataset_row"][i]), "timestamp": int(t["timestamp"][i]),
+             "next_row": int(self.next_row[i]), "distance": float(nb.distances[r]),
+             "image_distance": float(nb.image_distances[r]),
+             "state_distance": float(nb.state_distances[r]), "weight": float(w[r])}
+            for r, i in enumerate(nb.ids)]
+        return action
+
+    def explain(self) -> list[dict[str, Any]]:
+        """The neighbours behind the last action, best first (row = index row)."""
+        return [dict(d) for d in self._last]
+
+    def reset(self) -> None:
+        self.search.reset()
+        self._last = []
+
+    def stored_embedding(self, row: int) -> np.ndarray:
+        """The embedding stored in the index for one row (for self-retrieval checks)."""
+        return reconstruct(self.index, row)

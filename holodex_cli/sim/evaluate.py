@@ -1,0 +1,194 @@
+"""Closed-loop scoring of a policy in the simulated rig, as a robot would run it.
+
+At the policy's rate (5 Hz unless it says otherwise) the loop renders the cameras the policy
+names at the sizes it expects, passes them with the current joint state (in the policy's joint
+order), and sets ``state + action`` as the PD target until the task succeeds or its time
+limit passes. Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded
+bundle, an in-memory policy (the ablation stage), or the references in ``sim.references``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import statistics
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from holodex_cli.errors import UsageError
+from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.sim.episodes import start_episode
+from holodex_cli.sim.objects import select_objects
+from holodex_cli.sim.references import reference_policy
+from holodex_cli.sim.scene import CAMERAS
+from holodex_cli.sim.tasks import Task, get_task
+from holodex_cli.sim.world import JOINT_NAMES
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 5.0
+VIDEO_CAMERA = "cam_1"
+VIDEO_FPS = 10.0
+SUCCESS_CHECK_STEPS = 10  # physics steps between success checks (20 ms)
+
+
+@dataclass
+class EpisodeOutcome:
+    episode: int
+    object: str
+    success: bool
+    time_to_success_s: float | None
+    duration_s: float
+    policy_steps: int
+    progress: float
+
+
+@dataclass
+class EvalResult:
+    task: str
+    policy: str
+    seed: int
+    objects: list[str]
+    episodes: int
+    successes: int
+    success_rate: float
+    ci95: tuple[float, float]
+    time_to_success_s: dict[str, float | None]
+    rate_hz: float
+    time_limit_s: float
+    outcomes: list[EpisodeOutcome] = field(default_factory=list)
+    video: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval for a success rate (sensible at 0/n and n/n)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def check_policy(policy) -> tuple[np.ndarray, float]:
+    """Validate a policy against the rig; returns (sim index of each policy joint, rate)."""
+    missing = [a for a in ("cameras", "camera_shapes", "joint_names", "act", "reset")
+               if not hasattr(policy, a)]
+    if missing:
+        raise UsageError(f"policy {type(policy).__name__} lacks {', '.join(missing)}; it must "
+                         "implement holodex_cli.policy.PolicyLike")
+    unknown = [c for c in policy.cameras if c not in CAMERAS]
+    if unknown:
+        raise UsageError(f"the policy needs camera(s) {', '.join(unknown)} that the sim does not "
+                         f"have; the sim renders {', '.join(CAMERAS)}")
+    for cam in policy.cameras:
+        shape = policy.camera_shapes.get(cam)
+        if shape is None or len(shape) != 2 or not all(16 <= int(s) <= 512 for s in shape):
+            raise UsageError(f"the policy's image size for {cam} is {shape}; the sim renders "
+                             "(height, width) within 16..512")
+    names = list(policy.joint_names)
+    if len(names) != len(JOINT_NAMES):
+        raise UsageError(f"the policy's state has {len(names)} joints, the sim's Allegro hand has "
+                         f"{len(JOINT_NAMES)} ({JOINT_NAMES[0]} .. {JOINT_NAMES[-1]})")
+    foreign = [n for n in names if n not in JOINT_NAMES]
+    if foreign or len(set(names)) != len(names):
+        raise UsageError(f"the policy's joint names do not match the sim's hand (unknown or "
+                         f"repeated: {', '.join(foreign) or 'duplicates'}); expected "
+                         f"{JOINT_NAMES[0]} .. {JOINT_NAMES[-1]}")
+    rate = float(getattr(policy, "rate_hz", None) or DEFAULT_RATE_HZ)
+    if not 0.5 <= rate <= 100:
+        raise UsageError(f"the policy's rate {rate} Hz is outside 0.5..100 Hz")
+    return np.array([JOINT_NAMES.index(n) for n in names]), rate
+
+
+def _describe(policy) -> str:
+    return getattr(policy, "name", None) or type(policy).__name__
+
+
+def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
+                rate: float, video=None) -> EpisodeOutcome:
+    sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
+    start = start_episode(task, objects, seed, episode, max(sizes))
+    world = start.world
+    try:
+        policy.reset()
+        if hasattr(policy, "attach_sim"):
+            policy.attach_sim(world, task, start)
+        dt = world.timestep
+        per_tick = max(1, int(round(1.0 / (rate * dt))))
+        frame_every = max(1, int(round(1.0 / (VIDEO_FPS * dt))))
+        success_time, steps, ticks = None, 0, 0
+        limit_steps = int(round(task.time_limit_s / dt))
+        if video is not None:
+            video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
+        while steps < limit_steps and success_time is None:
+            images = {c: world.render(c, *map(int, policy.camera_shapes[c]))[0]
+                      for c in policy.cameras}
+            state = world.joint_positions()[joint_index]
+            action = np.asarray(policy.act(images, state), dtype=np.float64)
+            if action.shape != state.shape:
+                raise UsageError(f"the policy returned an action of shape {action.shape}; the "
+                                 f"sim expects {state.shape} (one value per joint)")
+            target = np.empty(len(JOINT_NAMES))
+            target[joint_index] = state + np.nan_to_num(action)
+            world.set_target(target)
+            ticks += 1
+            for _ in range(per_tick):
+                world.step(1)
+                steps += 1
+                if video is not None and steps % frame_every == 0:
+                    video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
+                if steps % SUCCESS_CHECK_STEPS == 0 and task.success(world):
+                    success_time = world.time
+                    break
+                if steps >= limit_steps:
+                    break
+        if video is not None:
+            video.end_episode(success_time is not None)
+        return EpisodeOutcome(
+            episode=episode, object=world.object.name, success=success_time is not None,
+            time_to_success_s=None if success_time is None else round(success_time, 3),
+            duration_s=round(world.time, 3), policy_steps=ticks,
+            progress=round(task.progress(world), 4))
+    finally:
+        world.close()
+
+
+def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
+             objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
+             progress: ProgressFactory = null_progress) -> EvalResult:
+    """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes."""
+    if isinstance(policy, str):
+        policy = reference_policy(policy)
+    task = get_task(task) if isinstance(task, str) else task
+    if episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {episodes}")
+    joint_index, rate = check_policy(policy)
+    objs = select_objects(task.catalogue, objects, task.name)
+    recorder = None
+    if video is not None:
+        from holodex_cli.sim.video import RolloutVideo
+
+        recorder = RolloutVideo(video, tile=128, fps=VIDEO_FPS)
+    outcomes: list[EpisodeOutcome] = []
+    with progress(f"eval {task.name}", total=episodes, unit="ep") as bar:
+        for ep in range(episodes):
+            outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder)
+            outcomes.append(outcome)
+            bar.advance(1, ok=sum(o.success for o in outcomes))
+    k = sum(o.success for o in outcomes)
+    times = [o.time_to_success_s for o in outcomes if o.success]
+    video_path = str(recorder.write()) if recorder is not None else None
+    return EvalResult(
+        task=task.name, policy=_describe(policy), seed=seed, objects=[o.name for o in objs],
+        episodes=episodes, successes=k, success_rate=k / episodes, ci95=wilson_interval(k, episodes),
+        time_to_success_s={"mean": round(statistics.fmean(times), 3) if times else None,
+                           "median": round(statistics.median(times), 3) if times else None},
+        rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes, video=video_path)

@@ -1,0 +1,101 @@
+"""The MJCF world: a table, the fixed right Allegro hand palm-down above it, three cameras.
+
+Tasks add their own bodies (``task_xml``) and assets. The hand's palm faces the table with the
+fingers pointing along world +y; the wrist is fixed, as the paper's arm was during a task.
+World frame: z up, table top at z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from holodex_cli.sim import hand_mjcf
+
+CAMERAS = ("cam_1", "cam_2", "cam_3")
+DEPTH_CAMERAS = ("cam_1",)
+
+PHYSICS_TIMESTEP = 0.002  # s: 500 Hz physics; the position actuators' PD loop runs every step
+HAND_POS = (0.0, 0.0, 0.16)
+# hand x (palm normal) -> world -z, hand y (towards the index) -> world -x, fingers -> world +y
+HAND_XYAXES = "0 0 -1 -1 0 0"
+
+
+@dataclass(frozen=True)
+class CameraPose:
+    name: str
+    pos: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy: float
+
+
+# Three fixed views of the workspace under the fingers (front-left, right side, overhead-back).
+CAMERA_POSES = (
+    CameraPose("cam_1", (-0.15, 0.29, 0.24), (0.0, 0.055, 0.07), 50.0),
+    CameraPose("cam_2", (0.25, 0.12, 0.15), (0.0, 0.055, 0.07), 50.0),
+    CameraPose("cam_3", (0.03, 0.31, 0.10), (0.0, 0.05, 0.07), 50.0),
+)
+
+
+def _camera_xml(cam: CameraPose) -> str:
+    """A fixed camera looking from ``pos`` at ``target`` (z up in the image)."""
+    import numpy as np
+
+    pos = np.array(cam.pos, float)
+    fwd = np.array(cam.target, float) - pos
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    vals = " ".join(f"{v:.5f}" for v in (*right, *up))
+    p = " ".join(f"{v:.4f}" for v in pos)
+    return f'<camera name="{cam.name}" mode="fixed" pos="{p}" xyaxes="{vals}" fovy="{cam.fovy}"/>'
+
+
+def scene_xml(task_xml: str = "", task_assets: str = "", *, max_image_size: int = 256,
+              gains: hand_mjcf.HandGains = hand_mjcf.HandGains()) -> str:
+    """The full MJCF document; ``max_image_size`` sizes the offscreen framebuffer."""
+    size = max(64, int(max_image_size))
+    hand_pos = " ".join(str(v) for v in HAND_POS)
+    return f"""<mujoco model="holodex_allegro_rig">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="5"/>
+  <visual>
+    <global offwidth="{size}" offheight="{size}"/>
+    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="8"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1"/>
+    <map znear="0.01" zfar="20"/>
+  </visual>
+  <default>
+    {hand_mjcf.hand_defaults(gains)}
+    <default class="world">
+      <geom contype="1" conaffinity="1" condim="3" friction="0.8 0.01 0.001"/>
+    </default>
+  </default>
+  <asset>
+    <texture name="table_tex" type="2d" builtin="checker" rgb1="0.62 0.55 0.45"
+             rgb2="0.58 0.51 0.42" width="64" height="64"/>
+    <material name="table_mat" texture="table_tex" texrepeat="6 6"/>
+    {task_assets}
+  </asset>
+  <worldbody>
+    <light name="key" pos="0.3 -0.3 0.9" dir="-0.3 0.3 -0.9" castshadow="false"
+           diffuse="0.5 0.5 0.5"/>
+    <geom name="table" class="world" type="box" size="0.35 0.35 0.01" pos="0 0.08 -0.01"
+          material="table_mat"/>
+    <!-- backdrop walls (a skybox costs more to render than the whole rig) -->
+    <geom name="wall_back" type="box" size="0.6 0.01 0.5" pos="0 -0.35 0.4" contype="0"
+          conaffinity="0" rgba="0.62 0.66 0.7 1"/>
+    <geom name="wall_left" type="box" size="0.01 0.6 0.5" pos="-0.45 0.1 0.4" contype="0"
+          conaffinity="0" rgba="0.7 0.7 0.72 1"/>
+    <geom name="wall_right" type="box" size="0.01 0.6 0.5" pos="0.45 0.1 0.4" contype="0"
+          conaffinity="0" rgba="0.68 0.7 0.74 1"/>
+    <geom name="wall_front" type="box" size="0.6 0.01 0.5" pos="0 0.6 0.4" contype="0"
+          conaffinity="0" rgba="0.6 0.64 0.68 1"/>
+    {"".join(_camera_xml(c) for c in CAMERA_POSES)}
+    {hand_mjcf.hand_body(hand_pos, HAND_XYAXES)}
+    {task_xml}
+  </worldbody>
+  {hand_mjcf.hand_contact_excludes()}
+  {hand_mjcf.hand_actuators()}
+</mujoco>
+"""

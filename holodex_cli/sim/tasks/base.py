@@ -1,0 +1,54 @@
+"""What every task provides: its object catalogue, scene bodies, randomisation and success."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
+
+
+@dataclass(frozen=True)
+class EpisodeSetup:
+    """The randomised start of an episode (object pose is privileged: never in the state)."""
+
+    object: ObjectSpec
+    hand_q: np.ndarray
+    object_pose: dict[str, Any]
+
+
+class Task:
+    name: str = ""
+    description: str = ""
+    time_limit_s: float = 10.0
+    catalogue: tuple[ObjectSpec, ...] = ()
+
+    def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
+        """(bodies, assets) MJCF fragments for ``obj``."""
+        raise NotImplementedError
+
+    def sample_start(self, world, rng: np.random.Generator) -> EpisodeSetup:
+        """A random start for ``world`` (built for one object): hand pose and object pose."""
+        hand_q = REST_POSE + rng.uniform(-0.04, 0.04, size=REST_POSE.shape)
+        return EpisodeSetup(world.object, hand_q,
+                            self.sample_object_pose(world, world.object, rng))
+
+    def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def reset(self, world, setup: EpisodeSetup) -> None:
+        """Put the hand and the object where ``setup`` says; physics is forwarded."""
+        raise NotImplementedError
+
+    def success(self, world) -> bool:
+        raise NotImplementedError
+
+    def progress(self, world) -> float:
+        """0..1 towards success (for logs and partial credit in reports)."""
+        return 1.0 if self.success(world) else 0.0
+
+    def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
+        raise NotImplementedError

@@ -1,0 +1,214 @@
+"""Contact-rich task: spin an object on a spindle by 90 degrees counter-clockwise within 30 s.
+
+The object (a bar, a cross, a three-spoke valve or a knob with a handle) turns freely on a
+vertical spindle below the fingers, with friction, so it moves only while a finger pushes it.
+Its spindle position and starting angle are random per episode. Success: the object has
+turned >= 90 degrees counter-clockwise (seen from above) from its starting angle.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.sim import gl
+from holodex_cli.sim.hand_mjcf import FINGER_JOINTS, JOINT_LIMITS, TIP_RADIUS
+from holodex_cli.sim.kinematics import FingerIK
+from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.tasks.base import EpisodeSetup, Task
+from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
+
+mujoco = gl.import_mujoco()
+
+SPOKES = {"bar": 2, "cross": 4, "tri": 3, "knob": 1}
+SPINDLE_HEIGHT = 0.072  # spoke mid-plane (m); the palm is at 0.16
+SPINDLE_CENTER = (0.0, 0.05)
+GOAL_RAD = math.pi / 2
+
+
+def _spin(name, shape, size, rgba, split):
+    return ObjectSpec(name=name, shape=shape, size=size, rgba=rgba, split=split)
+
+
+# size = (spoke length from the axis, spoke half-width, spoke half-height)
+CATALOGUE = (
+    _spin("red-bar", "bar", (0.046, 0.0065, 0.010), (0.85, 0.15, 0.12, 1), "train"),
+    _spin("blue-cross", "cross", (0.043, 0.006, 0.010), (0.15, 0.3, 0.85, 1), "train"),
+    _spin("orange-valve", "tri", (0.045, 0.006, 0.010), (0.95, 0.55, 0.1, 1), "train"),
+    _spin("green-bar", "bar", (0.050, 0.008, 0.011), (0.2, 0.7, 0.25, 1), "unseen"),
+    _spin("yellow-knob", "knob", (0.046, 0.006, 0.009), (0.92, 0.85, 0.15, 1), "unseen"),
+    _spin("purple-cross", "cross", (0.040, 0.0055, 0.009), (0.55, 0.2, 0.7, 1), "unseen"),
+)
+
+
+class SpinTask(Task):
+    name = "spin"
+    description = "spin the object on its spindle 90 degrees counter-clockwise within 30 s"
+    time_limit_s = 30.0
+    catalogue = CATALOGUE
+
+    def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
+        length, hw, hh = obj.size[:3]
+        n = SPOKES[obj.shape]
+        geoms = []
+        for k in range(n):
+            a = 2 * math.pi * k / n
+            geoms.append(
+                f'<geom name="spoke_{k}" class="world" type="box" size="{length / 2:.4f} {hw} {hh}" '
+                f'pos="{length / 2 * math.cos(a):.5f} {length / 2 * math.sin(a):.5f} 0" '
+                f'euler="0 0 {a:.6f}" rgba="{obj.rgba_text}"/>')
+        if obj.shape == "knob":
+            geoms.append(f'<geom name="hub" class="world" type="cylinder" size="0.022 0.006" '
+                         f'pos="0 0 {-hh + 0.002:.4f}" rgba="{obj.rgba_text}"/>')
+        else:
+            geoms.append(f'<geom name="hub" class="world" type="cylinder" size="{hw + 0.004} {hh}" '
+                         f'rgba="{obj.rgba_text}"/>')
+        # a pale mark on spoke 0 so that the pose of symmetric objects is visible
+        geoms.append(f'<geom name="mark" type="box" size="0.006 {hw * 0.7:.4f} 0.0008" '
+                     f'pos="{length * 0.75:.4f} 0 {hh:.4f}" contype="0" conaffinity="0" '
+                     'rgba="0.95 0.95 0.95 1"/>')
+        post = SPINDLE_HEIGHT - 0.015
+        x, y = SPINDLE_CENTER
+        body = (
+            f'<body name="spin_base" pos="{x} {y} 0">'
+            f'<geom name="spin_post" class="world" type="cylinder" size="0.006 {post / 2:.4f}" '
+            f'pos="0 0 {post / 2:.4f}" rgba="0.45 0.45 0.48 1"/>'
+            f'<body name="spinner" pos="0 0 {SPINDLE_HEIGHT}">'
+            '<joint name="spin_hinge" type="hinge" axis="0 0 1" damping="0.01" '
+            'frictionloss="0.01" armature="0.0002"/>'
+            + "".join(geoms) + "</body></body>")
+        return body, ""
+
+    def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
+        x, y = SPINDLE_CENTER
+        return {"x": x + float(rng.uniform(-0.010, 0.010)),
+                "y": y + float(rng.uniform(-0.008, 0.008)),
+                "angle": float(rng.uniform(0, 2 * math.pi))}
+
+    def reset(self, world, setup: EpisodeSetup) -> None:
+        world.reset(setup.hand_q)
+        m, d = world.model, world.data
+        base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "spin_base")
+        m.body_pos[base, :2] = (setup.object_pose["x"], setup.object_pose["y"])
+        hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "spin_hinge")
+        world.spin_qadr = int(m.jnt_qposadr[hinge])
+        d.qpos[world.spin_qadr] = setup.object_pose["angle"]
+        world.spin_start = float(setup.object_pose["angle"])
+        world.spin_center = np.array([setup.object_pose["x"], setup.object_pose["y"]])
+        mujoco.mj_forward(m, d)
+
+    def rotation(self, world) -> float:
+        """Counter-clockwise rotation since the start (rad)."""
+        return float(world.data.qpos[world.spin_qadr]) - world.spin_start
+
+    def success(self, world) -> bool:
+        return self.rotation(world) >= GOAL_RAD
+
+    def progress(self, world) -> float:
+        return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))
+
+    def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
+        return SpinTeacher(self, world, params, rng)
+
+
+def _raised(q: np.ndarray, finger: str, amount: float = 0.45) -> np.ndarray:
+    """``q`` with ``finger`` turned up about its knuckle only.
+
+    Lowering the knuckle joint alone lifts a fingertip that is in front of and below the
+    knuckle; uncurling the outer joints would first swing the tip down into the object.
+    """
+    out = q.copy()
+    j = FINGER_JOINTS[finger][1]
+    out[j] = max(JOINT_LIMITS[j, 0], q[j] - amount)
+    return out
+
+
+class SpinTeacher(TaskTeacher):
+    """Pushes a spoke sideways with one fingertip along an arc, lifts, and repeats."""
+
+    CLEARANCE = 0.006  # gap between fingertip and spoke before the push (m)
+    REACH_TOL = 0.004  # an IK solution this far from its point counts as out of reach (m)
+    FINGERS = ("middle", "index", "ring")
+
+    def __init__(self, task: SpinTask, world, params: TeacherParams, rng: np.random.Generator):
+        super().__init__(world, params, rng)
+        self.task = task
+        self.ik = FingerIK(world)
+        length, hw, hh = world.object.size[:3]
+        self.n_spokes = SPOKES[world.object.shape]
+        self.radius = max(length - 0.009, hw + TIP_RADIUS + 0.012)  # tip-centre circle
+        self.hw, self.hh = hw, hh
+        self.strokes = 0
+        self.failed_plans = 0
+        self.active: str | None = None  # finger that made the last push
+
+    def _point(self, theta: float, z: float) -> np.ndarray:
+        c = self.world.spin_center
+        return np.array([c[0] + self.radius * math.cos(theta),
+                         c[1] + self.radius * math.sin(theta), z])
+
+    def _plan_stroke(self, q_from: np.ndarray):
+        """Best (finger, joint waypoints) for one push, or None when nothing is reachable."""
+        phi = float(self.world.data.qpos[self.world.spin_qadr])
+        touch = math.asin(min(0.95, (self.hw + TIP_RADIUS) / self.radius))
+        start = math.asin(min(0.97, (self.hw + TIP_RADIUS + self.CLEARANCE) / self.radius))
+        z_push = SPINDLE_HEIGHT + 0.001
+        z_hover = SPINDLE_HEIGHT + self.hh + TIP_RADIUS + 0.005
+        for fraction in (1.0, 0.6, 0.35):  # shorter pushes where a full one is out of reach
+            sweep = math.radians(self.params.stroke_deg) * fraction + (start - touch)
+            best = None
+            for k in range(self.n_spokes):
+                t0 = phi + 2 * math.pi * k / self.n_spokes - start
+                arc = [t0 + sweep * s for s in np.linspace(0.0, 1.0, 5)]
+                points = ([self._point(t0, z_hover), self._point(t0, z_push)]
+                          + [self._point(a, z_push) for a in arc[1:]]
+                          + [self._point(arc[-1], z_hover)])
+                for finger in self.FINGERS:
+                    found = self._solve_chain(finger, points, q_from)
+                    if found is None:
+                        continue
+                    worst, waypoints = found
+                    cost = worst * 100 + 0.05 * float(np.abs(waypoints[1] - REST_POSE).sum())
+                    if best is None or cost < best[0]:
+                        best = (cost, finger, waypoints)
+            if best is not None:
+                return best[1:]
+        return None
+
+    def _solve_chain(self, finger: str, points, q_from: np.ndarray):
+        q = np.array(q_from, float)  # the other fingers stay where they are
+        waypoints, worst = [], 0.0
+        for p in points:
+            q, err = self.ik.solve(finger, p, q)
+            worst = max(worst, err)
+            if worst > self.REACH_TOL:
+                return None
+            waypoints.append(q.copy())
+        return worst, waypoints
+
+    def plan(self, t: float) -> None:
+        m = self.motion
+        if self.active is not None:  # lift the last finger clear of the spokes first
+            m.move(_raised(m.end_pose, self.active), 0.3, hesitate=False)
+            self.active = None
+        if self.task.success(self.world):
+            m.pause(self.rng.uniform(0.4, 0.8))
+            self.finished = True
+            return
+        plan = self._plan_stroke(m.end_pose)
+        if plan is None:  # nothing reachable from here: wait (the episode will time out)
+            self.failed_plans += 1
+            m.pause(0.5)
+            return
+        finger, wp = plan
+        self.strokes += 1
+        self.active = finger
+        hover, contact, *arc, lift = wp
+        m.move(_raised(hover, finger), 0.45)
+        m.move(hover, 0.3, hesitate=False)
+        m.move(contact, 0.35)
+        for q in arc:
+            m.move(q, 0.22, hesitate=False)
+        m.move(lift, 0.3, hesitate=False)

@@ -1,0 +1,166 @@
+"""Simple task: touch a randomly placed target with a fingertip within 10 s.
+
+The target (a sphere, a cube or a puck) floats, fixed, somewhere below the fingers, placed so
+that the top of it is reachable by the index, middle or ring fingertip. Success: any
+fingertip comes within 2 mm of the target's surface.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.sim import gl
+from holodex_cli.sim.hand_mjcf import FINGER_JOINTS, FINGERS, TIP_RADIUS
+from holodex_cli.sim.kinematics import FingerIK
+from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.tasks.base import EpisodeSetup, Task
+from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
+
+mujoco = gl.import_mujoco()
+
+TOUCH_DISTANCE = 0.002  # m between fingertip and target surfaces that counts as a touch
+REACHING_FINGERS = ("index", "middle", "ring")
+
+
+def _obj(name, shape, size, rgba, split):
+    return ObjectSpec(name=name, shape=shape, size=size, rgba=rgba, split=split)
+
+
+# size: sphere (radius,), cube (half side,), puck (radius, half height)
+CATALOGUE = (
+    _obj("red-ball", "sphere", (0.015,), (0.88, 0.12, 0.12, 1), "train"),
+    _obj("blue-cube", "cube", (0.013,), (0.15, 0.3, 0.88, 1), "train"),
+    _obj("orange-puck", "puck", (0.017, 0.007), (0.95, 0.55, 0.1, 1), "train"),
+    _obj("green-ball", "sphere", (0.019,), (0.2, 0.72, 0.25, 1), "unseen"),
+    _obj("purple-cube", "cube", (0.016,), (0.55, 0.2, 0.7, 1), "unseen"),
+    _obj("yellow-puck", "puck", (0.013, 0.009), (0.92, 0.85, 0.15, 1), "unseen"),
+)
+
+_GEOM = {"sphere": "sphere", "cube": "box", "puck": "cylinder"}
+
+
+def _top(obj: ObjectSpec) -> float:
+    """Height of the target's top above its centre."""
+    return obj.size[1] if obj.shape == "puck" else obj.size[0]
+
+
+class TouchTask(Task):
+    name = "touch"
+    description = "touch the target with a fingertip within 10 s"
+    time_limit_s = 10.0
+    catalogue = CATALOGUE
+
+    def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
+        size = obj.size if obj.shape != "cube" else obj.size * 3
+        size_text = " ".join(f"{v:.4f}" for v in size)
+        return (f'<body name="target" pos="0 0.06 0.08"><geom name="target" class="world" '
+                f'type="{_GEOM[obj.shape]}" size="{size_text}" rgba="{obj.rgba_text}"/></body>', "")
+
+    def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
+        """A target whose top a fingertip reaches in a random configuration of a random finger."""
+        ik = FingerIK(world)
+        top = _top(obj)
+        for _ in range(200):
+            finger = REACHING_FINGERS[int(rng.integers(len(REACHING_FINGERS)))]
+            q = REST_POSE.copy()
+            q[FINGER_JOINTS[finger]] = [rng.uniform(-0.3, 0.3), rng.uniform(0.3, 1.2),
+                                        rng.uniform(0.2, 1.0), rng.uniform(0.1, 0.8)]
+            tip = ik.forward(q)[finger]
+            centre = tip - np.array([0.0, 0.0, top + TIP_RADIUS])
+            if (abs(centre[0]) > 0.06 or centre[1] < 0.02 or centre[2] - top < 0.02
+                    or centre[2] + top > 0.115):
+                continue
+            if self._clear_of_hand(world, centre, REST_POSE, 0.015):
+                return {"x": float(centre[0]), "y": float(centre[1]), "z": float(centre[2]),
+                        "sampled_finger": finger}
+        raise RuntimeError("could not place a reachable touch target")  # a bug, not bad input
+
+    def _clear_of_hand(self, world, centre: np.ndarray, hand_q: np.ndarray, margin: float) -> bool:
+        m, d = world.model, mujoco.MjData(world.model)
+        d.qpos[world.qpos_adr] = hand_q
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "target")
+        saved = m.body_pos[body].copy()
+        m.body_pos[body] = centre
+        try:
+            mujoco.mj_kinematics(m, d)
+            target = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "target")
+            hand = [g for g in range(m.ngeom) if m.geom_conaffinity[g] == 0 and m.geom_contype[g]]
+            return all(mujoco.mj_geomDistance(m, d, g, target, margin * 2, None) > margin
+                       for g in hand)
+        finally:
+            m.body_pos[body] = saved
+
+    def reset(self, world, setup: EpisodeSetup) -> None:
+        m = world.model
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "target")
+        p = setup.object_pose
+        m.body_pos[body] = (p["x"], p["y"], p["z"])
+        world.target_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "target")
+        world.target_centre = np.array([p["x"], p["y"], p["z"]])
+        world.reset(setup.hand_q)
+
+    def distance(self, world) -> float:
+        """Smallest gap (m) between any fingertip and the target."""
+        m, d = world.model, world.data
+        return min(mujoco.mj_geomDistance(m, d, world.tip_geoms[f], world.target_geom, 0.2, None)
+                   for f in FINGERS)
+
+    def success(self, world) -> bool:
+        return self.distance(world) <= TOUCH_DISTANCE
+
+    def progress(self, world) -> float:
+        return float(np.clip(1.0 - (self.distance(world) - TOUCH_DISTANCE) / 0.08, 0.0, 1.0))
+
+    def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
+        return TouchTeacher(self, world, params, rng)
+
+
+class TouchTeacher(TaskTeacher):
+    """Reach above the target (missing a little at first, then correcting), then press down."""
+
+    def __init__(self, task: TouchTask, world, params: TeacherParams, rng: np.random.Generator):
+        super().__init__(world, params, rng)
+        self.task = task
+        self.ik = FingerIK(world)
+        self.stage = 0
+
+    def _best_finger(self, points: list[np.ndarray], q_from: np.ndarray):
+        best = None
+        for finger in REACHING_FINGERS:
+            q, chain, worst = np.array(q_from, float), [], 0.0
+            for p in points:
+                q, err = self.ik.solve(finger, p, q)
+                worst = max(worst, err)
+                chain.append(q.copy())
+            cost = worst * 100 + 0.02 * float(np.abs(chain[-1] - q_from).sum())
+            if best is None or cost < best[0]:
+                best = (cost, finger, chain, worst)
+        return best[1:]
+
+    def plan(self, t: float) -> None:
+        m, rng = self.motion, self.rng
+        if self.task.success(self.world):
+            m.pause(rng.uniform(0.3, 0.7))
+            self.finished = True
+            return
+        top = _top(self.world.object)
+        touch = self.world.target_centre + np.array([0, 0, top + TIP_RADIUS - 0.003])
+        hover = touch + np.array([0, 0, 0.022])
+        if self.stage == 0:
+            miss = rng.normal(size=3) * np.array([1, 1, 0.3])
+            miss *= self.params.aim_error_m / max(np.linalg.norm(miss), 1e-9)
+            finger, (first, above, down), _ = self._best_finger([hover + miss, hover, touch],
+                                                                m.end_pose)
+            self.finger = finger
+            m.move(first, 0.75)
+            m.move(above, 0.35)
+            m.move(down, 0.45)
+        elif self.stage < 3:  # not touching yet: press a little further
+            q, _ = self.ik.solve(self.finger, touch - np.array([0, 0, 0.004 * self.stage]),
+                                 m.end_pose)
+            m.move(q, 0.3)
+        else:
+            m.pause(0.5)
+        self.stage += 1

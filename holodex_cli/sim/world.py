@@ -1,0 +1,106 @@
+"""One simulated rig: the compiled MuJoCo model of hand + task object, its state and cameras.
+
+The robot state a policy sees is the 16 hand joint positions only; the object's pose lives in
+the physics state and is reachable only through the task (privileged, for the teacher and the
+success check).
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from holodex_cli.sim import gl, hand_mjcf, scene
+from holodex_cli.sim.objects import ObjectSpec
+
+mujoco = gl.import_mujoco()
+
+JOINT_NAMES = hand_mjcf.JOINT_NAMES
+JOINT_LIMITS = hand_mjcf.JOINT_LIMITS
+
+
+class SimWorld:
+    """Hand + one task object. ``step`` advances physics; ``render`` draws a camera."""
+
+    def __init__(self, task, obj: ObjectSpec, max_image_size: int = 128):
+        self.task = task
+        self.object = obj
+        bodies, assets = task.mjcf(obj)
+        self.xml = scene.scene_xml(bodies, assets, max_image_size=max_image_size)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+        self.qpos_adr = np.array([m.jnt_qposadr[i] for i in ids])
+        self.dof_adr = np.array([m.jnt_dofadr[i] for i in ids])
+        self.actuator_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"act_{n}")
+                                      for n in JOINT_NAMES])
+        self.tip_sites = {f: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_tip")
+                          for f in hand_mjcf.FINGERS}
+        self.tip_geoms = {f: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{f}_tip")
+                          for f in hand_mjcf.FINGERS}
+        self.timestep = float(m.opt.timestep)
+        self.max_image_size = int(max_image_size)
+        self._renderer = None
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, hand_q: np.ndarray) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        q = np.clip(np.asarray(hand_q, float), JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+        self.data.qpos[self.qpos_adr] = q
+        self.data.ctrl[self.actuator_ids] = q
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self.qpos_adr].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.data.qvel[self.dof_adr].copy()
+
+    def joint_efforts(self) -> np.ndarray:
+        """Actuator torques (N m) of the PD loop."""
+        return self.data.actuator_force[self.actuator_ids].copy()
+
+    def target(self) -> np.ndarray:
+        return self.data.ctrl[self.actuator_ids].copy()
+
+    def set_target(self, q: np.ndarray) -> np.ndarray:
+        """Set the joint-position target (clipped to the joint limits); returns what was set."""
+        q = np.asarray(q, float).reshape(len(JOINT_NAMES))
+        q = np.clip(np.nan_to_num(q, nan=0.0), JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+        self.data.ctrl[self.actuator_ids] = q
+        return q
+
+    def step(self, n: int = 1) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=int(n))
+
+    def tip_position(self, finger: str) -> np.ndarray:
+        return self.data.site_xpos[self.tip_sites[finger]].copy()
+
+    def tip_positions(self) -> Mapping[str, np.ndarray]:
+        return {f: self.tip_position(f) for f in hand_mjcf.FINGERS}
+
+    # -- cameras -------------------------------------------------------------------------
+    def render(self, camera: str, height: int, width: int,
+               depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        if self._renderer is None:
+            from holodex_cli.sim.render import CameraRenderer
+
+            self._renderer = CameraRenderer(self.model, self.max_image_size, self.max_image_size)
+        return self._renderer.render(self.data, camera, height, width, depth)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> "SimWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

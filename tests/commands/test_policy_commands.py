@@ -1,0 +1,76 @@
+"""build-index, export and act through the console script: --json, --out, exit codes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from holodex_cli.cli import main
+from holodex_cli.errors import EXIT_EXISTS, EXIT_INTEGRITY, EXIT_USAGE
+from tests.knn.helpers import make_encoder
+from tests.synthetic import make_dataset
+
+
+@pytest.fixture(autouse=True)
+def _restore_thread_counts():
+    import faiss
+    import torch
+
+    counts = torch.get_num_threads(), faiss.omp_get_max_threads()
+    yield
+    torch.set_num_threads(counts[0])
+    faiss.omp_set_num_threads(counts[1])
+
+
+def run(capsys, *argv, quiet=True):
+    with pytest.raises(SystemExit) as e:
+        main(["-q"] * quiet + [str(a) for a in argv])
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+def test_build_export_act(tmp_path, capsys):
+    ds = make_dataset(tmp_path / "ds", episodes=2, frames=8, skip=2)
+    enc = make_encoder(tmp_path / "enc", ds)
+    code, out, _ = run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx",
+                       "--index", "hnsw", "--episodes", "0-1", "--json")
+    assert code == 0
+    s = json.loads(out)
+    assert s["rows"] == 16 and s["index_type"] == "hnsw" and s["k_ahead"] == 2
+    code, out, _ = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--k", "1",
+                       "--weighting", "nearest", "--json")
+    assert code == 0 and json.loads(out)["options"]["weighting"] == "nearest"
+    code, out, _ = run(capsys, "act", tmp_path / "pol", ds.path, "--episodes", "1", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["self_retrieval"]["passed"] and doc["frames"] == 8
+    assert len(doc["frames_detail"]) == 8 and len(doc["frames_detail"][0]["action"]) == 16
+    code, out, err = run(capsys, "act", tmp_path / "pol", ds.path, "--out", tmp_path / "a.npz",
+                         quiet=False)
+    assert code == 0 and out == "" and "self-retrieval passed" in err
+    assert np.load(tmp_path / "a.npz")["action"].shape == (16, 16)
+
+
+def test_errors_are_one_line_with_exit_codes(tmp_path, capsys):
+    ds = make_dataset(tmp_path / "ds", episodes=1, frames=6)
+    enc = make_encoder(tmp_path / "enc", ds)
+    code, _, err = run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx",
+                       "--camera", "cam_7")
+    assert code == EXIT_USAGE and "no camera 'cam_7'" in err and "Traceback" not in err
+    code, _, err = run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx",
+                       "--episodes", "zero")
+    assert code == EXIT_USAGE and "--episodes 'zero'" in err
+    assert run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx")[0] == 0
+    code, _, err = run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx")
+    assert code == EXIT_EXISTS and "--overwrite" in err
+    code, _, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--mode", "sideways")
+    assert code == EXIT_USAGE and "unknown action mode 'sideways'" in err
+    assert run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol")[0] == 0
+    code, _, err = run(capsys, "act", tmp_path / "pol", ds.path / "states.bin")
+    assert code == EXIT_USAGE and "holodex ingest" in err
+    code, _, err = run(capsys, "act", tmp_path / "pol", ds.path, "--out", tmp_path / "a.txt")
+    assert code == EXIT_USAGE and "must end in .npz or .csv" in err
+    with open(tmp_path / "pol" / "index" / "index.faiss", "ab") as f:
+        f.write(b"\0")
+    code, _, err = run(capsys, "act", tmp_path / "pol", ds.path)
+    assert code == EXIT_INTEGRITY and "index/index.faiss failed its sha256 check" in err
