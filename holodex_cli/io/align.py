@@ -59,11 +59,14 @@ def median_interval(times: np.ndarray) -> int | None:
     return int(np.median(np.diff(times))) if len(times) >= 2 else None
 
 
-def timeline(streams: list[np.ndarray], hz: float) -> np.ndarray:
-    """Ticks at ``hz`` from the latest stream start to the earliest stream end (inclusive)."""
-    if not streams or any(len(s) == 0 for s in streams):
+def timeline(streams: list[np.ndarray], hz: float, held: list[np.ndarray] = ()) -> np.ndarray:
+    """Ticks at ``hz`` from the latest stream start to the earliest stream end (inclusive).
+
+    ``held`` streams (commands: valid until replaced) must have started but do not end the span.
+    """
+    if not streams or any(len(s) == 0 for s in [*streams, *held]):
         return np.zeros(0, np.int64)
-    start = max(int(s[0]) for s in streams)
+    start = max(int(s[0]) for s in [*streams, *held])
     end = min(int(s[-1]) for s in streams)
     if end < start:
         return np.zeros(0, np.int64)
@@ -95,7 +98,9 @@ def interpolate(times: np.ndarray, values: np.ndarray, ticks: np.ndarray,
     t0, t1 = times[i], times[i + 1]
     w = np.clip((ticks - t0) / (t1 - t0).astype(np.float64), 0.0, 1.0)[:, None]
     v = values[i] + w * (values[i + 1] - values[i])
-    gap = np.where((ticks >= t0) & (ticks <= t1), t1 - t0, np.maximum(np.abs(ticks - t0), np.abs(ticks - t1)))
+    inside = (ticks >= t0) & (ticks <= t1)
+    gap = np.where(inside, t1 - t0, np.maximum(np.abs(ticks - t0), np.abs(ticks - t1)))
+    gap = np.where((ticks == t0) | (ticks == t1), 0, gap)  # on a sample: exact
     return v, gap
 
 
@@ -145,9 +150,8 @@ class Alignment:
 
 def align(inp: AlignInput, hz: float, *, state_sync: str = "linear", min_motion: float = 0.0) -> Alignment:
     streams = [*inp.frames.values(), inp.state_times]
-    if inp.command_times is not None:
-        streams.append(inp.command_times)
-    ticks = timeline(streams, hz)
+    held = [inp.command_times] if inp.command_times is not None else []
+    ticks = timeline(streams, hz, held)
     ok = np.ones(len(ticks), bool)
     dropped: dict[str, int] = {}
     index: dict[str, np.ndarray] = {}

@@ -100,7 +100,7 @@ class _ArrayFile:
         values = np.ascontiguousarray(values, dtype=self.dtype)
         if values.shape[1:] != self.row_shape:
             raise ValueError(f"{self.path.name}: row shape {values.shape[1:]} != {self.row_shape}")
-        self._f.write(values.tobytes())
+        self._f.write(values.reshape(-1).view(np.uint8).data)  # no intermediate bytes copy
         self.rows += values.shape[0]
 
     def close(self) -> dict[str, Any]:

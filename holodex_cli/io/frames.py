@@ -20,12 +20,11 @@ from typing import Callable, Mapping
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.imageops import Crop, crop_resize
 from holodex_cli.io.images import ImageDecodeError, decode_image, to_depth_mm, to_rgb
 from holodex_cli.io.messages import to_image
 from holodex_cli.io.recording import RawMessage, Recording, UndecodableTopic
 
-FLUSH_ROWS = 16
+Crop = tuple[int, int, int, int]  # as holodex_cli.imageops.Crop (importing it loads torch)
 
 
 @dataclass
@@ -45,13 +44,21 @@ class Slot:
         if tuple(pixels.shape[:2]) != self.source_hw:
             raise InputError(f"topic {self.topic}: image size changed from {self.source_hw[1]}x"
                              f"{self.source_hw[0]} to {pixels.shape[1]}x{pixels.shape[0]} within a recording")
-        if self.crop is None and self.size is None:
+        if not self.transforms:
             return pixels
+        from holodex_cli.imageops import crop_resize  # the runtime applies the same function
+
+        if not pixels.flags.writeable:  # a view of the message bytes; torch wants to own it
+            pixels = pixels.copy()
         return crop_resize(pixels[None], self.crop, self.size, nearest=self.depth)[0]
+
+    @property
+    def transforms(self) -> bool:
+        return self.crop is not None or self.size is not None
 
 
 class RowAssembler:
-    """Collect frames per row; ``flush(rows, {slot: stacked frames})`` gets complete rows in order."""
+    """Collect frames per row; ``flush(rows, {slot: (n, ...) frames})`` gets complete rows in order."""
 
     def __init__(self, n_rows: int, slots: list[str],
                  flush: Callable[[np.ndarray, dict[str, np.ndarray]], None],
@@ -62,7 +69,6 @@ class RowAssembler:
         self._frames: list[dict[str, object]] = [{} for _ in range(n_rows)]
         self._failed = np.zeros(n_rows, bool)
         self._next = 0
-        self._ready: list[int] = []
         self._memory = 0
         self._limit = memory_limit
         self._spill_dir = spill_dir
@@ -109,22 +115,14 @@ class RowAssembler:
     def _complete(self, r: int) -> bool:
         return len(self._frames[r]) == len(self.slots)
 
-    def _advance(self, final: bool = False) -> None:
+    def _advance(self) -> None:
+        """Hand out every complete row at the front, in order (failed rows are left out)."""
         while self._next < self.n_rows and (self._failed[self._next] or self._complete(self._next)):
-            if self._failed[self._next]:
-                self._release(self._next)
-            else:
-                self._ready.append(self._next)
+            r = self._next
+            if not self._failed[r]:
+                self._flush(np.array([r], np.int64), {s: self._load(self._frames[r][s])[None] for s in self.slots})
+            self._release(r)
             self._next += 1
-        if self._ready and (len(self._ready) >= FLUSH_ROWS or final or self._next == self.n_rows):
-            rows = np.array(self._ready, np.int64)
-            stacks = {}
-            for s in self.slots:
-                stacks[s] = np.stack([self._load(self._frames[r][s]) for r in rows])
-            self._flush(rows, stacks)
-            for r in rows:
-                self._release(r)
-            self._ready = []
 
     def _release(self, r: int) -> None:
         for item in self._frames[r].values():
@@ -133,7 +131,7 @@ class RowAssembler:
         self._frames[r] = {}
 
     def finish(self) -> None:
-        self._advance(final=True)
+        self._advance()
         if self._next < self.n_rows:
             missing = [s for s in self.slots if s not in self._frames[self._next]]
             raise InputError(f"frame for row {self._next} ({', '.join(missing)}) was not found on "
@@ -173,10 +171,12 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
             return
         assembler.put(slot.key, rows, frame)
 
-    import torch
+    torch_threads = None
+    if any(s.transforms for s in slots.values()):
+        import torch
 
-    torch_threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # parallel over frames instead: per-image intra-op threads only contend
+        torch_threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # parallel over frames instead: per-image intra-op threads contend
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         it = rec.messages(list(needs))
         try:
@@ -196,7 +196,10 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
             close = getattr(it, "close", None)
             if close:
                 close()
-            torch.set_num_threads(torch_threads)
+            if torch_threads is not None:
+                import torch
+
+                torch.set_num_threads(torch_threads)
         while pending:
             drain_one()
     assembler.finish()

@@ -20,10 +20,9 @@ import numpy as np
 
 from holodex_cli.artifacts import atomic_directory, provenance, sha256_file
 from holodex_cli.errors import InputError, LossyResult, UsageError
-from holodex_cli.imageops import Crop, check_crop
 from holodex_cli.io.dataset import CameraSpec, DatasetWriter
 from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats, summarise
-from holodex_cli.io.frames import RowAssembler, Slot, decode_frames
+from holodex_cli.io.frames import Crop, RowAssembler, Slot, decode_frames
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream, scan
 from holodex_cli.io.sources import Source, resolve_sources
@@ -82,10 +81,13 @@ def _camera_specs(sel: Selection, cfg: IngestConfig) -> list[CameraSpec]:
     for cam in sel.cameras:
         probe = sel.probes[cam.topic]
         crop = cfg.crop.get(cam.name, cfg.crop.get("*"))
-        try:
-            check_crop(crop, probe.height, probe.width)
-        except ValueError as e:
-            raise UsageError(f"camera {cam.name}: {e}") from None
+        if crop is not None:
+            from holodex_cli.imageops import check_crop  # (loads torch: only when cropping)
+
+            try:
+                check_crop(crop, probe.height, probe.width)
+            except ValueError as e:
+                raise UsageError(f"camera {cam.name}: {e}") from None
         h, w = (crop[3], crop[2]) if crop else (probe.height, probe.width)
         if cfg.size:
             h = w = cfg.size

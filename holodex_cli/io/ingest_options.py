@@ -5,7 +5,8 @@ from __future__ import annotations
 from typing import Iterable
 
 from holodex_cli.errors import UsageError
-from holodex_cli.imageops import Crop, parse_crop
+
+Crop = tuple[int, int, int, int]
 
 
 def parse_cameras(values: Iterable[str]) -> dict[str, str | None]:
@@ -38,6 +39,8 @@ def parse_crops(values: Iterable[str]) -> dict[str, Crop]:
     """``x,y,w,h`` (every camera) or ``CAMERA=x,y,w,h`` -> {camera or "*": crop}."""
     out: dict[str, Crop] = {}
     for v in values:
+        from holodex_cli.imageops import parse_crop  # (loads torch: only when cropping)
+
         name, sep, box = v.rpartition("=")
         key = name if sep else "*"
         try:

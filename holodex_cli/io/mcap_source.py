@@ -1,11 +1,13 @@
 """MCAP recordings: ROS 2 CDR, Foxglove protobuf and JSON; chunked or not, any compression,
 with or without summary and indexes, and truncated files.
 
-The summary is probed first. With chunk indexes the seeking reader streams chunk by chunk;
-without them (unchunked files, rosbag2's fastwrite preset) or when the summary cannot be read
-(a truncated file) the streaming ``NonSeekingReader`` is used with ``log_time_order=False``,
-which never holds more than one chunk, and reads the readable prefix of a damaged file.
-"""
+The summary is probed first. With chunk indexes, chunks are read one at a time in file order
+(skipping those whose message indexes show none of the wanted topics). Without them
+(unchunked files, rosbag2's fastwrite preset) or when the summary cannot be read (a truncated
+file) the file is streamed record by record up to the end of its data section, which reads the
+readable prefix of a damaged file. Either way messages come in file order, never more than one
+chunk in memory: the mcap library's own readers would hold the whole file (see the readers'
+docstrings), and callers sort per topic themselves."""
 
 from __future__ import annotations
 
@@ -19,10 +21,11 @@ from pathlib import Path
 from typing import Any, Callable, Collection, Iterator
 
 from mcap.decoder import DecoderFactory as McapDecoderFactory
-from mcap.reader import NonSeekingReader, SeekingReader
+from mcap.reader import SeekingReader
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Schema
+from mcap.records import Channel, Chunk, DataEnd, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 from holodex_cli.errors import InputError
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, Truncation, UndecodableTopic
@@ -96,14 +99,13 @@ class McapRecording(Recording):
 
     def _scan(self) -> None:
         """No usable summary: read the file once for schemas, channels, counts and metadata."""
-        from mcap.records import Message, Metadata
-        from mcap.stream_reader import StreamReader
-
         counts: dict[int, int] = {}
         with open(self.path, "rb") as f:
             messages = 0
             try:
                 for record in StreamReader(f).records:
+                    if isinstance(record, DataEnd):
+                        break  # what follows is the (here unusable) summary
                     if isinstance(record, Message):
                         counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
                         messages += 1
@@ -154,7 +156,7 @@ class McapRecording(Recording):
             if self._indexed:
                 it = self._iter_chunks(f, wanted)
             else:
-                it = NonSeekingReader(f).iter_messages(topics=sorted(wanted), log_time_order=False)
+                it = self._iter_stream(f, wanted)
             try:
                 for _, channel, message in it:
                     topic = channel.topic
@@ -162,13 +164,32 @@ class McapRecording(Recording):
                     ordinals[topic] = n + 1
                     read += 1
                     self.stats.messages = read
-                    self.stats.bytes_read = f.tell()
+                    if not self._indexed and read % 64 == 0:
+                        self.stats.bytes_read = f.tell()  # (a syscall: not per message)
                     yield RawMessage(topic, message.log_time, n, message.data)
             except (GeneratorExit, KeyboardInterrupt):
                 raise
             except Exception as e:
                 self._truncated(Truncation(f.tell(), self._size, read, _describe(e)))
         self.stats.bytes_read = self._size if self.truncation is None else self.stats.bytes_read
+
+    def _iter_stream(self, f: Any, topics: set[str]) -> Iterator[tuple[None, Channel, Any]]:
+        """Messages of ``topics`` read sequentially (no chunk index), one chunk at a time, up to
+        the end of the data section. (``NonSeekingReader`` with ``log_time_order=True``, the
+        default, would pull the whole file into memory to sort it.)"""
+        wanted = {cid: ch for cid, ch in self._channels.items() if ch.topic in topics}
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                for channel_id, log_time, data in _chunk_messages(record):
+                    channel = wanted.get(channel_id)
+                    if channel is not None:
+                        yield None, channel, _Msg(log_time, data)
+            elif isinstance(record, Message):
+                channel = wanted.get(record.channel_id)
+                if channel is not None:
+                    yield None, channel, record
+            elif isinstance(record, DataEnd):
+                return
 
     def _iter_chunks(self, f: Any, topics: set[str]) -> Iterator[tuple[None, Channel, Any]]:
         """Messages of ``topics`` chunk by chunk in file order, one chunk in memory at a time.
@@ -183,6 +204,7 @@ class McapRecording(Recording):
                 continue  # the message indexes say this chunk has none of these topics
             f.seek(index.chunk_start_offset + 1 + 8)  # opcode and record length
             chunk = Chunk.read(ReadDataStream(f))
+            self.stats.bytes_read = index.chunk_start_offset + index.chunk_length
             for channel_id, log_time, data in _chunk_messages(chunk):
                 channel = wanted.get(channel_id)
                 if channel is not None:

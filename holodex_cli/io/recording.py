@@ -173,11 +173,13 @@ class Recording(abc.ABC):
 
     def _truncated(self, trunc: Truncation) -> None:
         """Handle a read that ended early: remember it, and fail unless salvaging."""
+        first = self.truncation is None
         self.truncation = trunc
         if not self.salvage:
             raise InputError(f"{trunc.describe()}; pass --salvage to keep the readable prefix",
                              path=self.path)
-        log.warning("%s: %s; keeping the readable prefix (--salvage)", self.path, trunc.describe())
+        if first:
+            log.warning("%s: %s; keeping the readable prefix (--salvage)", self.path, trunc.describe())
 
     def close(self) -> None:
         pass

@@ -159,7 +159,7 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
                 raise UsageError(f"topic {t} carries depth ({probes[t].encoding}); attach it to a "
                                  f"camera with --depth {t}=CAMERA")
     else:
-        chosen = [t for t in image_topics if not probes[t].depth]
+        chosen = sorted(t for t in image_topics if not probes[t].depth)
         if not chosen:
             raise InputError(f"no camera images ({IMAGE_TYPES}) with messages; topics: {_listing(topics)}",
                              path=rec.path)

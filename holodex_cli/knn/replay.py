@@ -90,9 +90,12 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
                              path=dataset.path)
     eps = [e.index for e in dataset.episodes] if episodes is None else list(episodes)
     rows = dataset.rows(eps)
-    lookup = _index_rows_for(policy, dataset) if check and hasattr(policy, "variant") else None
+    is_vinn = hasattr(policy, "variant")  # other types (bc) have no stored frames to find
+    lookup = _index_rows_for(policy, dataset) if check and is_vinn else None
     notes = []
-    if check and lookup is None:
+    if check and not is_vinn:
+        notes.append(f"a {policy.policy_type} policy stores no frames: no self-retrieval check")
+    elif check and lookup is None:
         notes.append("frames are not from the dataset this bundle was built from: no self-retrieval check")
     probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current") \
         if lookup is not None else None
@@ -119,17 +122,18 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
             emb = policy.embed({cam: images[cam][r] for cam in policy.cameras})
             actions[i] = policy.act_on_embedding(emb, state)
             why = policy.explain()
-            if why:
+            if why and "row" in why[0]:
                 nearest_row[i], nearest_d[i] = why[0]["row"], why[0]["distance"]
             if probe is not None:
                 _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk)
             task.advance(1)
     self_check = None
-    if probe is not None:
+    if probe is not None and chk["frames_checked"] == 0:
+        notes.append("none of these frames are in the index: no self-retrieval check")
+    elif probe is not None:
         chk["tolerance"] = SELF_TOLERANCE
         chk["k_ahead"] = int(k_ahead)
-        chk["passed"] = (chk["frames_checked"] > 0 and chk["misses"] == 0
-                         and chk["action_mismatches"] == 0)
+        chk["passed"] = chk["misses"] == 0 and chk["action_mismatches"] == 0
         self_check = chk
     episode = np.asarray(ep_of[rows], dtype=np.int64)
     frame = rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)

@@ -13,8 +13,8 @@ Presets (DESIGN.md section 5):
   size, done with one ``affine_grid``/``grid_sample`` over the batch.
 
 Differences from torchvision worth knowing: the jitter order is fixed (brightness, contrast,
-saturation, hue) instead of shuffled per call; the crop's aspect ratio is clamped to fit the
-image instead of rejection-sampled. Blur: a separable Gaussian with kernel ~10% of the image
+saturation, hue) instead of shuffled per call; the crop's aspect ratio is clamped to what fits
+the drawn area inside the image instead of being rejection-sampled. Blur: a separable Gaussian with kernel ~10% of the image
 side (odd, >= 3) and sigma U(0.1, 2.0) pixels, as in SimCLR/BYOL.
 
 Input is uint8 (N, S, S, 3) RGB; output is normalised float (N, 3, S, S) -- the
@@ -115,7 +115,8 @@ class BatchAugment:
         if c.crop_scale is not None:
             area = _uniform(n, *c.crop_scale, gen, dev)
             log_r = _uniform(n, math.log(c.crop_ratio[0]), math.log(c.crop_ratio[1]), gen, dev)
-            ratio = torch.exp(log_r)
+            # the aspect ratio is clamped to what fits the drawn area (w, h <= 1), keeping the area
+            ratio = torch.minimum(torch.maximum(torch.exp(log_r), area), 1.0 / area)
             w = torch.sqrt(area * ratio).clamp(max=1.0)
             h = torch.sqrt(area / ratio).clamp(max=1.0)
             p["crop_w"], p["crop_h"] = w, h

@@ -41,7 +41,7 @@ def embed(backbone: nn.Module, spec: Any, images: np.ndarray | torch.Tensor, bat
             for start in range(0, n, batch_size):
                 chunk = images[start:start + batch_size]
                 if not isinstance(chunk, torch.Tensor):
-                    chunk = torch.from_numpy(np.ascontiguousarray(chunk))
+                    chunk = torch.from_numpy(np.array(chunk))  # a copy: memmaps are read-only
                 x = to_model_input(chunk.to(device, non_blocking=True), spec.image_size,
                                    spec.mean, spec.std)
                 if channels_last:

@@ -48,26 +48,32 @@ def _probe(backend: str) -> tuple[bool, str]:
     return proc.returncode == 0, (lines[-1] if lines else f"exit code {proc.returncode}")
 
 
-def select_backend() -> str:
-    """Set ``MUJOCO_GL`` (if unset) to a backend that renders here and return its name."""
-    global _chosen
-    if _chosen is not None:
-        return _chosen
-    existing = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if existing or "mujoco" in sys.modules:
-        _chosen = existing or "default"
-        return _chosen
+def choose_backend(existing: str, probe=_probe, candidates=CANDIDATES) -> str:
+    """``existing`` (the user's MUJOCO_GL) if set, else the first candidate that renders."""
+    existing = existing.strip().lower()
+    if existing:
+        return existing
     reasons = []
-    for backend in CANDIDATES:
-        ok, why = _probe(backend)
+    for backend in candidates:
+        ok, why = probe(backend)
         if ok:
-            os.environ["MUJOCO_GL"] = backend
-            log.debug("MuJoCo rendering backend: %s", backend)
-            _chosen = backend
             return backend
         reasons.append(f"{backend}: {why}")
     raise UsageError("no headless OpenGL backend works for MuJoCo rendering ("
                      + "; ".join(reasons) + f"); {_HINT}")
+
+
+def select_backend() -> str:
+    """Set ``MUJOCO_GL`` (if unset) to a backend that renders here and return its name."""
+    global _chosen
+    if _chosen is None:
+        if "mujoco" in sys.modules:  # too late to choose: mujoco has read MUJOCO_GL already
+            _chosen = os.environ.get("MUJOCO_GL", "").strip().lower() or "default"
+        else:
+            _chosen = choose_backend(os.environ.get("MUJOCO_GL", ""))
+            os.environ["MUJOCO_GL"] = _chosen
+            log.debug("MuJoCo rendering backend: %s", _chosen)
+    return _chosen
 
 
 def import_mujoco():

@@ -101,7 +101,7 @@ def hand_defaults(gains: HandGains = HandGains()) -> str:
     return (
         '<default class="hand">'
         f'<joint type="hinge" axis="0 1 0" damping="{gains.damping}" armature="{gains.armature}" '
-        f'frictionloss="{gains.frictionloss}" limited="true"/>'
+        f'frictionloss="{gains.frictionloss}" limited="true" solreflimit="0.004 1"/>'
         '<geom contype="1" conaffinity="0" density="1000" friction="0.9 0.01 0.001" condim="3"/>'
         f'<position kp="{gains.kp}" ctrllimited="true"/>'
         '</default>')

@@ -179,8 +179,10 @@ def _state_messages(spec: Spec) -> list[tuple[int, dict]]:
 
 
 def write_recording(path: str | Path, spec: Spec | None = None, *, chunked: bool = True,
-                    compression: str = "zstd", summary: bool = True, chunk_size: int = 16 * 1024) -> Path:
-    """Write ``spec`` as an MCAP file; returns the path."""
+                    compression: str = "zstd", summary: bool = True, chunk_size: int = 16 * 1024,
+                    window: tuple[float, float] | None = None) -> Path:
+    """Write ``spec`` as an MCAP file; returns the path. ``window`` (seconds after T0, [start, end))
+    writes only the messages logged in it: the parts of a split bag."""
     spec = spec or Spec()
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
     kw: dict[str, Any] = {}
@@ -195,6 +197,9 @@ def write_recording(path: str | Path, spec: Spec | None = None, *, chunked: bool
         _add_states(w, spec, records)
         for cam in spec.cams:
             _add_camera(w, spec, cam, records)
+        if window is not None:
+            lo, hi = (T0 + int(round(w * S)) for w in window)
+            records = [r for r in records if lo <= r[0] < hi]
         order = sorted(range(len(records)), key=lambda k: (records[k][0], k))
         if spec.shuffle:
             rng = np.random.default_rng(0)
@@ -229,13 +234,13 @@ def _add_states(w: Writer, spec: Spec, records: list) -> None:
             records.append((ns + spec.latency_ns, cid, data))
 
 
-def _frame_times(spec: Spec, cam: Cam) -> list[tuple[int, int]]:
+def frame_times(spec: Spec, cam: Cam) -> list[tuple[int, int]]:
     n = int((spec.duration - cam.phase) * cam.rate) + 1
     return [(i, T0 + int(round((cam.phase + i / cam.rate) * S))) for i in range(n) if i not in cam.drop]
 
 
 def _add_camera(w: Writer, spec: Spec, cam: Cam, records: list) -> None:
-    frames = _frame_times(spec, cam)
+    frames = frame_times(spec, cam)
     compressed = cam.encoding in COMPRESSED
     if cam.flavour == "ros2":
         name = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"

@@ -83,6 +83,11 @@ def test_replay_of_other_frames_skips_the_check(built, tmp_path):
     res = replay(path, other.path)
     assert res.self_check is None and "no self-retrieval check" in res.notes[0]
     assert np.isfinite(res.actions).all()
+    part = make_bundle(tmp_path, ds, name="part", episodes=[0, 2])
+    res = replay(part, ds.path, episodes=[1])  # same dataset, episode not indexed
+    assert res.self_check is None and "none of these frames" in res.notes[0]
+    res = replay(part, ds.path, episodes=[1, 2])
+    assert res.self_check["not_in_index"] == 10 and res.self_check["frames_checked"] == 10
     wrong = make_dataset(tmp_path / "wrong", episodes=1, frames=5, state_dim=4)
     with pytest.raises(UsageError, match="joints"):
         replay(path, wrong.path)

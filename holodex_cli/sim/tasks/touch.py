@@ -1,8 +1,9 @@
-"""Simple task: touch a randomly placed target with a fingertip within 10 s.
+"""Simple task: touch a randomly placed target with a fingertip, and hold, within 10 s.
 
 The target (a sphere, a cube or a puck) floats, fixed, somewhere below the fingers, placed so
-that the top of it is reachable by the index, middle or ring fingertip. Success: any
-fingertip comes within 2 mm of the target's surface.
+that the top of it is reachable by the index, middle or ring fingertip. Success: a fingertip
+stays within 2 mm of the target's surface for 0.5 s (a press; a finger flailing blindly
+brushes targets but rarely stays on one).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
 mujoco = gl.import_mujoco()
 
 TOUCH_DISTANCE = 0.002  # m between fingertip and target surfaces that counts as a touch
+HOLD_S = 0.5  # the touch must last this long (a press, not a brush in passing)
 REACHING_FINGERS = ("index", "middle", "ring")
 
 
@@ -48,7 +50,7 @@ def _top(obj: ObjectSpec) -> float:
 
 class TouchTask(Task):
     name = "touch"
-    description = "touch the target with a fingertip within 10 s"
+    description = "press the target with a fingertip for 0.5 s within 10 s"
     time_limit_s = 10.0
     catalogue = CATALOGUE
 
@@ -99,6 +101,7 @@ class TouchTask(Task):
         m.body_pos[body] = (p["x"], p["y"], p["z"])
         world.target_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "target")
         world.target_centre = np.array([p["x"], p["y"], p["z"]])
+        world.touch_since, world.touch_succeeded = None, False
         world.reset(setup.hand_q)
 
     def distance(self, world) -> float:
@@ -107,11 +110,25 @@ class TouchTask(Task):
         return min(mujoco.mj_geomDistance(m, d, world.tip_geoms[f], world.target_geom, 0.2, None)
                    for f in FINGERS)
 
-    def success(self, world) -> bool:
+    def touching(self, world) -> bool:
         return self.distance(world) <= TOUCH_DISTANCE
 
+    def success(self, world) -> bool:
+        """True once a fingertip has stayed on the target for ``HOLD_S`` (checked often)."""
+        if getattr(world, "touch_succeeded", False):
+            return True
+        if not self.touching(world):
+            world.touch_since = None
+            return False
+        if getattr(world, "touch_since", None) is None:
+            world.touch_since = world.time
+        world.touch_succeeded = world.time - world.touch_since >= HOLD_S - 1e-9
+        return world.touch_succeeded
+
     def progress(self, world) -> float:
-        return float(np.clip(1.0 - (self.distance(world) - TOUCH_DISTANCE) / 0.08, 0.0, 1.0))
+        if self.success(world):
+            return 1.0
+        return float(np.clip(1.0 - (self.distance(world) - TOUCH_DISTANCE) / 0.08, 0.0, 0.99))
 
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
         return TouchTeacher(self, world, params, rng)
@@ -157,7 +174,9 @@ class TouchTeacher(TaskTeacher):
             m.move(first, 0.75)
             m.move(above, 0.35)
             m.move(down, 0.45)
-        elif self.stage < 3:  # not touching yet: press a little further
+        elif self.task.touching(self.world):  # keep still until the press has lasted long enough
+            m.pause(0.15)
+        elif self.stage < 4:  # not touching yet: press a little further
             q, _ = self.ik.solve(self.finger, touch - np.array([0, 0, 0.004 * self.stage]),
                                  m.end_pose)
             m.move(q, 0.3)

@@ -1,0 +1,93 @@
+"""``holodex sim record`` / ``holodex sim eval``: the simulated Allegro rig (thin wrappers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from holodex_cli.commands import _ui
+
+
+def register(app: typer.Typer) -> None:
+    sim = typer.Typer(name="sim", no_args_is_help=True,
+                      help="Simulated Allegro hand rig (MuJoCo): record demos, score policies.")
+    app.add_typer(sim, name="sim")
+
+    @sim.command("record")
+    def record_command(
+        task: str = typer.Option(..., "--task", help="Task name: spin | touch."),
+        episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
+        seed: int = typer.Option(0, "--seed", help="Base seed; episode i uses (seed, i)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Directory to create (one MCAP per episode)."),
+        size: int = typer.Option(128, "--size", help="Camera images are SIZE x SIZE."),
+        objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
+        cameras: str = typer.Option("cam_1,cam_2,cam_3", "--cameras", help="Cameras to record."),
+        depth: bool = typer.Option(True, "--depth/--no-depth", help="Record cam_1's aligned depth."),
+        jpeg_quality: int = typer.Option(90, "--jpeg-quality", help="JPEG quality of colour images."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing DIR."),
+        json_out: bool = typer.Option(False, "--json", help="Print the manifest as one JSON document."),
+    ) -> None:
+        """Record scripted-teacher demonstrations as rosbag2-style MCAP files."""
+        from holodex_cli.sim.recorder import RecordConfig, record
+
+        cams = tuple(c.strip() for c in cameras.split(",") if c.strip())
+        cfg = RecordConfig(task=task, episodes=episodes, seed=seed, objects=objects,
+                           image_size=size, cameras=cams,
+                           depth_cameras=("cam_1",) if depth and "cam_1" in cams else (),
+                           jpeg_quality=jpeg_quality)
+        manifest = record(cfg, out, overwrite=overwrite, progress=_ui.rich_progress)
+        if json_out:
+            _ui.print_json(manifest)
+            return
+        failed = [e["episode"] for e in manifest["episodes"] if not e["success"]]
+        _ui.info(f"recorded {manifest['num_episodes']} {task} episode(s) -> {out} "
+                 f"(teacher success {manifest['successes']}/{manifest['num_episodes']}"
+                 + (f"; failed, kept and marked: {failed}" if failed else "") + ")")
+
+    @sim.command("eval")
+    def eval_command(
+        policy: str = typer.Argument(..., help="Policy bundle directory, or 'teacher' / 'random' "
+                                     "(reference policies)."),
+        task: str = typer.Option(..., "--task", help="Task name: spin | touch."),
+        episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
+        seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
+        objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
+        video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
+        json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
+    ) -> None:
+        """Score a policy in closed loop: success rate (95% Wilson interval), time to success."""
+        from holodex_cli.sim.evaluate import evaluate
+        from holodex_cli.sim.references import REFERENCE_NAMES, reference_policy
+
+        if policy in REFERENCE_NAMES:
+            loaded = reference_policy(policy)
+        else:
+            from holodex_cli.errors import InputError
+
+            if not Path(policy).exists():
+                raise InputError("no such policy bundle (or use 'teacher' / 'random')", path=policy)
+            from holodex_cli.runtime import Policy
+
+            loaded = Policy.load(policy)
+        result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
+                          video=video, progress=_ui.rich_progress)
+        if policy not in REFERENCE_NAMES:
+            result.policy = str(policy)
+        if json_out:
+            _ui.print_json(result.to_dict())
+            return
+        lo, hi = result.ci95
+        tts = result.time_to_success_s
+        _ui.info(f"{result.policy} on {result.task} ({', '.join(result.objects)}): "
+                 f"{result.successes}/{result.episodes} = {result.success_rate:.0%} "
+                 f"(95% CI {lo:.0%}-{hi:.0%})"
+                 + (f"; time to success mean {tts['mean']:.1f} s, median {tts['median']:.1f} s"
+                    if tts["mean"] is not None else ""))
+        for o in result.outcomes:
+            status = f"success at {o.time_to_success_s:.1f} s" if o.success else \
+                f"failed (progress {o.progress:.0%})"
+            _ui.info(f"  episode {o.episode} [{o.object}]: {status}")
+        if result.video:
+            _ui.info(f"video: {result.video}")

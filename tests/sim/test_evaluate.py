@@ -1,0 +1,116 @@
+import json
+
+import numpy as np
+import pytest
+
+from holodex_cli.artifacts import to_jsonable
+from holodex_cli.errors import UsageError
+from holodex_cli.policy import PolicyLike
+from holodex_cli.sim.evaluate import evaluate, wilson_interval
+from holodex_cli.sim.references import RandomPolicy, TeacherPolicy, reference_policy
+from holodex_cli.sim.world import JOINT_NAMES
+
+
+class ScriptedPolicy:
+    """A minimal in-memory PolicyLike: holds still, remembers what it was given."""
+
+    def __init__(self, cameras=("cam_1",), shapes=None, joint_names=JOINT_NAMES, action_size=None):
+        self.cameras = list(cameras)
+        self.camera_shapes = shapes or {c: (24, 32) for c in cameras}
+        self.joint_names = list(joint_names)
+        self.rate_hz = 5.0
+        self.action_size = action_size or len(self.joint_names)
+        self.seen = []
+        self.resets = 0
+
+    def act(self, images, state):
+        self.seen.append(({c: (im.shape, im.dtype) for c, im in images.items()}, state.copy()))
+        return np.zeros(self.action_size)
+
+    def reset(self):
+        self.resets += 1
+
+    def explain(self):
+        return []
+
+
+def test_wilson_interval_known_values():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_references_are_policies():
+    for name in ("teacher", "random"):
+        assert isinstance(reference_policy(name), PolicyLike)
+    with pytest.raises(UsageError, match="unknown reference policy 'oracle'"):
+        reference_policy("oracle")
+
+
+def test_loop_renders_the_policys_cameras_in_its_joint_order():
+    policy = ScriptedPolicy(cameras=("cam_2", "cam_3"), shapes={"cam_2": (40, 56), "cam_3": (20, 20)},
+                            joint_names=JOINT_NAMES[::-1])
+    result = evaluate(policy, "touch", episodes=2, seed=3)
+    assert policy.resets == 2 and result.episodes == 2
+    assert all(o.policy_steps == 50 and not o.success for o in result.outcomes)  # 10 s at 5 Hz
+    images, state = policy.seen[0]
+    assert images == {"cam_2": ((40, 56, 3), np.uint8), "cam_3": ((20, 20, 3), np.uint8)}
+    assert state.shape == (16,) and 0.3 < state[3] < 0.6  # joint_12.0 (thumb base) is 4th
+    assert result.success_rate == 0 and result.ci95[0] == 0.0
+    json.dumps(to_jsonable(result.to_dict()))
+
+
+def test_teacher_scores_high_through_the_loop():
+    result = evaluate(TeacherPolicy(), "touch", episodes=8, seed=1000)
+    assert result.success_rate >= 0.9
+    assert result.time_to_success_s["mean"] < 10.0
+    assert all(o.time_to_success_s is not None for o in result.outcomes if o.success)
+
+
+@pytest.mark.slow
+def test_teacher_high_and_random_near_zero_on_both_tasks():
+    spin = evaluate("teacher", "spin", episodes=4, seed=1000, objects="unseen")
+    assert spin.success_rate >= 0.75  # all four here; >= 90% over larger sets (see test_teacher)
+    for task, n in (("touch", 10), ("spin", 4)):
+        random = evaluate(RandomPolicy(), task, episodes=n, seed=1000)
+        assert random.success_rate <= 0.2, (task, random.successes)
+
+
+def test_same_seed_same_result():
+    a = evaluate("random", "touch", episodes=2, seed=5)
+    b = evaluate("random", "touch", episodes=2, seed=5)
+    assert [o.progress for o in a.outcomes] == [o.progress for o in b.outcomes]
+
+
+def test_bad_policies_get_clear_errors():
+    with pytest.raises(UsageError, match="needs camera\\(s\\) cam_9 that the sim does not have"):
+        evaluate(ScriptedPolicy(cameras=("cam_9",)), "touch", episodes=1)
+    with pytest.raises(UsageError, match="state has 12 joints, the sim's Allegro hand has 16"):
+        evaluate(ScriptedPolicy(joint_names=JOINT_NAMES[:12]), "touch", episodes=1)
+    wrong = JOINT_NAMES[:15] + ["thumb_tip"]
+    with pytest.raises(UsageError, match="joint names do not match.*thumb_tip"):
+        evaluate(ScriptedPolicy(joint_names=wrong), "touch", episodes=1)
+    with pytest.raises(UsageError, match="action of shape \\(3,\\).*expects \\(16,\\)"):
+        evaluate(ScriptedPolicy(action_size=3), "touch", episodes=1)
+    with pytest.raises(UsageError, match="image size for cam_1 is \\(4, 4\\)"):
+        evaluate(ScriptedPolicy(shapes={"cam_1": (4, 4)}), "touch", episodes=1)
+    with pytest.raises(UsageError, match="unknown task 'fold'"):
+        evaluate(ScriptedPolicy(), "fold", episodes=1)
+    with pytest.raises(UsageError, match="has no object 'mug'"):
+        evaluate(ScriptedPolicy(), "spin", episodes=1, objects="mug")
+    with pytest.raises(UsageError, match="lacks cameras"):
+        evaluate(object(), "touch", episodes=1)
+
+
+def test_video_is_a_grid_of_the_rollouts(tmp_path):
+    imageio = pytest.importorskip("imageio.v2")
+    out = tmp_path / "rollouts.mp4"
+    result = evaluate("teacher", "touch", episodes=2, seed=1, video=out)
+    assert result.video == str(out) and out.stat().st_size > 1000
+    reader = imageio.get_reader(out)
+    frame = reader.get_data(0)
+    assert frame.shape == (128, 256, 3)  # two 128 px tiles side by side
+    assert reader.count_frames() >= 10
+    with pytest.raises(UsageError, match="--video must name an .mp4"):
+        evaluate("teacher", "touch", episodes=1, video=tmp_path / "x.gif")
