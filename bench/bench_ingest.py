@@ -121,6 +121,9 @@ def main() -> None:
     base_wall, base_rss, base_out = run(BASELINE, str(rec))
     print(f"baseline (read all + cv2.imdecode all): {base_wall:6.2f} s  {mb / base_wall:7.1f} MB/s  "
           f"peak RSS {base_rss:6.0f} MB  ({base_out.split()[1]} images)")
+    floor_wall, floor_rss, _ = run("import torch")
+    print(f"(import torch alone: {floor_wall:.2f} s, peak RSS {floor_rss:.0f} MB: a floor for any run that "
+          f"crops/resizes, since imageops.crop_resize is torch)")
     variants = [("none", "full size")] + ([(str(args.size), f"--size {args.size}")] if args.size else [])
     for size, label in variants:
         out = work / "dataset"

@@ -12,6 +12,7 @@ noisy: run it on an idle machine for numbers to quote.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -40,7 +41,8 @@ STATE_DIM = 16
 
 def percentiles(times: list[float]) -> str:
     a = np.asarray(times) * 1e3
-    return f"p50 {np.percentile(a, 50):6.2f} ms  p99 {np.percentile(a, 99):6.2f} ms  mean {a.mean():6.2f} ms"
+    return (f"p50 {np.percentile(a, 50):7.2f} ms  p99 {np.percentile(a, 99):7.2f} ms  "
+            f"mean {a.mean():7.2f} ms  ({len(a)} calls)")
 
 
 def timed(fn, calls: int, warmup: int = 20) -> list[float]:
@@ -99,8 +101,7 @@ def bench_latency(args, root: Path) -> None:
     spec = EncoderSpec(arch="resnet18", image_size=128, feature_dim=512, cameras=["cam_1"],
                        mean=[0.485, 0.456, 0.406], std=[0.229, 0.224, 0.225])
     images = rng.integers(0, 256, (8, *RAW, 3), dtype=np.uint8)
-    print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5, "
-          f"{args.calls} calls each")
+    print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5")
     for n in args.sizes:
         path = make_bundle(root, n, backbone, spec, rng)
         policy = Policy.load(path, threads=1)
@@ -109,13 +110,15 @@ def bench_latency(args, root: Path) -> None:
         ours_search = timed(lambda i: policy.neighbours(queries[i % 64], states[i % 64]), args.calls * 5)
         orig = OriginalApproach(backbone, spec, np.asarray(policy.index.reconstruct_n(0, n)))
         tq = torch.from_numpy(queries)
-        orig_search = timed(lambda i: orig.search(tq[i % 64]), max(args.calls // (1 + n // 20000), 100))
+        # the original is slow at large N: cap its calls there to keep the bench a few minutes
+        orig_calls = args.calls if n <= 10000 else min(args.calls, args.orig_cap)
+        orig_search = timed(lambda i: orig.search(tq[i % 64]), orig_calls)
         print(f"  N={n:>6}  search  ours (FAISS flat + VINN)  {percentiles(ours_search)}")
         print(f"  N={n:>6}  search  original (norm + sort)    {percentiles(orig_search)}")
         ours_act = timed(lambda i: policy.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
         print(f"  N={n:>6}  act     ours (exported, CL)       {percentiles(ours_act)}  "
               f"({1 / np.percentile(ours_act, 99):.0f} Hz at p99)")
-        orig_act = timed(lambda i: orig.act(images[i % 8]), args.calls)
+        orig_act = timed(lambda i: orig.act(images[i % 8]), orig_calls)
         print(f"  N={n:>6}  act     original                  {percentiles(orig_act)}")
         if n == 10000 and args.variants:
             for label, over in (("exported, contiguous", {"channels_last": False}),
@@ -156,13 +159,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--sizes", default="1000,10000,100000")
+    ap.add_argument("--orig-cap", type=int, default=200, help="calls of the original approach above 10k")
     ap.add_argument("--no-variants", dest="variants", action="store_false")
     ap.add_argument("--build-threads", default="1,2")
     ap.add_argument("--skip-build", action="store_true")
     args = ap.parse_args()
     args.sizes = [int(s) for s in args.sizes.split(",") if s]
     args.build_threads = [int(s) for s in args.build_threads.split(",") if s]
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} torch threads; cores may be shared")
+    print(f"torch {torch.__version__}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
+          f"(shared cores make every figure noisy)")
     root = Path(tempfile.mkdtemp(prefix="holodex_bench_"))
     try:
         bench_latency(args, root)

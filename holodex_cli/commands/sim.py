@@ -88,6 +88,6 @@ def register(app: typer.Typer) -> None:
         for o in result.outcomes:
             status = f"success at {o.time_to_success_s:.1f} s" if o.success else \
                 f"failed (progress {o.progress:.0%})"
-            _ui.info(f"  episode {o.episode} [{o.object}]: {status}")
+            _ui.info(f"  episode {o.episode} ({o.object}): {status}")
         if result.video:
             _ui.info(f"video: {result.video}")

@@ -10,6 +10,7 @@ release the GIL).
 from __future__ import annotations
 
 import collections
+import logging
 import os
 import tempfile
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -23,6 +24,8 @@ from holodex_cli.errors import InputError
 from holodex_cli.io.images import ImageDecodeError, decode_image, to_depth_mm, to_rgb
 from holodex_cli.io.messages import to_image
 from holodex_cli.io.recording import RawMessage, Recording, UndecodableTopic
+
+log = logging.getLogger(__name__)
 
 Crop = tuple[int, int, int, int]  # as holodex_cli.imageops.Crop (importing it loads torch)
 
@@ -164,9 +167,7 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
         except (ImageDecodeError, UndecodableTopic) as e:
             corrupt[slot.key] = corrupt.get(slot.key, 0) + 1
             if corrupt[slot.key] == 1:
-                import logging
-
-                logging.getLogger(__name__).warning("%s: %s: %s; its rows are dropped", rec.path, slot.topic, e)
+                log.warning("%s: %s: %s; the ticks using such frames are dropped", rec.path, slot.topic, e)
             assembler.fail(rows)
             return
         assembler.put(slot.key, rows, frame)

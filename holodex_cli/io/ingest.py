@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,14 +21,14 @@ import numpy as np
 
 from holodex_cli.artifacts import atomic_directory, provenance, sha256_file
 from holodex_cli.errors import InputError, LossyResult, UsageError
+from holodex_cli.io.align import AlignInput, Alignment, align, median_interval
 from holodex_cli.io.dataset import CameraSpec, DatasetWriter
-from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats, summarise
 from holodex_cli.io.frames import Crop, RowAssembler, Slot, decode_frames
+from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats, summarise
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream, scan
 from holodex_cli.io.sources import Source, resolve_sources
 from holodex_cli.io.topics import Selection, select_topics
-from holodex_cli.io.align import AlignInput, Alignment, align, median_interval
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
@@ -53,7 +54,7 @@ class IngestConfig:
     time_source: str = "auto"  # "auto" | "header" | "log"
     salvage: bool = False
     fail_on_nan: bool = False
-    workers: int = 2  # image decoding threads
+    workers: int = 0  # image decoding threads (0: min(4, CPU count))
 
     def validate(self) -> None:
         if not self.hz > 0:
@@ -106,20 +107,21 @@ def _depth_crop(crop: Crop | None, colour_hw: tuple[int, int], depth_hw: tuple[i
     return (int(round(x * sx)), int(round(y * sy)), max(1, int(round(w * sx))), max(1, int(round(h * sy))))
 
 
-def _slots(sel: Selection, specs: list[CameraSpec]) -> dict[str, Slot]:
-    """topic -> slot, for every stored image stream."""
+def _slots(sel: Selection, specs: list[CameraSpec], rec: Recording) -> dict[str, Slot]:
+    """topic -> slot, for every stored image stream (resize only where the size changes)."""
+    kinds = {t: info.kind or "" for t, info in rec.topics().items()}
     out: dict[str, Slot] = {}
     for cam, spec in zip(sel.cameras, specs):
         size = (spec.height, spec.width)
-        probe = sel.probes[cam.topic]
-        out[cam.topic] = Slot(f"image:{cam.name}", cam.topic, "", False, (probe.height, probe.width),
-                              spec.crop, size if size != (probe.height, probe.width) or spec.crop else None)
+        c = sel.probes[cam.topic]
+        out[cam.topic] = Slot(f"image:{cam.name}", cam.topic, kinds[cam.topic], False, (c.height, c.width),
+                              spec.crop, size if spec.crop or size != (c.height, c.width) else None)
         if cam.depth_topic:
             d = sel.probes[cam.depth_topic]
-            crop = _depth_crop(spec.crop, (probe.height, probe.width), (d.height, d.width))
-            resize = size if (crop or size != (d.height, d.width)) else None
-            out[cam.depth_topic] = Slot(f"depth:{cam.name}", cam.depth_topic, "", True,
-                                        (d.height, d.width), crop, resize)
+            crop = _depth_crop(spec.crop, (c.height, c.width), (d.height, d.width))
+            out[cam.depth_topic] = Slot(f"depth:{cam.name}", cam.depth_topic, kinds[cam.depth_topic], True,
+                                        (d.height, d.width), crop,
+                                        size if crop or size != (d.height, d.width) else None)
     return out
 
 
@@ -302,10 +304,7 @@ class _Context:
                 self.joint_names = names
                 self.writer = DatasetWriter(self.tmp, self.specs, names, skip=cfg.skip, hz=cfg.hz,
                                             has_commands=sel.command is not None)
-            slots = _slots(sel, self.specs)
-            kinds = rec.topics()
-            for s in slots.values():
-                s.kind = kinds[s.topic].kind or ""
+            slots = _slots(sel, self.specs, rec)
             digest, _ = hasher.result()
             self.writer.begin_episode(src.name, source=str(src.path), sha256=digest, metadata=rec.metadata())
             writer = self.writer
@@ -319,8 +318,12 @@ class _Context:
                 outcome.rows_written += len(rows)
 
             assembler = RowAssembler(len(al.kept), [s.key for s in slots.values()], flush, self.tmp)
-            outcome.corrupt = decode_frames(rec, {t: s for t, s in slots.items()}, _needs(sel, streams, al),
-                                            assembler, workers=cfg.workers, on_progress=advance(rec.size_bytes))
+            workers = cfg.workers or min(4, os.cpu_count() or 1)
+            outcome.corrupt = decode_frames(rec, slots, _needs(sel, streams, al), assembler, workers=workers,
+                                            on_progress=advance(rec.size_bytes))
             task.advance(total - done[0])
-            outcome.info = writer.end_episode(stats=episode_stats(outcome, cfg))
+            info = writer.end_episode(stats=episode_stats(outcome, cfg))
+            if info.length == 0:
+                return outcome.skip("no frame of the kept ticks could be decoded")
+            outcome.info = info
         return outcome

@@ -27,7 +27,6 @@ class TopicInfo:
     type: str  # schema / message type name as recorded, e.g. "sensor_msgs/msg/Image"
     encoding: str  # message encoding: "cdr", "protobuf", "json", "ros1"
     count: int = 0  # messages on the topic (0 when the channel holds none)
-    error: str | None = None  # why it cannot be decoded, when known
 
     @property
     def kind(self) -> str | None:
@@ -208,7 +207,7 @@ class ConcatRecording(Recording):
                     if name in merged:
                         merged[name].count += t.count
                     else:
-                        merged[name] = TopicInfo(t.name, t.type, t.encoding, t.count, t.error)
+                        merged[name] = TopicInfo(t.name, t.type, t.encoding, t.count)
             self._topics = merged
         return self._topics
 

@@ -6,6 +6,7 @@ at once), so memory holds a few integers per frame however long the recording is
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -42,8 +43,7 @@ class _JointCollector:
         self.topic, self.fail_on_nan, self.path = topic, fail_on_nan, path
         self.names: list[str] | None = None
         self._reorder: dict[tuple[str, ...], np.ndarray | None] = {}
-        self.rows: list[np.ndarray] = []
-        self.keep_ordinals: list[int] = []
+        self.rows = array("d")  # kept positions, flattened (8 bytes a value, however long the recording)
         self.nonfinite = 0
         self.malformed = 0
 
@@ -74,7 +74,7 @@ class _JointCollector:
                                  path=self.path)
             self.nonfinite += 1
             return False
-        self.rows.append(position)
+        self.rows.extend(position.tolist())
         return True
 
 
@@ -104,6 +104,10 @@ def _joint_reader(rec: Recording, topic: str) -> Callable[[bytes], JointMessage]
     return lambda data: to_joints(dec(bytes(data)))
 
 
+def _np(a: array) -> np.ndarray:
+    return np.frombuffer(a, np.int64) if len(a) else np.zeros(0, np.int64)
+
+
 def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_on_nan: bool = False,
          on_progress: Callable[[int], None] | None = None) -> dict[str, Stream]:
     """Read timing (and joint positions) of ``topics``; one sorted :class:`Stream` per topic."""
@@ -120,9 +124,9 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
                 joints[t] = _JointCollector(t, fail_on_nan, rec.path)
         except UndecodableTopic as e:
             raise InputError(f"topic {t} cannot be decoded: {e}", path=rec.path) from None
-    stamps: dict[str, list[int]] = {t: [] for t in topics}
-    logs: dict[str, list[int]] = {t: [] for t in topics}
-    ordinals: dict[str, list[int]] = {t: [] for t in topics}
+    stamps = {t: array("q") for t in topics}  # compact: 8 bytes a message
+    logs = {t: array("q") for t in topics}
+    ordinals = {t: array("q") for t in topics}
     counts = dict.fromkeys(topics, 0)
     for i, m in enumerate(rec.messages(topics)):
         counts[m.topic] += 1
@@ -148,13 +152,13 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
         on_progress(rec.stats.bytes_read)
     out: dict[str, Stream] = {}
     for t in topics:
-        times, source = choose_times(np.array(stamps[t], np.int64), np.array(logs[t], np.int64), time_source)
+        times, source = choose_times(_np(stamps[t]), _np(logs[t]), time_source)
         s = sort_stream(times)
-        stream = Stream(t, source, s, np.array(ordinals[t], np.int64)[s.index], counts[t])
+        stream = Stream(t, source, s, _np(ordinals[t])[s.index], counts[t])
         if t in joints:
             jc = joints[t]
             d = len(jc.names or [])
-            values = np.array(jc.rows, np.float64).reshape(-1, d) if jc.rows else np.zeros((0, d))
+            values = np.frombuffer(jc.rows, np.float64).reshape(-1, d) if d else np.zeros((0, 0))
             stream.values, stream.names = values[s.index], jc.names
             stream.nonfinite, stream.malformed = jc.nonfinite, jc.malformed
         out[t] = stream

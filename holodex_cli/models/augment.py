@@ -80,7 +80,7 @@ def rgb_to_hsv(x: torch.Tensor) -> torch.Tensor:
 
 def hsv_to_rgb(x: torch.Tensor) -> torch.Tensor:
     h, s, v = x.unbind(dim=1)
-    n = torch.tensor([5.0, 3.0, 1.0], device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+    n = (5.0 - 2.0 * torch.arange(3, device=x.device, dtype=x.dtype)).view(1, 3, 1, 1)  # 5, 3, 1
     k = (n + h.unsqueeze(1) * 6.0) % 6.0
     ramp = torch.clamp(torch.minimum(k, 4.0 - k), 0.0, 1.0)
     return v.unsqueeze(1) - v.unsqueeze(1) * s.unsqueeze(1) * ramp
@@ -105,6 +105,7 @@ class BatchAugment:
         self.std = [float(s) for s in std]
         self.image_size = int(image_size)
         self.blur_kernel = blur_kernel_size(self.image_size)
+        self._norm: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
 
     # -- parameters ----------------------------------------------------------------------
     def sample(self, n: int, gen: torch.Generator, device: torch.device | str) -> dict[str, torch.Tensor]:
@@ -167,24 +168,42 @@ class BatchAugment:
         y = F.conv2d(y, kern.view(n * c, 1, 1, k), groups=n * c)
         return y.view(n, c, hh, ww)
 
-    def apply(self, images: torch.Tensor, p: dict[str, torch.Tensor]) -> torch.Tensor:
-        """uint8 (N, S, S, 3) + parameters from :meth:`sample` -> normalised (N, 3, S, S)."""
+    def apply(self, images: torch.Tensor, p: dict[str, torch.Tensor],
+              dense: bool | None = None) -> torch.Tensor:
+        """uint8 (N, S, S, 3) + parameters from :meth:`sample` -> normalised (N, 3, S, S).
+
+        On the CPU each op runs on its selected samples only; on a GPU it runs on the whole
+        batch and is blended in with ``torch.where`` (selecting a subset would need the
+        host to read the mask, a synchronisation that stalls the queue of kernels).
+        """
         x = images.permute(0, 3, 1, 2).float().div_(255.0)  # channels_last strides, NCHW shape
         if "crop_w" in p:
             x = self.crop(x, p)
-        idx = p["jitter"].nonzero().flatten()
-        if idx.numel():
-            x[idx] = self.color_jitter(x[idx], p["brightness"][idx], p["contrast"][idx],
-                                       p["saturation"][idx], p["hue"][idx])
-        idx = p["grayscale"].nonzero().flatten()
-        if idx.numel():
-            x[idx] = gray(x[idx]).expand(-1, 3, -1, -1)
-        idx = p["blur"].nonzero().flatten()
-        if idx.numel():
-            x[idx] = self.blur(x[idx].contiguous(), p["sigma"][idx])
-        m = torch.tensor(self.mean, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
-        s = torch.tensor(self.std, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+        ops = (
+            ("jitter", lambda t, i: self.color_jitter(t, p["brightness"][i], p["contrast"][i],
+                                                      p["saturation"][i], p["hue"][i])),
+            ("grayscale", lambda t, i: gray(t).expand(-1, 3, -1, -1)),
+            ("blur", lambda t, i: self.blur(t.contiguous(), p["sigma"][i])),
+        )
+        dense = x.device.type != "cpu" if dense is None else dense
+        for name, op in ops:
+            mask = p[name]
+            if dense:
+                x = torch.where(mask.view(-1, 1, 1, 1), op(x, slice(None)), x)
+                continue
+            idx = mask.nonzero().flatten()
+            if idx.numel():
+                x[idx] = op(x[idx], idx)
+        m, s = self._normalisation(x)
         return x.sub_(m).div_(s)
+
+    def _normalisation(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # cached per device: a host-to-GPU copy every call would synchronise the stream
+        key = (x.device, x.dtype)
+        if key not in self._norm:
+            self._norm[key] = (torch.tensor(self.mean, dtype=x.dtype).view(1, 3, 1, 1).to(x.device),
+                               torch.tensor(self.std, dtype=x.dtype).view(1, 3, 1, 1).to(x.device))
+        return self._norm[key]
 
     def __call__(self, images: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         return self.apply(images, self.sample(images.shape[0], gen, images.device))

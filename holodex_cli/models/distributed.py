@@ -100,6 +100,23 @@ def all_reduce_mean(x: torch.Tensor) -> torch.Tensor:
     return y / dist.get_world_size()
 
 
+@torch.no_grad()
+def average_buffers(module: torch.nn.Module) -> None:
+    """Average floating buffers (BatchNorm running statistics) over ranks; others from rank 0.
+
+    DDP re-broadcasts rank 0's buffers before each forward, so after the last step every rank
+    holds the statistics of its own last batches; averaging gives all ranks one model.
+    """
+    if not is_distributed():
+        return
+    for b in module.buffers():
+        if b.is_floating_point():
+            dist.all_reduce(b, op=dist.ReduceOp.SUM)
+            b.div_(dist.get_world_size())
+        else:
+            dist.broadcast(b, src=0)
+
+
 def barrier() -> None:
     if is_distributed():
         dist.barrier()

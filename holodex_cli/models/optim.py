@@ -58,7 +58,8 @@ def param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
 def build_optimizer(name: str, module: nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
     groups = param_groups(module, weight_decay)
     if name == "adam":
-        return torch.optim.Adam(groups, lr=lr)
+        fused = next(module.parameters()).device.type == "cuda"  # one kernel for all tensors
+        return torch.optim.Adam(groups, lr=lr, fused=fused)
     if name == "sgd":
         return torch.optim.SGD(groups, lr=lr, momentum=0.9)
     if name == "lars":

@@ -122,7 +122,7 @@ class _Run:
         p = self.p
         if not self.ctx.is_main or p.val_frames is None:
             if self.ctx.is_main:
-                log.warning("no held-out episodes: training without validation")
+                log.info("no held-out episodes: training without validation")
             return None
         ks = list(range(1, self.c.val_k_max + 1))
         return Validator(p.dataset, len(self.c.cameras), p.train_rows, p.val_rows, p.frames,
@@ -166,7 +166,7 @@ class _Run:
         b, gb = self.c.batch_size, self.c.batch_size * self.ctx.world_size
         j = step % self.p.steps_per_epoch
         idx = perm[j * gb + self.ctx.rank * b: j * gb + (self.ctx.rank + 1) * b]
-        batch = self.p.frames.index_select(0, idx.to(self.p.frames.device))
+        batch = self.p.frames.index_select(0, idx)
         return batch.to(self.device, non_blocking=True)
 
     def _views(self, batch: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -233,7 +233,8 @@ class _Run:
             for step in range(self.start_step, total):
                 epoch = step // spe
                 if epoch != perm_epoch:
-                    perm, perm_epoch = epoch_permutation(c.seed, epoch, p.num_samples), epoch
+                    perm = epoch_permutation(c.seed, epoch, p.num_samples).to(p.frames.device)
+                    perm_epoch = epoch  # on the frames' device: slicing it needs no host sync
                 v1, v2 = self._views(self._batch(step, perm), step)
                 for group in self.optimizer.param_groups:
                     group["lr"] = lr_at(step, total, c.lr, c.warmup_steps, c.lr_schedule)
@@ -269,6 +270,8 @@ class _Run:
                     t_log, n_log = now, 0
                     task.advance(0, loss=float(mean_loss), epoch=f"{(step + 1) / spe:.2f}")
                 t_aside = time.perf_counter()  # validation and checkpoints do not count in images/s
+                if last:
+                    distributed.average_buffers(self.method)  # one model on every rank
                 if val_due:
                     self._validate(step + 1)
                 if checkpoint_due and not last:

@@ -19,7 +19,7 @@ from holodex_cli.errors import UsageError
 log = logging.getLogger(__name__)
 
 CANDIDATES = ("egl", "osmesa")
-DEBIAN_PACKAGES = "libegl1 libgl1 libosmesa6"
+DEBIAN_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri libosmesa6"
 _HINT = (f"install the Debian packages {DEBIAN_PACKAGES} (apt-get install -y {DEBIAN_PACKAGES}) "
          "or set MUJOCO_GL to a backend that works on this machine")
 
@@ -84,6 +84,9 @@ def import_mujoco():
     except ImportError as e:
         raise UsageError(f"the simulator needs MuJoCo ({e}); install the extra: "
                          "pip install 'holodex[sim]'") from None
+    except RuntimeError as e:  # mujoco rejects an unknown MUJOCO_GL value at import
+        raise UsageError(f"{e}; set MUJOCO_GL to egl or osmesa (or unset it to choose "
+                         "automatically)") from None
     return mujoco
 
 

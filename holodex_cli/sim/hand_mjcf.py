@@ -52,7 +52,7 @@ def _box(name: str, half: tuple[float, float, float], pos: tuple[float, float, f
 def _tip(name: str, z: float) -> str:
     return (f'<geom name="{name}_tip" class="hand" type="sphere" size="{TIP_RADIUS}" '
             f'pos="0 0 {z:.5g}" rgba="{TIP_RGBA}" friction="1.2 0.01 0.001"/>'
-            f'<site name="{name}_tip" pos="0 0 {z:.5g}" size="0.004"/>')
+            f'<site name="{name}_tip" pos="0 0 {z:.5g}" size="0.004" group="4"/>')
 
 
 def _finger(name: str, first_joint: int, pos: str, quat: str | None) -> str:

@@ -7,6 +7,7 @@ depth frame costs only the read-back.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 import atexit
@@ -88,10 +89,10 @@ class CameraRenderer:
         rgb = np.empty((height, width, 3), np.uint8)
         z = np.empty((height, width), np.float32) if depth else None
         mujoco.mjr_readPixels(rgb, z, rect, self._ctx)
-        rgb = np.ascontiguousarray(rgb[::-1])
+        rgb = cv2.flip(rgb, 0)  # OpenGL rows run bottom-up
         if z is None:
             return rgb, None
-        return rgb, self._metric_depth(z[::-1])
+        return rgb, self._metric_depth(cv2.flip(z, 0))
 
     def _metric_depth(self, z: np.ndarray) -> np.ndarray:
         """Reverse-Z depth buffer values -> distance along the optical axis in metres."""

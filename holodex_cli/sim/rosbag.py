@@ -33,36 +33,93 @@ def depth_topic(camera: str) -> str:
     return f"/{camera}/aligned_depth_to_color/image_raw"
 
 
-def encode_joint_state(msg: Mapping[str, Any]) -> bytes:
-    """CDR (little endian) of a sensor_msgs/msg/JointState, byte-identical to mcap_ros2's
-    generic encoder but about 4x faster; joint states are most of a recording's messages."""
-    body = bytearray()
+class _Cdr:
+    """Little-endian CDR with the alignment rules of mcap_ros2 (offsets after the 4-byte header)."""
 
-    def align(n: int) -> None:
-        body.extend(b"\0" * ((-len(body)) % n))
+    __slots__ = ("buf",)
 
-    def string(text: str) -> None:
+    def __init__(self, prefix: bytes = b""):
+        self.buf = bytearray(prefix)
+
+    def align(self, n: int) -> None:
+        self.buf.extend(b"\0" * ((-len(self.buf)) % n))
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.buf.extend(struct.pack("<I", value))
+
+    def string(self, text: str) -> None:
         data = text.encode()
-        align(4)
-        body.extend(struct.pack("<I", len(data) + 1))
-        body.extend(data)
-        body.append(0)
+        self.u32(len(data) + 1)
+        self.buf.extend(data)
+        self.buf.append(0)
 
-    stamp = msg["header"]["stamp"]
-    body.extend(struct.pack("<iI", stamp["sec"], stamp["nanosec"]))
-    string(msg["header"]["frame_id"])
-    align(4)
-    body.extend(struct.pack("<I", len(msg["name"])))
-    for name in msg["name"]:
-        string(name)
-    for key in ("position", "velocity", "effort"):
-        values = msg[key]
-        align(4)
-        body.extend(struct.pack("<I", len(values)))
+    def stamp_and_frame(self, header_msg: Mapping[str, Any]) -> None:
+        stamp = header_msg["stamp"]
+        self.buf.extend(struct.pack("<iI", stamp["sec"], stamp["nanosec"]))
+        self.string(header_msg["frame_id"])
+
+    def float64s(self, values: Any) -> None:
+        self.u32(len(values))
         if len(values):
-            align(8)
-            body.extend(np.asarray(values, dtype="<f8").tobytes())
-    return b"\0\x01\0\0" + bytes(body)
+            self.align(8)
+            self.buf.extend(np.asarray(values, dtype="<f8").tobytes())
+
+    def octets(self, data: bytes) -> None:
+        self.u32(len(data))
+        self.buf.extend(data)
+
+    def done(self) -> bytes:
+        return b"\0\x01\0\0" + bytes(self.buf)
+
+
+_NAME_BLOCKS: dict[tuple[str, tuple[str, ...]], bytes] = {}
+
+
+def encode_joint_state(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a sensor_msgs/msg/JointState, byte-identical to mcap_ros2's generic encoder but
+    several times faster (the frame id and joint names, the same in every message, are cached)."""
+    frame, names = msg["header"]["frame_id"], tuple(msg["name"])
+    block = _NAME_BLOCKS.get((frame, names))
+    if block is None:
+        w = _Cdr(b"\0" * 8)  # the stamp's 8 bytes keep the alignment right
+        w.string(frame)
+        w.u32(len(names))
+        for name in names:
+            w.string(name)
+        block = _NAME_BLOCKS.setdefault((frame, names), bytes(w.buf[8:]))
+    stamp = msg["header"]["stamp"]
+    w = _Cdr(struct.pack("<iI", stamp["sec"], stamp["nanosec"]) + block)
+    for key in ("position", "velocity", "effort"):
+        w.float64s(msg[key])
+    return w.done()
+
+
+def encode_compressed_image(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a sensor_msgs/msg/CompressedImage (same bytes as mcap_ros2's encoder)."""
+    w = _Cdr()
+    w.stamp_and_frame(msg["header"])
+    w.string(msg["format"])
+    w.octets(msg["data"])
+    return w.done()
+
+
+def encode_image(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a sensor_msgs/msg/Image (same bytes as mcap_ros2's encoder)."""
+    w = _Cdr()
+    w.stamp_and_frame(msg["header"])
+    w.u32(msg["height"])
+    w.u32(msg["width"])
+    w.string(msg["encoding"])
+    w.buf.append(msg["is_bigendian"])
+    w.u32(msg["step"])
+    w.octets(msg["data"])
+    return w.done()
+
+
+FAST_ENCODERS = {"sensor_msgs/msg/JointState": encode_joint_state,
+                 "sensor_msgs/msg/CompressedImage": encode_compressed_image,
+                 "sensor_msgs/msg/Image": encode_image}
 
 
 class RosbagMcap:
@@ -76,8 +133,9 @@ class RosbagMcap:
         self._schemas = {name: self._writer.register_msgdef(name, text)
                          for name, text in SCHEMAS.items()}
         encoders = getattr(self._writer, "_encoders", None)  # mcap_ros2's per-schema cache
-        if isinstance(encoders, dict):
-            encoders[self._schemas["sensor_msgs/msg/JointState"].id] = encode_joint_state
+        if isinstance(encoders, dict):  # else mcap_ros2's own (slower) encoders are used
+            for name, fn in FAST_ENCODERS.items():
+                encoders[self._schemas[name].id] = fn
         self._queue: list[tuple[int, int, str, str, dict]] = []
         self._order = 0
         self._sequence: dict[str, int] = {}
@@ -110,7 +168,7 @@ class RosbagMcap:
 
     def jpeg(self, topic: str, stamp_ns: int, log_ns: int, rgb: np.ndarray, frame_id: str,
              quality: int) -> None:
-        ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]),  # cv2 wants BGR
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),  # cv2 wants BGR
                                [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
         if not ok:
             raise RuntimeError("JPEG encoding failed")

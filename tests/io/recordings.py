@@ -69,6 +69,7 @@ class Cam:
     phase: float = 0.0  # first frame at T0 + phase seconds
     flavour: str = "ros2"  # "ros2" (CDR), "foxglove" (protobuf), "json"
     drop: tuple[int, ...] = ()  # frame numbers not written
+    corrupt: tuple[int, ...] = ()  # frame numbers written as broken JPEG bytes
 
 
 def _raw_payload(i: int, cam: Cam) -> tuple[str, int, bytes]:
@@ -102,6 +103,8 @@ def _raw_payload(i: int, cam: Cam) -> tuple[str, int, bytes]:
 
 def _compressed_payload(i: int, cam: Cam) -> tuple[str, bytes]:
     h, w = cam.height, cam.width
+    if i in cam.corrupt:
+        return "jpeg", b"\xff\xd8\xff\xe0" + bytes(range(64))
     if cam.encoding == "jpeg":
         ok, buf = cv2.imencode(".jpg", frame_rgb(i, h, w)[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
         return "jpeg", buf.tobytes()
@@ -158,10 +161,11 @@ class Spec:
     shuffle: bool = False  # write messages in a scrambled order
     duplicate_states: int = 0  # repeat the first N state messages (same stamp)
     state_json: bool = False  # joint states as JSON instead of CDR
+    state_duration: float | None = None  # joint states stop earlier than the cameras
 
 
 def _state_messages(spec: Spec) -> list[tuple[int, dict]]:
-    n = int(spec.duration * spec.state_rate) + 1
+    n = int((spec.state_duration or spec.duration) * spec.state_rate) + 1
     out = []
     for k in range(n):
         t = k / spec.state_rate
@@ -301,3 +305,57 @@ def truncate(path: Path, fraction: float, out: Path | None = None) -> Path:
     out = out or path.with_name(path.stem + "_truncated.mcap")
     out.write_bytes(data[:int(len(data) * fraction)])
     return out
+
+
+def write_rosbags(path: str | Path, spec: Spec, kind: str = "ros1") -> Path:
+    """``spec`` (ROS cameras: raw encodings and jpeg/png) as a ROS 1 .bag or a ROS 2 sqlite3 bag
+    folder, written with the rosbags library."""
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    ts = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+
+    def hdr(ns: int) -> Any:
+        t = Time(sec=ns // S, nanosec=ns % S)
+        return Header(seq=0, stamp=t, frame_id="f") if kind == "ros1" else Header(stamp=t, frame_id="f")
+
+    records: list[tuple[int, str, Any, str]] = []
+    for ns, m in _state_messages(spec):
+        js = T["sensor_msgs/msg/JointState"](header=hdr(ns), name=m["name"], position=np.array(m["position"]),
+                                             velocity=np.zeros(0), effort=np.zeros(0))
+        records.append((ns + spec.latency_ns, spec.state_topic, js, "sensor_msgs/msg/JointState"))
+    for cam in spec.cams:
+        for i, ns in frame_times(spec, cam):
+            if cam.encoding in COMPRESSED:
+                fmt, data = _compressed_payload(i, cam)
+                msg, mt = T["sensor_msgs/msg/CompressedImage"](header=hdr(ns), format=fmt,
+                                                             data=np.frombuffer(data, np.uint8)), \
+                    "sensor_msgs/msg/CompressedImage"
+            else:
+                enc, step, data = _raw_payload(i, cam)
+                msg, mt = T["sensor_msgs/msg/Image"](header=hdr(ns), height=cam.height, width=cam.width, encoding=enc,
+                                                   is_bigendian=0, step=step, data=np.frombuffer(data, np.uint8)), \
+                    "sensor_msgs/msg/Image"
+            records.append((ns + spec.latency_ns, cam.topic, msg, mt))
+    records.sort(key=lambda r: r[0])
+    if kind == "ros1":
+        from rosbags.rosbag1 import Writer as Bag1Writer
+
+        with Bag1Writer(path) as w:
+            conns = {}
+            for t, topic, msg, mt in records:
+                if topic not in conns:
+                    conns[topic] = w.add_connection(topic, mt, typestore=ts)
+                w.write(conns[topic], t, ts.serialize_ros1(msg, mt))
+    else:
+        from rosbags.rosbag2 import Writer as Bag2Writer
+
+        with Bag2Writer(path, version=9) as w:
+            conns = {}
+            for t, topic, msg, mt in records:
+                if topic not in conns:
+                    conns[topic] = w.add_connection(topic, mt, typestore=ts)
+                w.write(conns[topic], t, ts.serialize_cdr(msg, mt))
+    return path

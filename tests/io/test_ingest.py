@@ -265,3 +265,44 @@ def test_unknown_topic_lists_what_is_there(tmp_path):
         ingest([path], tmp_path / "ds", IngestConfig(state="/nope"))
     with pytest.raises(UsageError, match="--hz must be > 0"):
         ingest([path], tmp_path / "ds", IngestConfig(hz=0))
+
+
+@pytest.mark.parametrize("kind", ["ros1", "sqlite3"])
+def test_rosbags_formats_ingest_exactly(tmp_path, kind):
+    from tests.io.recordings import write_rosbags
+
+    spec = Spec(cams=[Cam("/cam_1/image_raw/compressed", "jpeg", rate=10), Cam("/cam_2/image", "bgr8", rate=7, pad=2),
+                      Cam("/cam_2/depth", "16UC1", rate=10)], duration=1.0)
+    path = write_rosbags(tmp_path / ("ep.bag" if kind == "ros1" else "ep_bag"), spec, kind)
+    ingest([path], tmp_path / "ds", IngestConfig())
+    ds = Dataset.open(tmp_path / "ds")
+    ticks = T0 + np.arange(6) * int(0.2 * S)
+    assert ds.timestamps.tolist() == ticks.tolist()
+    assert [frame_number(im) for im in ds.images("cam_1")] == expected_frames(spec, spec.cams[0], ticks)
+    assert [frame_number(im) for im in ds.images("cam_2")] == expected_frames(spec, spec.cams[1], ticks)
+    assert (ds.depth("cam_2")[:, 0, 0] - DEPTH_BASE_MM).tolist() == expected_frames(spec, spec.cams[2], ticks)
+    np.testing.assert_allclose(ds.states, expected_states(ticks), atol=1e-6)
+
+
+def test_corrupt_frames_drop_their_rows(tmp_path):
+    spec = Spec(cams=[Cam(rate=10, corrupt=(4, 10))], duration=2.0)  # frames used by ticks 2 and 5
+    s = ingest([write_recording(tmp_path / "a.mcap", spec)], tmp_path / "ds", IngestConfig())
+    ds = Dataset.open(tmp_path / "ds")
+    assert s["dropped_ticks"] == {"corrupt image:cam_1": 2}
+    assert ds.tick_index.tolist() == [0, 1, 3, 4, 6, 7, 8, 9, 10]
+    assert [frame_number(im) for im in ds.images("cam_1")] == [0, 2, 6, 8, 12, 14, 16, 18, 20]
+
+
+def test_episodes_without_usable_data_are_skipped_or_fail(tmp_path):
+    ok = write_recording(tmp_path / "a.mcap", Spec(duration=1.0))
+    nan = write_recording(tmp_path / "b.mcap", Spec(duration=1.0, nan_at=tuple(range(200))))
+    apart = write_recording(tmp_path / "c.mcap", Spec(cams=[Cam(phase=2.0)], duration=3.0, state_duration=1.0))
+    s = ingest([ok, nan, apart], tmp_path / "ds", IngestConfig())
+    assert [k["reason"] for k in s["skipped_episodes"]] == ["no valid joint states",
+                                                            "the streams do not overlap in time"]
+    assert s["num_episodes"] == 1
+    assert [x["status"] for x in s["sources"]] == ["ingested", "skipped: no valid joint states",
+                                                   "skipped: the streams do not overlap in time"]
+    with pytest.raises(InputError, match=r"no episode produced frames \(.*b\.mcap: no valid joint states; "
+                                         r".*c\.mcap: the streams do not overlap in time\)"):
+        ingest([nan, apart], tmp_path / "ds2", IngestConfig())

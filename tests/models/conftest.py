@@ -38,7 +38,7 @@ def tiny_config(dataset, out, algo="byol", **overrides) -> TrainConfig:
     base = dict(dataset=str(dataset), out=str(out), algo=algo, backbone="small", image_size=32,
                 steps=6, batch_size=8, device="cpu", precision="fp32", channels_last=False,
                 log_every=1, checkpoint_every=0, num_threads=1, seed=0,
-                method_options=dict(TINY_HEADS[algo]))
+                method_options=dict(TINY_HEADS.get(algo, {})))
     base.update(overrides)
     return TrainConfig(**base)
 

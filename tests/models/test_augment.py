@@ -105,3 +105,12 @@ def test_blur_keeps_a_flat_image_and_smooths_an_edge():
 def test_unknown_preset():
     with pytest.raises(UsageError, match="unknown augmentation preset 'crop'; choose one of holodex, vinn"):
         BatchAugment("crop", MEAN, STD, 24)
+
+
+
+def test_the_dense_gpu_path_gives_the_same_views():
+    # on a GPU every op runs on the whole batch and is blended in by mask (no host sync)
+    x = images(12, seed=3)
+    aug = BatchAugment("vinn", MEAN, STD, 24)
+    p = aug.sample(len(x), torch.Generator().manual_seed(2), "cpu")
+    assert torch.allclose(aug.apply(x, p, dense=True), aug.apply(x, p, dense=False), atol=1e-5)

@@ -1,7 +1,5 @@
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -92,38 +90,35 @@ def test_an_existing_output_needs_overwrite(tiny_dataset, tmp_path):
         train_encoder(tiny_config(tiny_dataset, tmp_path / "e"))
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "holodex_cli", "train-encoder", *args],
-                          capture_output=True, text=True, timeout=300,
-                          env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
+def _cli(capsys, *args):
+    from holodex_cli.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train-encoder", *args])
+    out = capsys.readouterr()
+    return exit_info.value.code, out.out, out.err
 
 
-@pytest.fixture
-def cli_available():
-    try:
-        import holodex_cli.cli  # noqa: F401
-    except ModuleNotFoundError as e:  # the CLI module itself cannot be imported here
-        pytest.skip(f"holodex CLI not importable: {e}")
-
-
-@pytest.mark.slow
-def test_cli_prints_one_line_and_exits_non_zero(tiny_dataset, tmp_path, cli_available):
+def test_cli_prints_one_line_and_exits_non_zero(tiny_dataset, tmp_path, capsys):
     common = ["--backbone", "small", "--image-size", "32", "--steps", "4", "--batch-size", "8",
               "--threads", "1", "--opt", "proj_hidden_dim=16", "--opt", "proj_dim=16"]
+    garbage = tmp_path / "weights.pt"
+    garbage.write_text("not a state dict")
     cases = [
         (["--camera", "wrist"], EXIT_USAGE, "has no camera 'wrist'"),
         (["--batch-size", "500"], EXIT_USAGE, "--batch-size 500 is larger than the 48 training frames"),
         (["--algo", "vicreg", "--optimizer", "sgd", "--lr", "1e30"], EXIT_TRAINING, "loss is nan"),
         (["--opt", "tau=0.9"], EXIT_USAGE, "byol has no option(s) tau"),
-        (["--pretrained", str(tmp_path)], EXIT_INPUT, "cannot read weights"),
+        (["--pretrained", str(garbage)], EXIT_INPUT, "cannot read weights"),
+        (["--val-episodes", "0-x"], EXIT_USAGE, "bad episode list '0-x'"),
     ]
     for extra, code, text in cases:
-        r = _cli(str(tiny_dataset), "--out", str(tmp_path / "enc"), *common, *extra)
-        errors = [line for line in r.stderr.splitlines() if line.startswith("error:")]
-        assert r.returncode == code, (extra, r.stderr)
-        assert len(errors) == 1 and text in errors[0], (extra, r.stderr)
-        assert "Traceback" not in r.stderr and r.stdout == ""
-    r = _cli(str(tiny_dataset), "--out", str(tmp_path / "enc"), *common, "--json")
-    assert r.returncode == 0, r.stderr
-    summary = json.loads(r.stdout)
+        rc, out, err = _cli(capsys, str(tiny_dataset), "--out", str(tmp_path / "enc"), *common, *extra)
+        errors = [line for line in err.splitlines() if line.startswith("error:")]
+        assert rc == code, (extra, err)
+        assert len(errors) == 1 and text in errors[0], (extra, err)
+        assert "Traceback" not in err and out == ""
+    rc, out, err = _cli(capsys, str(tiny_dataset), "--out", str(tmp_path / "enc"), *common, "--json")
+    assert rc == 0, err
+    summary = json.loads(out)
     assert summary["steps"] == 4 and summary["validation"]["last"]["k"] == 5

@@ -111,7 +111,7 @@ def test_embed_matches_a_direct_forward_and_restores_the_mode(tiny_dataset, tmp_
     train_encoder(tiny_config(tiny_dataset, out, "simclr", steps=2))
     backbone, spec, _ = load_encoder(out)
     backbone.train()
-    frames = np.asarray(Dataset.open(tiny_dataset).images("cam_1")[:10])
+    frames = np.array(Dataset.open(tiny_dataset).images("cam_1")[:10])
     a = embed(backbone, spec, frames, batch_size=3)
     b = embed(backbone, spec, torch.from_numpy(frames), batch_size=10)
     assert backbone.training and a.shape == (10, spec.feature_dim) and a.dtype == np.float32

@@ -128,21 +128,29 @@ def test_recorded_joint_states_respect_the_limits(touch_recording):
             assert np.all(q >= JOINT_LIMITS[:, 0] - 0.02) and np.all(q <= JOINT_LIMITS[:, 1] + 0.02)
 
 
-def test_joint_state_encoder_matches_mcap_ros2():
+def test_fast_encoders_match_mcap_ros2():
     from mcap_ros2._dynamic import serialize_dynamic
 
     from holodex_cli.io.ros2_schemas import SCHEMAS, header
 
-    generic = serialize_dynamic("sensor_msgs/msg/JointState",
-                                SCHEMAS["sensor_msgs/msg/JointState"])["sensor_msgs/msg/JointState"]
+    generic = {name: serialize_dynamic(name, text)[name] for name, text in SCHEMAS.items()}
     rng = np.random.default_rng(0)
-    for frame in ("", "a", "base_link"):
+    for frame in ("", "a", "base_link", "cam_1_color_optical_frame"):
         for n, empty in ((16, False), (3, True), (0, False)):
             msg = {"header": header(1_700_000_000_123_456_789, frame),
                    "name": JOINT_NAMES[:n], "position": list(rng.normal(size=n)),
                    "velocity": [] if empty else list(rng.normal(size=n)),
                    "effort": list(rng.normal(size=n))}
-            assert rosbag.encode_joint_state(msg) == generic(msg)
+            for _ in range(2):  # the second call uses the cached name block
+                assert rosbag.encode_joint_state(msg) == generic["sensor_msgs/msg/JointState"](msg)
+        for size in (0, 1, 5, 1001):
+            data = rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+            msg = {"header": header(42, frame), "format": "jpeg"[:size % 5], "data": data}
+            assert (rosbag.encode_compressed_image(msg)
+                    == generic["sensor_msgs/msg/CompressedImage"](msg))
+            msg = {"header": header(7, frame), "height": 1, "width": size, "encoding": "16UC1"[:size % 6],
+                   "is_bigendian": size % 2, "step": 2 * size, "data": data}
+            assert rosbag.encode_image(msg) == generic["sensor_msgs/msg/Image"](msg)
 
 
 def test_bad_record_options(tmp_path):

@@ -33,5 +33,5 @@ def test_backend_choice():
     tried = []
     assert gl.choose_backend("", probe=lambda b: (tried.append(b) or b == "osmesa", "no")) == "osmesa"
     assert tried == ["egl", "osmesa"]
-    with pytest.raises(UsageError, match="libegl1 libgl1 libosmesa6.*MUJOCO_GL"):
+    with pytest.raises(UsageError, match="libegl1 libgl1 libgl1-mesa-dri libosmesa6.*MUJOCO_GL"):
         gl.choose_backend("", probe=lambda b: (False, f"{b} is missing"))
