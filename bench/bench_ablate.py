@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from holodex_cli.ablation import SweepConfig, run_sweep  # noqa: E402
+from holodex_cli.ablation.config import head_options  # noqa: E402
 from tests.synthetic import make_dataset  # noqa: E402
 
 
@@ -33,7 +34,8 @@ def main() -> None:
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--backbone", default="small")
     ap.add_argument("--image-size", type=int, default=32)
-    ap.add_argument("--steps", type=int, default=30, help="encoder steps per training")
+    ap.add_argument("--steps", type=int, default=20, help="encoder steps per training")
+    ap.add_argument("--head-dim", type=int, default=256, help="SSL projector/predictor width")
     ap.add_argument("--episodes", type=int, default=14)
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--policies", default="vinn", help="add bc-rep / bc to include the baselines")
@@ -49,10 +51,12 @@ def main() -> None:
                       policies=args.policies.split(","), demos=[1, 2, 5, 10, "all"], seeds=3,
                       k=[1, 3, 5, 10, 20], val_episodes=2, backbone=args.backbone,
                       image_size=args.image_size, encoder_steps=args.steps, encoder_batch_size=32,
+                      method_options=head_options(["byol", "simclr", "vicreg", "mocov3"], args.head_dim),
                       bc_steps=50, sim_episodes=0)
     grid_points = len(cfg.algos) * 5 * cfg.seeds * len(cfg.k)
     print(f"dataset: {args.episodes} episodes x {args.frames} frames at 64 px; backbone "
-          f"{args.backbone} at {args.image_size} px, {args.steps} encoder steps; "
+          f"{args.backbone} at {args.image_size} px, {args.steps} encoder steps, heads "
+          f"{args.head_dim} wide; "
           f"grid: {len(cfg.algos)} algos x 5 sizes x {cfg.seeds} seeds x {len(cfg.k)} k = "
           f"{grid_points} VINN points", flush=True)
 

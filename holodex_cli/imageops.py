@@ -56,6 +56,14 @@ def crop_resize(images: np.ndarray | torch.Tensor, crop: Crop | None = None,
             dtype = arr.dtype
             chw = arr.permute(0, 3, 1, 2)
             hi = 65535 if dtype == torch.uint16 else 255
+            if dtype == torch.uint8 and not nearest and chw.device.type == "cpu":
+                # torch's native uint8 antialiased path (what torchvision's resize uses): ~6x
+                # faster than going through float, and deterministic.
+                res = F.interpolate(chw.contiguous(memory_format=torch.channels_last), size=out_hw,
+                                    mode="bilinear", align_corners=False, antialias=True)
+                arr = res.permute(0, 2, 3, 1)
+                out = arr.contiguous().numpy()
+                return out[..., 0] if squeeze else out
             chw = chw.float()  # exact for uint8/uint16 values
             if nearest:
                 res = F.interpolate(chw, size=out_hw, mode="nearest-exact")

@@ -41,6 +41,7 @@ class QuickstartConfig:
     camera: str | None = None  # default: the dataset's first camera
     encoder_steps: int = 300
     encoder_batch_size: int = 32
+    head_dim: int | None = 1024  # SSL projector/predictor width (None: the paper's 4096+)
     policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep"])
     demos: list[int | str] = field(default_factory=lambda: [2, "all"])
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
@@ -78,8 +79,10 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
 
 def _sweep_config(cfg: QuickstartConfig, camera: str | None) -> Any:
     from holodex_cli.ablation import SweepConfig
+    from holodex_cli.ablation.config import head_options
 
-    return SweepConfig(algos=[cfg.algo], policies=list(cfg.policies), demos=list(cfg.demos),
+    return SweepConfig(algos=[cfg.algo],
+                       method_options=head_options([cfg.algo], cfg.head_dim) if cfg.head_dim else {}, policies=list(cfg.policies), demos=list(cfg.demos),
                        seeds=1, seed=cfg.seed, k=list(cfg.k), backbone=cfg.backbone,
                        image_size=cfg.image_size, encoder_steps=cfg.encoder_steps,
                        encoder_batch_size=cfg.encoder_batch_size, bc_steps=cfg.bc_steps,

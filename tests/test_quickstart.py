@@ -19,7 +19,7 @@ def recordings(tmp_path_factory):
 
 def tiny(recordings, **changes):
     base = dict(data=str(recordings), image_size=32, encoder_steps=3, encoder_batch_size=8,
-                bc_steps=3, demos=[1, "all"], k=[1, 3], sim_episodes=0)
+                bc_steps=3, demos=[1, "all"], k=[1, 3], sim_episodes=0, head_dim=64)
     base.update(changes)
     return QuickstartConfig(**base)
 

@@ -49,7 +49,7 @@ def train_encoder(dataset_path: Path, algo: str, seed: int, episodes: Sequence[i
 
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     fixed = {"dataset", "out", "algo", "cameras", "episodes", "val_episodes", "seed", "resume",
-             "overwrite"}
+             "overwrite", "method_options"}
     bad = sorted(k for k in config.encoder_options if k not in fields or k in fixed)
     if bad:
         raise UsageError(f"encoder option(s) {', '.join(bad)} cannot be set for the sweep; "
@@ -62,6 +62,7 @@ def train_encoder(dataset_path: Path, algo: str, seed: int, episodes: Sequence[i
         "val_every": 0,
         "log_every": max(1, min(10, (steps or 200) // 20)),
         **config.encoder_options,
+        "method_options": dict(config.method_options.get(algo, {})),
     }
     cfg = TrainConfig(dataset=str(dataset_path), out=str(out), algo=algo, cameras=list(cameras),
                       episodes=list(episodes), val_episodes=[], seed=int(seed),
@@ -153,7 +154,6 @@ def write_bc_policy(directory: Path, model: Any, dataset: Any, source: dict[str,
 
 def load_policy(path: Path) -> Any:
     """The runtime's policy for a bundle (VINN or BC), exactly as ``holodex act`` loads it."""
-    import holodex_cli.runtime.bc  # noqa: F401  - makes sure the "bc" type is registered
     from holodex_cli.runtime import Policy
 
     return Policy.load(path)
@@ -161,13 +161,16 @@ def load_policy(path: Path) -> Any:
 
 # -- sim -------------------------------------------------------------------------------------------
 def sim_unavailable_reason() -> str | None:
-    """None when closed-loop scoring can run here, else why not."""
+    """None when closed-loop scoring can run here (MuJoCo and a headless GL backend), else why."""
     try:
-        import mujoco  # noqa: F401
+        from holodex_cli.sim.gl import import_mujoco
 
+        import_mujoco()  # picks a working headless backend before mujoco is imported
         from holodex_cli.sim import evaluate  # noqa: F401
     except ImportError as e:
         return f"the sim extra is not importable ({e}); install holodex[sim]"
+    except UsageError as e:
+        return str(e)
     return None
 
 
@@ -182,21 +185,20 @@ def dataset_sim_task(dataset: Any) -> str | None:
 
 
 def check_sim_task(task: str) -> None:
-    from holodex_cli.sim import tasks
+    from holodex_cli.sim.tasks import get_task
 
-    known = tasks.TASKS
-    if task not in known:
-        raise UsageError(f"unknown sim task {task!r}; choose one of {', '.join(known)}")
+    get_task(task)  # UsageError naming the known tasks
 
 
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
                  progress: ProgressFactory = null_progress) -> dict[str, Any]:
     """Closed-loop success of ``policy`` on ``objects`` ("train" or "unseen")."""
-    from holodex_cli.sim import evaluate
+    from holodex_cli.sim.evaluate import evaluate
 
-    result = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects,
-                      progress=progress)
-    return {"objects": objects, "episodes": int(result.episodes),
-            "successes": int(result.successes), "rate": float(result.success_rate),
-            "ci95": [float(result.ci_low), float(result.ci_high)],
-            "outcomes": [bool(o) for o in result.outcomes]}
+    r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress)
+    return {"objects": objects, "episodes": int(r.episodes), "successes": int(r.successes),
+            "rate": float(r.success_rate), "ci95": [float(v) for v in r.ci95],
+            "time_to_success_s": r.time_to_success_s,
+            "outcomes": [{"episode": o.episode, "object": o.object, "success": bool(o.success),
+                          "time_to_success_s": o.time_to_success_s, "progress": o.progress}
+                         for o in r.outcomes]}

@@ -54,6 +54,7 @@ class SweepConfig:
     encoder_epochs: float | None = None
     encoder_batch_size: int = 32
     encoder_options: dict[str, Any] = field(default_factory=dict)  # passed to train-encoder
+    method_options: dict[str, dict[str, Any]] = field(default_factory=dict)  # algo -> its options
     bc_steps: int = 300
     bc_epochs: float | None = None
     bc_batch_size: int = 32
@@ -152,6 +153,20 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     if n < 1 or not 0 <= i < n:
         raise UsageError(f"--shard {text}: need 0 <= i < n")
     return i, n
+
+
+def head_options(algos: Sequence[str], dim: int) -> dict[str, dict[str, Any]]:
+    """Projector/predictor widths of every method set to ``dim`` (cheap heads for quick sweeps;
+    the paper defaults are 4096-8192 wide)."""
+    from holodex_cli.models.ssl import METHODS
+
+    out = {}
+    for algo in algos:
+        opts = METHODS[algo].options()
+        out[algo] = {k: int(dim) for k in opts if k.endswith("hidden_dim")}
+        if algo == "vicreg":
+            out[algo]["proj_dim"] = int(dim)
+    return out
 
 
 def validate(config: SweepConfig) -> SweepConfig:

@@ -27,6 +27,7 @@ def register(app: typer.Typer) -> None:
         steps: Optional[int] = typer.Option(200, "--steps", help="Encoder training steps."),
         epochs: Optional[int] = typer.Option(None, "--epochs", help="Encoder training epochs (instead of --steps)."),
         batch_size: int = typer.Option(32, "--batch-size", help="Encoder training batch size."),
+        head_dim: Optional[int] = typer.Option(None, "--head-dim", help="Width of every SSL projector/predictor (default: the papers' 4096-8192; smaller is much faster on a CPU)."),
         bc_steps: int = typer.Option(300, "--bc-steps", help="BC / BC-Rep head training steps."),
         bc_epochs: Optional[float] = typer.Option(None, "--bc-epochs", help="BC training epochs over its subset (instead of --bc-steps)."),
         bc_batch_size: int = typer.Option(32, "--bc-batch-size", help="BC batch size."),
@@ -62,17 +63,19 @@ def register(app: typer.Typer) -> None:
         if len(paths) != 1:
             raise UsageError("give exactly one DATASET (or --merge with shard directories)")
         from holodex_cli.ablation import SweepConfig, run_sweep
-        from holodex_cli.ablation.config import (parse_algos, parse_demos, parse_ks,
+        from holodex_cli.ablation.config import (head_options, parse_algos, parse_demos, parse_ks,
                                                  parse_policies, parse_shard)
 
         if epochs is not None:
             steps = None
+        algo_list = parse_algos(algos)
         cfg = SweepConfig(
-            algos=parse_algos(algos), policies=parse_policies(policies), demos=parse_demos(demos),
+            algos=algo_list, policies=parse_policies(policies), demos=parse_demos(demos),
             seeds=seeds, seed=seed, k=parse_ks(k), policy_k=policy_k, weighting=weighting,
             temperature=temperature, offline_mode=offline_mode, val_episodes=val_episodes,
             cameras=list(camera) if camera else None, backbone=backbone, image_size=image_size,
             encoder_steps=steps, encoder_epochs=epochs, encoder_batch_size=batch_size,
+            method_options=head_options(algo_list, head_dim) if head_dim else {},
             bc_steps=bc_steps, bc_epochs=bc_epochs, bc_batch_size=bc_batch_size, bc_lr=bc_lr,
             bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,
             sim_unseen=not no_unseen, keep_policies=keep_policies, device=device)

@@ -109,6 +109,7 @@ class _Run:
         self.baseline: dict | None = None
         self.acc = {"loss": 0.0, "n": 0}
         self.last_ckpt: str | None = None
+        self.last_loss = float("nan")
         self.validator = self._validator()
         if c.resume:
             self._resume()
@@ -158,7 +159,7 @@ class _Run:
         self.start_step = int(ckpt["step"])
         self.curve, self.validations = ckpt["curve"], ckpt["validations"]
         self.baseline, self.acc = ckpt["baseline"], ckpt["acc"]
-        self.last_ckpt = ckpt["path"]
+        self.last_ckpt, self.last_loss = ckpt["path"], float(ckpt["last_loss"])
         log.info("resumed from %s (step %d)", ckpt["path"], self.start_step)
 
     # -- pieces of a step --------------------------------------------------------------------
@@ -214,7 +215,7 @@ class _Run:
                    "method": self.method.state_dict(), "optimizer": self.optimizer.state_dict(),
                    "scaler": self.scaler.state_dict() if self.scaler else None, "rng": rng_state(),
                    "curve": self.curve, "validations": self.validations,
-                   "baseline": self.baseline, "acc": dict(self.acc)}
+                   "baseline": self.baseline, "acc": dict(self.acc), "last_loss": self.last_loss}
         self.last_ckpt = str(save_checkpoint(self.ckpt_dir, steps_done, payload))
 
     # -- the loop ------------------------------------------------------------------------------
@@ -226,7 +227,7 @@ class _Run:
         dtype = autocast_dtype(c.precision)
         self._baseline()
         self.method.train()
-        perm, perm_epoch, last_loss = None, -1, float("nan")
+        perm, perm_epoch = None, -1
         t_log, n_log = time.perf_counter(), 0
         with self.progress(f"train {c.algo}", total=total * gb, unit="img") as task:
             task.advance(self.start_step * gb)
@@ -244,8 +245,8 @@ class _Run:
                 last = step == total - 1
                 checkpoint_due = c.checkpoint_every and (step + 1) % c.checkpoint_every == 0
                 if (step + 1) % check_every == 0 or last or checkpoint_due:
-                    last_loss = self._check_finite(loss, step)
-                    self.acc["loss"] += last_loss
+                    self.last_loss = self._check_finite(loss, step)
+                    self.acc["loss"] += self.last_loss
                     self.acc["n"] += 1
                 self.optimizer.zero_grad(set_to_none=True)
                 if self.scaler is not None:
@@ -278,7 +279,7 @@ class _Run:
                     self._checkpoint(step + 1)
                 t_log += time.perf_counter() - t_aside
                 task.advance(gb)
-        return self._finish(total, last_loss)
+        return self._finish(total, self.last_loss)
 
     def _finish(self, total: int, last_loss: float) -> TrainResult:
         c, p = self.c, self.p

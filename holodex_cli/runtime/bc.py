@@ -14,15 +14,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from holodex_cli.runtime.base import POLICY_TYPES, Policy
+from holodex_cli.runtime.base import Policy
 from holodex_cli.runtime.bundle import BundleError
 
 HEAD_PROGRAM = "bc/head.pt2"
 HEAD_STATE = "bc/head.pt"
-
-# Registered in holodex_cli.runtime.base.POLICY_TYPES; setdefault keeps this module usable
-# (e.g. by the ablation) with a base that does not list it yet.
-POLICY_TYPES.setdefault("bc", "holodex_cli.runtime.bc:BCPolicy")
 
 
 class BCPolicy(Policy):

@@ -79,6 +79,38 @@ def _period_steps(hz: float, timestep: float, what: str) -> int:
     return int(round(steps))
 
 
+def _publish_cameras(bag: rosbag.RosbagMcap, world, config: RecordConfig, rng, t: float,
+                     t0_ns: int, next_frame: dict[str, float]) -> int:
+    """Render and queue every camera frame due at sim time ``t``; returns frames dropped."""
+    dropped = 0
+    size = config.image_size
+    for cam in config.cameras:
+        if t + 1e-9 < next_frame[cam]:
+            continue
+        nominal = t0_ns + int(round(next_frame[cam] * 1e9))
+        next_frame[cam] += 1.0 / config.camera_hz
+        stamp = nominal + int(np.clip(rng.normal(0, config.camera_jitter_ms * 1e6), -4e6, 4e6))
+        want_depth = cam in config.depth_cameras
+        drop_color = rng.random() < config.drop_probability
+        drop_depth = want_depth and rng.random() < config.drop_probability
+        if drop_color and (drop_depth or not want_depth):
+            dropped += 1 + int(want_depth)
+            continue
+        rgb, depth = world.render(cam, size, size, depth=want_depth and not drop_depth)
+        frame_id = f"{cam}_color_optical_frame"
+        if drop_color:
+            dropped += 1
+        else:
+            bag.jpeg(rosbag.color_topic(cam), stamp, stamp + int(rng.uniform(6e6, 18e6)), rgb,
+                     frame_id, config.jpeg_quality)
+        if drop_depth:
+            dropped += 1
+        elif depth is not None:
+            bag.depth_mm(rosbag.depth_topic(cam), stamp, stamp + int(rng.uniform(8e6, 22e6)),
+                         depth, frame_id)
+    return dropped
+
+
 def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> dict[str, Any]:
     """Run the teacher for one episode and write it to ``path``; returns its summary."""
     task = get_task(config.task)
@@ -90,8 +122,8 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
     js_every = _period_steps(config.joint_state_hz, dt, "joint state")
     cmd_every = _period_steps(config.command_hz, dt, "command")
     t0_ns = EPOCH_NS + episode * EPISODE_SPACING_NS
-    frame_dt = 1.0 / config.camera_hz
-    next_frame = {c: float(rng.uniform(0.0, frame_dt)) for c in config.cameras}
+    # free-running cameras, each with its own phase
+    next_frame = {c: float(rng.uniform(0.0, 1.0 / config.camera_hz)) for c in config.cameras}
     size = config.image_size
     success_time = None
     dropped = 0
@@ -115,32 +147,7 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
                                     stamp + jitter + int(rng.uniform(2e5, 1.5e6)), JOINT_NAMES,
                                     world.joint_positions(), world.joint_velocities(),
                                     world.joint_efforts())
-                for cam in config.cameras:
-                    if t + 1e-9 < next_frame[cam]:
-                        continue
-                    nominal = t0_ns + int(round(next_frame[cam] * 1e9))
-                    next_frame[cam] += frame_dt
-                    cam_stamp = nominal + int(np.clip(rng.normal(0, config.camera_jitter_ms * 1e6),
-                                                      -4e6, 4e6))
-                    want_depth = cam in config.depth_cameras
-                    drop_color = rng.random() < config.drop_probability
-                    drop_depth = want_depth and rng.random() < config.drop_probability
-                    if drop_color and (drop_depth or not want_depth):
-                        dropped += 1 + int(want_depth)
-                        continue
-                    rgb, depth = world.render(cam, size, size, depth=want_depth and not drop_depth)
-                    if drop_color:
-                        dropped += 1
-                    else:
-                        bag.jpeg(rosbag.color_topic(cam), cam_stamp,
-                                 cam_stamp + int(rng.uniform(6e6, 18e6)), rgb,
-                                 f"{cam}_color_optical_frame", config.jpeg_quality)
-                    if want_depth and drop_depth:
-                        dropped += 1
-                    elif depth is not None:
-                        bag.depth_mm(rosbag.depth_topic(cam), cam_stamp,
-                                     cam_stamp + int(rng.uniform(8e6, 22e6)), depth,
-                                     f"{cam}_color_optical_frame")
+                dropped += _publish_cameras(bag, world, config, rng, t, t0_ns, next_frame)
                 if step % 10 == 0 and success_time is None and task.success(world):
                     success_time = t
                 done = teacher.finished and teacher.motion.idle(t)

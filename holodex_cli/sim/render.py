@@ -1,16 +1,16 @@
 """Offscreen rendering of the rig's fixed cameras: RGB and metric depth from one pass.
 
-One OpenGL context per model; each camera may be rendered at its own size (a viewport inside
-the model's offscreen framebuffer). Depth comes from the same render as the colour image, so a
-depth frame costs only the read-back.
+Each camera may be rendered at its own size (a viewport inside the model's offscreen
+framebuffer). Depth comes from the same render as the colour image, so a depth frame costs only
+the read-back.
 """
 
 from __future__ import annotations
 
+import atexit
+
 import cv2
 import numpy as np
-
-import atexit
 
 from holodex_cli.errors import UsageError
 from holodex_cli.sim import gl
@@ -20,6 +20,7 @@ mujoco = gl.import_mujoco()
 # OpenGL contexts are costly to make (~0.2-0.5 s on CPU) and independent of the model, so one
 # per framebuffer size is kept for the life of the process; each model gets its own MjrContext.
 _GL_CONTEXTS: dict[tuple[int, int], object] = {}
+_shutting_down = False
 
 
 def _gl_context(width: int, height: int):
@@ -31,6 +32,8 @@ def _gl_context(width: int, height: int):
 
 @atexit.register
 def _free_gl_contexts() -> None:
+    global _shutting_down
+    _shutting_down = True  # renderers collected after this must not touch the freed contexts
     while _GL_CONTEXTS:
         _, ctx = _GL_CONTEXTS.popitem()
         try:
@@ -107,7 +110,7 @@ class CameraRenderer:
 
     def close(self) -> None:
         """Free this model's render context (the shared OpenGL context stays)."""
-        if self._ctx is not None and self._gl is not None:
+        if self._ctx is not None and self._gl is not None and not _shutting_down:
             self._gl.make_current()
             self._ctx.free()
         self._ctx = None

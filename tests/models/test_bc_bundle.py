@@ -26,7 +26,6 @@ def trained(tmp_path_factory):
 
 def test_bc_bundle_acts_like_the_trained_model(trained):
     from holodex_cli.runtime import Policy
-    import holodex_cli.runtime.bc  # noqa: F401  (registers the "bc" type if the base lacks it)
 
     ds, data, model, path = trained
     policy = Policy.load(path)
@@ -45,7 +44,6 @@ def test_bc_bundle_loads_in_a_fresh_process_without_torchvision(trained):
     ds, _, _, path = trained
     code = f"""
 import sys, json, numpy as np
-import holodex_cli.runtime.bc
 from holodex_cli.runtime import Policy
 p = Policy.load({str(path)!r})
 a = p.act({{"cam_1": np.zeros((32, 32, 3), np.uint8)}}, np.zeros(4))
