@@ -129,7 +129,33 @@ def bench_latency(args, root: Path) -> None:
             stored = crop_resize(images, CROP, STORED)
             t = timed(lambda i: policy.act({"cam_1": stored[i % 8]}, states[i % 64]), args.calls // 2)
             print(f"  N={n:>6}  act     ours (stored-size input)  {percentiles(t)}")
+        if n >= args.ivf_from:
+            bench_ivf(policy, args.calls, rng)
         shutil.rmtree(path)
+
+
+def bench_ivf(flat_policy, calls: int, rng) -> None:
+    """An IVF index over the same embeddings: search time and recall@1 against the flat one.
+
+    Queries are stored embeddings plus small noise (a live frame near a demo frame); on random
+    embeddings this is the easy case for IVF, real embeddings cluster and sit in between.
+    """
+    from holodex_cli.knn.retrieval import NeighbourSearch
+
+    flat = flat_policy.index
+    emb = flat.reconstruct_n(0, flat.ntotal)
+    t = time.perf_counter()
+    ivf = make_faiss_index(emb, "ivf", ivf_nprobe=8)
+    build_s = time.perf_counter() - t
+    search = NeighbourSearch(ivf, flat_policy.tables["state"], flat_policy.vinn_options)
+    pick = rng.integers(0, flat.ntotal, 256)
+    queries = emb[pick] + 0.3 * rng.standard_normal(emb[pick].shape).astype(np.float32)
+    state = np.zeros(STATE_DIM)
+    times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
+    truth = flat.search(queries, 1)[1][:, 0]
+    found = ivf.search(queries, 1)[1][:, 0]
+    print(f"  N={flat.ntotal:>6}  search  ours (IVF nlist {ivf.nlist}, nprobe 8) {percentiles(times)}  "
+          f"recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
 
 
 def bench_build(args, root: Path) -> None:
@@ -160,6 +186,7 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--orig-cap", type=int, default=200, help="calls of the original approach above 10k")
+    ap.add_argument("--ivf-from", type=int, default=100000, help="also time an IVF index from this size")
     ap.add_argument("--no-variants", dest="variants", action="store_false")
     ap.add_argument("--build-threads", default="1,2")
     ap.add_argument("--skip-build", action="store_true")

@@ -39,34 +39,54 @@ class QuickstartConfig:
     backbone: str = "small"
     image_size: int = 64
     camera: str | None = None  # default: the dataset's first camera
-    encoder_steps: int = 300
+    encoder_steps: int = 150
     encoder_batch_size: int = 32
-    head_dim: int | None = 1024  # SSL projector/predictor width (None: the paper's 4096+)
-    policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep"])
-    demos: list[int | str] = field(default_factory=lambda: [2, "all"])
+    head_dim: int | None = 512  # SSL projector/predictor width (None: the paper's 4096+)
+    policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep", "bc"])
+    demos: list[int | str] = field(default_factory=lambda: [5, "all"])
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
-    bc_steps: int = 300
-    sim_episodes: int = 5  # per policy and object set (0: no closed-loop scores)
+    bc_steps: int = 150
+    sim_episodes: int = 10  # per policy and object set (0: no closed-loop scores)
     seed: int = 0
     device: str = "cpu"
 
 
+def _has_recordings(d: Path) -> bool:
+    return any(p.suffix in (".mcap", ".bag", ".db3") or (p / "metadata.yaml").is_file()
+               for p in d.iterdir())
+
+
+def _recordings_dir(d: Path) -> Path | None:
+    """``d`` when it holds recordings, else its first sub-folder that does (data_samples/x/)."""
+    if _has_recordings(d):
+        return d
+    subs = sorted(p for p in d.iterdir() if p.is_dir() and _has_recordings(p))
+    if len(subs) > 1:
+        log.info("%s has several recording sets; using %s", d, subs[0].name)
+    return subs[0] if subs else None
+
+
 def find_data_samples(data: str | Path | None = None) -> Path:
-    """``data``, else ``data_samples/`` in the current directory or beside the package."""
+    """Recordings in ``data``, else in ``data_samples/`` (current directory or the repository)."""
     import holodex_cli
 
     if data is not None:
         p = Path(data)
-        if not p.exists():
+        if not p.is_dir():
             raise InputError("no such recordings directory", path=p)
-        return p
+        found = _recordings_dir(p)
+        if found is None:
+            raise InputError("no recordings here (.mcap, .bag, .db3 or rosbag2 folders), nor in "
+                             "its sub-folders", path=p)
+        return found
     candidates = [Path.cwd() / DATA_DIR, Path(holodex_cli.__file__).resolve().parents[1] / DATA_DIR]
     for p in candidates:
-        if p.is_dir() and any(p.iterdir()):
-            return p
-    raise InputError(f"no {DATA_DIR}/ found (looked in {', '.join(str(c) for c in candidates)}); "
-                     f"pass --data DIR with recordings, or regenerate the samples with holodex sim "
-                     f"record")
+        found = _recordings_dir(p) if p.is_dir() else None
+        if found is not None:
+            return found
+    raise InputError(f"no {DATA_DIR}/ with recordings found (looked in "
+                     f"{', '.join(str(c) for c in candidates)}); pass --data DIR, or regenerate the "
+                     f"samples with data_samples/regenerate.sh")
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
