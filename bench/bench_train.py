@@ -14,8 +14,9 @@
   and the gain of the precision can be told apart.
 
 Every figure is the median over timed steps (after warm-up) of images per second, one image
-being one sample with its two views. Runs are interleaved so that load from other processes
-hits both sides alike. With CUDA available it also reports holodex at 128 px, bf16,
+being one sample with its two views; with ``--repeats`` the best of the interleaved rounds.
+On shared cores prefer ``--threads 1``: a second OpenMP thread that gets descheduled makes
+every op wait at a barrier, and the figures become noise. With CUDA available it also reports holodex at 128 px, bf16,
 channels_last, and the share of step time spent outside the model (indexing + augmentation).
 """
 
@@ -118,7 +119,8 @@ def holodex_rate(dataset: str, size: int, batch: int, steps: int, warmup: int, p
     r = train_encoder(TrainConfig(dataset=dataset, out=str(out), algo="byol", image_size=size,
                                   steps=warmup + steps, batch_size=batch, precision=precision,
                                   channels_last=channels_last, val_episodes=[], log_every=log_every,
-                                  checkpoint_every=0, device=device, seed=0))
+                                  checkpoint_every=0, device=device, seed=0,
+                                  num_threads=torch.get_num_threads()))
     rows = [row["images_per_s"] for row in _curve(out)[max(1, warmup // log_every):]]
     shutil.rmtree(out, ignore_errors=True)
     del r
@@ -171,9 +173,10 @@ def share_outside_model(dataset: str, size: int, batch: int, steps: int, precisi
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[96, 128])
-    ap.add_argument("--steps", type=int, default=6, help="timed steps per run")
-    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=4, help="timed steps per run")
+    ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--batch-size", type=int, default=32)
+    ap.add_argument("--repeats", type=int, default=1, help="rounds per configuration; best kept")
     ap.add_argument("--ref-workers", type=int, default=0,
                     help="DataLoader workers of the reference (0: in the main process)")
     ap.add_argument("--frames", type=int, default=320, help="frames in the synthetic dataset")
@@ -192,15 +195,20 @@ def main() -> None:
               f"({args.warmup} warm-up), torch {torch.__version__}, {torch.get_num_threads()} "
               f"threads, {os.cpu_count()} cores; images/s (median per step)")
         print(f"{'px':>4} {'reference fp32':>15} {'ref bf16+CL':>12} {'holodex fp32':>13} "
-              f"{'holodex bf16+CL':>16} {'speed-up':>9} {'same-prec':>10}")
+              f"{'holodex bf16+CL':>16} {'speed-up':>9} {'same-prec':>10}", flush=True)
         for size in args.sizes:
             ds = Dataset.open(ds_path)
             mean, std = channel_stats(load_frames(ds, ["cam_1"], ds.rows(), size))
             common = (ds_path, size, args.batch_size, args.steps, args.warmup)
-            ref32 = reference_rate(*common, args.ref_workers, False, mean, std)
-            ours32 = holodex_rate(*common, "fp32", False, "cpu", work)
-            ref16 = reference_rate(*common, args.ref_workers, True, mean, std)
-            ours16 = holodex_rate(*common, "bf16", True, "cpu", work)
+            best = {"ref32": 0.0, "ours32": 0.0, "ref16": 0.0, "ours16": 0.0}
+            for _ in range(args.repeats):  # interleaved; the best round is the least disturbed
+                for key, run in (
+                        ("ref32", lambda: reference_rate(*common, args.ref_workers, False, mean, std)),
+                        ("ours32", lambda: holodex_rate(*common, "fp32", False, "cpu", work)),
+                        ("ref16", lambda: reference_rate(*common, args.ref_workers, True, mean, std)),
+                        ("ours16", lambda: holodex_rate(*common, "bf16", True, "cpu", work))):
+                    best[key] = max(best[key], run())
+            ref32, ours32, ref16, ours16 = (best[k] for k in ("ref32", "ours32", "ref16", "ours16"))
             print(f"{size:>4} {ref32:>15.1f} {ref16:>12.1f} {ours32:>13.1f} {ours16:>16.1f} "
                   f"{ours16 / ref32:>8.2f}x {ours32 / ref32:>9.2f}x", flush=True)
         share = share_outside_model(ds_path, args.sizes[-1], args.batch_size, args.steps,

@@ -184,10 +184,21 @@ def dataset_sim_task(dataset: Any) -> str | None:
     return next(iter(tasks), None)
 
 
-def check_sim_task(task: str) -> None:
+def check_sim_task(task: str, cameras: Sequence[str], joint_names: Sequence[str]) -> None:
+    """Fail before any training when the sim cannot score this dataset's policies."""
+    from holodex_cli.sim.hand_mjcf import JOINT_NAMES
+    from holodex_cli.sim.scene import CAMERAS
     from holodex_cli.sim.tasks import get_task
 
     get_task(task)  # UsageError naming the known tasks
+    foreign = [c for c in cameras if c not in CAMERAS]
+    if foreign:
+        raise UsageError(f"--sim-task {task}: the policies would use camera(s) {', '.join(foreign)}, "
+                         f"the sim renders {', '.join(CAMERAS)}; choose --camera or --sim-episodes 0")
+    if sorted(joint_names) != sorted(JOINT_NAMES):
+        raise UsageError(f"--sim-task {task}: the dataset's {len(joint_names)} joints are not the "
+                         f"sim hand's {len(JOINT_NAMES)} ({JOINT_NAMES[0]} .. {JOINT_NAMES[-1]}); "
+                         f"use --sim-episodes 0")
 
 
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,

@@ -195,8 +195,9 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
     score = ctx.sim_task is not None and cfg.sim_episodes > 0
     if not (score or cfg.keep_policies):
         return
-    source = {"sweep": str(ctx.store.path.resolve()), "cell": cell.id,
-              "dataset": str(Path(ctx.dataset_path).resolve())}
+    source = {"sweep": {"path": str(ctx.store.path.resolve()), "cell": cell.id},
+              "dataset": {"path": str(Path(ctx.dataset_path).resolve()),
+                          "manifest_sha256": ctx.store.manifest["dataset"].get("sha256")}}
     with contextlib.ExitStack() as stack:
         with ctx.timed("export"):
             if cfg.keep_policies:

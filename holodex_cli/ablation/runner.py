@@ -39,7 +39,7 @@ def _resolve_sim(config: SweepConfig, dataset: Dataset) -> tuple[str | None, str
         log.warning("dataset was recorded from sim task %s but %s; skipping closed-loop scores",
                     task, reason)
         return None, reason
-    adapters.check_sim_task(task)
+    adapters.check_sim_task(task, config.cameras or [], dataset.joint_names)
     return task, f"closed-loop scores on sim task {task}"
 
 

@@ -39,7 +39,7 @@ class BCPolicy(Policy):
         if int(b["input_dim"]) != self.embedding_dim:
             raise BundleError(f"BC head takes {b['input_dim']}-d features but the encoder gives "
                               f"{self.embedding_dim}; re-export", path=self.bundle.path)
-        self.variant = str(b.get("variant", "bc"))
+        self.bc_variant = str(b.get("variant", "bc"))  # "bc" or "bc-rep"
         self.use_state = bool(b.get("use_state", False))
         self.k_ahead = int(b.get("k_ahead", 1))
         self._last: list[dict[str, Any]] = []
@@ -49,7 +49,7 @@ class BCPolicy(Policy):
         s = torch.from_numpy(np.ascontiguousarray(state, dtype=np.float32)).reshape(1, -1)
         with torch.inference_mode():
             action = self._head(f, s)[0].double().numpy()
-        self._last = [{"policy": "bc", "variant": self.variant,
+        self._last = [{"policy": "bc", "variant": self.bc_variant,
                        "encoder_algo": self.bundle.manifest["encoder"].get("algo"),
                        "feature_norm": float(np.linalg.norm(embedding)),
                        "action_norm": float(np.linalg.norm(action)), "used_state": self.use_state}]
@@ -63,4 +63,4 @@ class BCPolicy(Policy):
         self._last = []
 
     def options(self) -> dict[str, Any]:
-        return {"variant": self.variant, "use_state": self.use_state, "k_ahead": self.k_ahead}
+        return {"variant": self.bc_variant, "use_state": self.use_state, "k_ahead": self.k_ahead}

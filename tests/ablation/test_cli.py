@@ -1,0 +1,56 @@
+"""The ablate and report commands: --json on stdout, one-line errors, merge of shards."""
+
+import json
+
+import pytest
+
+from holodex_cli.cli import main
+
+TINY = ["--algos", "byol", "--policies", "vinn,bc-rep", "--demos", "1,all", "--seeds", "1",
+        "--k", "1,3", "--backbone", "small", "--image-size", "32", "--steps", "2",
+        "--batch-size", "16", "--head-dim", "32", "--bc-steps", "2", "--sim-episodes", "0"]
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["-q", *argv])
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+def test_ablate_shards_merge_and_report_as_json(sweep_dataset, tmp_path, capsys):
+    codes = []
+    for i in range(2):
+        code, out, _ = run(["ablate", str(sweep_dataset), "--out", str(tmp_path / f"s{i}"),
+                            "--shard", f"{i}/2", "--json", *TINY], capsys)
+        codes.append(code)
+        summary = json.loads(out)  # exactly one JSON document on stdout
+        assert summary["shard"] == f"{i}/2"
+    assert codes == [0, 0]
+    code, out, _ = run(["ablate", "--merge", str(tmp_path / "s0"), str(tmp_path / "s1"),
+                        "--out", str(tmp_path / "all"), "--json"], capsys)
+    assert code == 0 and json.loads(out)["cells"] == 2 * 4  # VINN, BC-Rep, random VINN, mean
+    code, out, _ = run(["report", str(tmp_path / "all"), "--out", str(tmp_path / "rep"), "--json"],
+                       capsys)
+    rep = json.loads(out)
+    assert code == 0 and rep["cells"] == 8 and rep["html"].endswith("report.html")
+    assert {t["title"].split(",")[0] for t in rep["tables"]} >= {"Held-out action MSE"}
+
+
+@pytest.mark.parametrize("argv, message, exit_code", [
+    (["--algos", "byol,dino"], "unknown algorithm(s) dino", 3),
+    (["--demos", "1,50"], "--demos 50 asks for more demos than exist", 3),
+    (["--shard", "3/2"], "--shard 3/2: need 0 <= i < n", 3),
+])
+def test_bad_options_give_one_line_and_an_exit_code(sweep_dataset, tmp_path, capsys, argv,
+                                                    message, exit_code):
+    code, out, err = run(["ablate", str(sweep_dataset), "--out", str(tmp_path / "sw"), *TINY, *argv],
+                         capsys)
+    assert code == exit_code and out == ""
+    assert message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) <= 2  # one message (rich may wrap it once)
+
+
+def test_report_of_a_missing_sweep(tmp_path, capsys):
+    code, _, err = run(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "rep")], capsys)
+    assert code == 2 and "no such sweep" in err
