@@ -39,7 +39,14 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=14)
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--policies", default="vinn", help="add bc-rep / bc to include the baselines")
+    ap.add_argument("--threads", type=int, default=None, help="torch/FAISS threads (default: all)")
     args = ap.parse_args()
+    if args.threads:
+        import faiss
+        import torch
+
+        torch.set_num_threads(args.threads)
+        faiss.omp_set_num_threads(args.threads)
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-ablate-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -52,7 +59,8 @@ def main() -> None:
                       k=[1, 3, 5, 10, 20], val_episodes=2, backbone=args.backbone,
                       image_size=args.image_size, encoder_steps=args.steps, encoder_batch_size=32,
                       method_options=head_options(["byol", "simclr", "vicreg", "mocov3"], args.head_dim),
-                      bc_steps=50, sim_episodes=0)
+                      bc_steps=50, sim_episodes=0,
+                      encoder_options={"num_threads": args.threads} if args.threads else {})
     grid_points = len(cfg.algos) * 5 * cfg.seeds * len(cfg.k)
     print(f"dataset: {args.episodes} episodes x {args.frames} frames at 64 px; backbone "
           f"{args.backbone} at {args.image_size} px, {args.steps} encoder steps, heads "

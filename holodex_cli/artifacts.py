@@ -27,6 +27,17 @@ from holodex_cli.errors import FormatVersionError, InputError, OutputExistsError
 MANIFEST = "manifest.json"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _publish_mode(path: Path, directory: bool) -> None:
+    """mkstemp/mkdtemp create 0600/0700 entries; give artefacts the usual umask-based modes."""
+    os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
+
+
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -84,19 +95,31 @@ def provenance(command: str | None = None, inputs: dict[str, str | os.PathLike] 
     }
 
 
-def write_json(path: str | os.PathLike, data: Any) -> None:
-    """Write JSON atomically (temp file + rename in the same directory)."""
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[Any]:
+    """Open a temporary sibling of ``path`` for writing; rename it into place on success.
+
+    On any exception the temporary file is removed and ``path`` is left as it was.
+    """
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(to_jsonable(data), f, indent=2, sort_keys=False)
-            f.write("\n")
+        with os.fdopen(fd, mode) as f:
+            yield f
+        _publish_mode(Path(tmp), directory=False)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def write_json(path: str | os.PathLike, data: Any) -> None:
+    """Write JSON atomically (temp file + rename in the same directory)."""
+    with atomic_file(path, "w") as f:
+        json.dump(to_jsonable(data), f, indent=2, sort_keys=False)
+        f.write("\n")
 
 
 def write_manifest(directory: str | os.PathLike, kind: str, format_version: int,
@@ -145,6 +168,7 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False) -> Iterato
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
     try:
         yield tmp
+        _publish_mode(tmp, directory=True)
         if out.exists():
             trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
             os.replace(out, trash / "old")

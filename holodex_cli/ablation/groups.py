@@ -56,8 +56,9 @@ def _encoder_group(ctx: SweepContext, group: Group, pending: list[Cell], task: P
         curve = adapters.encoder_curve(enc_dir)
         if curve is not None:
             ctx.store.write_curve(name, curve)
-    backbone, spec, _ = adapters.load_trained_encoder(enc_dir)
-    emb = _embeddings(ctx, name, backbone, spec, "embedding_passes")
+    backbone, spec, manifest = adapters.load_trained_encoder(enc_dir)
+    emb = _embeddings(ctx, name, backbone, spec, "embedding_passes",
+                      key=str(manifest.get("weights_sha256")))
     for cell in pending:
         if cell.policy == "vinn":
             record = _vinn_cell(ctx, cell, emb, backbone, spec)
@@ -81,7 +82,8 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
             record = _mean_cell(ctx, cell)
         else:
             if emb is None:
-                emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes")
+                emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes",
+                                  key=f"random-init {spec.arch} {spec.image_size} seed {group.seed}")
             record = _vinn_cell(ctx, cell, emb, backbone, spec)
         _finish(ctx, record, task)
 
@@ -218,8 +220,9 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
             seed = derived_seed(cell.seed, "sim")  # the same episodes for every policy of a seed
             out: dict[str, Any] = {"task": ctx.sim_task}
             for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
+                # no bar per evaluation: the sweep's own bar shows the cells
                 out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects, progress=ctx.progress)
+                                                     objects)
                 ctx.counters["sim_evaluations"] += 1
         rec["sim"] = out
 
@@ -252,12 +255,14 @@ def _save_strip(ctx: SweepContext, cell: Cell, ev: metrics.VinnEval) -> str:
         neighbour_frame=frame_no(nb), distances=ev.distances[picks, :show])
 
 
-def _embeddings(ctx: SweepContext, name: str, backbone: Any, spec: Any, counter: str) -> np.ndarray:
-    emb = ctx.store.load_embeddings(name, ctx.dataset.num_frames)
+def _embeddings(ctx: SweepContext, name: str, backbone: Any, spec: Any, counter: str,
+                key: str) -> np.ndarray:
+    """One embedding per dataset row, from the cache when ``key`` (the encoder) matches."""
+    emb = ctx.store.load_embeddings(name, ctx.dataset.num_frames, key)
     if emb is None:
         with ctx.timed("embedding"):
             emb = adapters.embed_rows(backbone, spec, ctx.dataset, ctx.cameras,
-                                      device=ctx.config.device, progress=ctx.progress)
-        ctx.store.save_embeddings(name, emb)
+                                      device=ctx.config.device)
+        ctx.store.save_embeddings(name, emb, key)
         ctx.counters[counter] += 1
     return emb

@@ -120,9 +120,11 @@ class SweepStore:
     def embeddings_path(self, name: str) -> Path:
         return self.path / "embeddings" / f"{name}.npy"
 
-    def load_embeddings(self, name: str, rows: int) -> np.ndarray | None:
+    def load_embeddings(self, name: str, rows: int, key: str) -> np.ndarray | None:
+        """Cached embeddings of ``name`` if they were made by the encoder ``key`` identifies."""
         p = self.embeddings_path(name)
-        if not p.is_file():
+        key_file = p.with_suffix(".key")
+        if not p.is_file() or not key_file.is_file() or key_file.read_text().strip() != key:
             return None
         try:
             arr = np.load(p)
@@ -130,12 +132,13 @@ class SweepStore:
             return None
         return arr if arr.ndim == 2 and arr.shape[0] == rows else None
 
-    def save_embeddings(self, name: str, embeddings: np.ndarray) -> None:
+    def save_embeddings(self, name: str, embeddings: np.ndarray, key: str) -> None:
         p = self.embeddings_path(name)
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             np.save(f, np.ascontiguousarray(embeddings, dtype=np.float32))
         os.replace(tmp, p)
+        p.with_suffix(".key").write_text(key + "\n")
 
     def write_curve(self, name: str, curve: Any) -> None:
         write_json(self.path / "curves" / f"{name}.json", curve)

@@ -18,15 +18,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
-from holodex_cli.artifacts import MANIFEST, sha256_file
+from holodex_cli.artifacts import MANIFEST, atomic_file, sha256_file
 from holodex_cli.errors import HolodexError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -172,30 +170,19 @@ def write_actions(result: ReplayResult, out: str | Path) -> Path:
     suffix = out.suffix.lower()
     if suffix not in (".npz", ".csv"):
         raise UsageError(f"--out must end in .npz or .csv, got {out.name!r}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            if suffix == ".npz":
-                np.savez(f, episode=result.episode, frame=result.frame, dataset_row=result.dataset_row,
-                         action=result.actions, nearest_row=result.nearest_row,
-                         nearest_distance=result.nearest_distance,
-                         joint_names=np.array(result.joint_names))
-            else:
-                text = io.StringIO()
-                w = csv.writer(text)
-                w.writerow(["episode", "frame", "dataset_row", "nearest_row", "nearest_distance",
-                            *(f"action.{j}" for j in result.joint_names)])
-                for i in range(len(result.frame)):
-                    w.writerow([int(result.episode[i]), int(result.frame[i]), int(result.dataset_row[i]),
-                                int(result.nearest_row[i]), repr(float(result.nearest_distance[i])),
-                                *(repr(float(v)) for v in result.actions[i])])
-                f.write(text.getvalue().encode())
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    if suffix == ".npz":
+        with atomic_file(out) as f:
+            np.savez(f, episode=result.episode, frame=result.frame, dataset_row=result.dataset_row,
+                     action=result.actions, nearest_row=result.nearest_row,
+                     nearest_distance=result.nearest_distance,
+                     joint_names=np.array(result.joint_names))
+        return out
+    with atomic_file(out, "w") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "frame", "dataset_row", "nearest_row", "nearest_distance",
+                    *(f"action.{j}" for j in result.joint_names)])
+        for i in range(len(result.frame)):
+            w.writerow([int(result.episode[i]), int(result.frame[i]), int(result.dataset_row[i]),
+                        int(result.nearest_row[i]), repr(float(result.nearest_distance[i])),
+                        *(repr(float(v)) for v in result.actions[i])])
     return out

@@ -11,13 +11,13 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from holodex_cli.artifacts import atomic_file
 from holodex_cli.errors import InputError
 
 FORMAT = 1
@@ -46,15 +46,8 @@ def set_rng_state(state: dict[str, Any]) -> None:
 def save_checkpoint(directory: Path, step: int, payload: dict[str, Any], keep: int = 2) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"step_{step:08d}.pt"
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".step.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save({"format": FORMAT, "step": step, **payload}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    with atomic_file(path) as f:
+        torch.save({"format": FORMAT, "step": step, **payload}, f)
     for old in list_checkpoints(directory)[:-keep]:
         with contextlib.suppress(FileNotFoundError):
             old.unlink()

@@ -135,10 +135,11 @@ def resolve_precision(name: str, device: torch.device) -> str:
     return name
 
 
-def split_episodes(num_episodes: int, episodes: list[int] | None,
+def split_episodes(every: list[int], episodes: list[int] | None,
                    val_episodes: list[int] | None) -> tuple[list[int], list[int]]:
-    """Training and held-out episode numbers; they never overlap."""
-    every = list(range(num_episodes))
+    """Training and held-out episode numbers (from the dataset's ``every``); never overlapping."""
+    every = list(every)
+    num_episodes = len(every)
     if episodes is None and val_episodes is None:
         n_val = int(round(0.2 * num_episodes)) if num_episodes >= 2 else 0
         n_val = max(1, n_val) if num_episodes >= 2 else 0
@@ -149,6 +150,7 @@ def split_episodes(num_episodes: int, episodes: list[int] | None,
     if val_episodes is None:
         used = set(episodes)
         val_episodes = [e for e in every if e not in used]
+    episodes, val_episodes = list(dict.fromkeys(episodes)), list(dict.fromkeys(val_episodes))
     overlap = sorted(set(episodes) & set(val_episodes))
     if overlap:
         raise UsageError(f"episodes {overlap} are in both --episodes and --val-episodes; "

@@ -69,7 +69,8 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
         ds.camera(cam)  # raises a UsageError naming the dataset's cameras
     if len(set(cameras)) != len(cameras):
         raise UsageError(f"camera listed twice: {', '.join(cameras)}")
-    train_eps, val_eps = split_episodes(len(ds.episodes), config.episodes, config.val_episodes)
+    train_eps, val_eps = split_episodes([e.index for e in ds.episodes], config.episodes,
+                                         config.val_episodes)
     train_rows, val_rows = ds.rows(train_eps), ds.rows(val_eps)
     n_samples = len(cameras) * len(train_rows)
     global_batch = config.batch_size * world_size

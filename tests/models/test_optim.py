@@ -41,3 +41,4 @@ def test_lr_schedule_warmup_then_cosine_to_zero():
     assert lr_at(55, 100, 1.0, 10) == pytest.approx(0.5 * (1 + math.cos(math.pi * 0.5)))
     assert lr_at(100, 100, 1.0, 10) == pytest.approx(0.0, abs=1e-12)
     assert lr_at(50, 100, 0.3, 0, "constant") == 0.3
+

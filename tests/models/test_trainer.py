@@ -90,16 +90,20 @@ def test_only_training_episodes_reach_the_encoder(tiny_dataset, tmp_path, monkey
 def test_several_cameras_are_pooled_as_samples_and_concatenated_for_validation(tmp_path):
     ds = make_dataset(tmp_path / "ds2", episodes=3, frames=10, size=32, cameras=("left", "right"))
     out = tmp_path / "enc"
-    result = train_encoder(tiny_config(ds.path, out, "vicreg", steps=3, batch_size=16))
+    result = train_encoder(tiny_config(ds.path, out, "vicreg", steps=3, batch_size=16,
+                                       precision="bf16", channels_last=True))
     manifest = read_manifest(out, "encoder", (1,))
     assert manifest["spec"]["cameras"] == ["left", "right"]
     assert manifest["training"]["num_samples"] == 2 * 20  # 2 training episodes x 2 cameras
     assert result.validation["baseline"]["num_train"] == 20  # one (concatenated) row per frame
+    assert manifest["config"]["precision"] == "bf16"
+    backbone, spec, _ = load_encoder(out)  # saved contiguous, fp32, loads strictly
+    assert all(v.dtype != torch.bfloat16 for v in backbone.state_dict().values())
 
 
 def test_same_seed_same_weights_other_seed_other_weights(tiny_dataset, tmp_path):
     runs = [train_encoder(tiny_config(tiny_dataset, tmp_path / f"e{i}", "mocov3", steps=3, seed=s,
-                                      val_episodes=[]))
+                                      val_episodes=[], augment="vinn"))
             for i, s in enumerate((7, 7, 8))]
     a, b, c = (r.method.state_dict() for r in runs)
     assert all(torch.equal(a[k], b[k]) for k in a)
