@@ -73,7 +73,7 @@ def register(app: typer.Typer) -> None:
             image_size=image_size, epochs=epochs, steps=steps, batch_size=batch_size, lr=lr,
             optimizer=optimizer, weight_decay=weight_decay, lr_schedule=schedule, augment=augment,
             device=device, precision=precision, channels_last=channels_last,
-            episodes=parse_index_list(episodes), val_episodes=parse_index_list(val_episodes),
+            episodes=parse_index_list(episodes), val_episodes=parse_index_list(val_episodes, "--val-episodes"),
             val_every=val_every, checkpoint_every=checkpoint_every,
             keep_checkpoints=keep_checkpoints, resume=resume, seed=seed, num_threads=threads,
             method_options=_method_options(list(opt or [])), overwrite=overwrite)

@@ -85,6 +85,30 @@ def next_indices(episodes: Sequence[EpisodeInfo], k: int, n: int | None = None) 
     return out
 
 
+def parse_index_list(text: str | None, option: str = "--episodes") -> list[int] | None:
+    """``"0-3,7"`` -> [0, 1, 2, 3, 7]; ``"none"`` or ``""`` -> []; None -> None."""
+    if text is None:
+        return None
+    text = text.strip()
+    if text.lower() in ("", "none"):
+        return []
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise UsageError(f"{option} {text!r}: expected numbers and ranges like 0,2,5-9") from None
+    return out
+
+
 class _ArrayFile:
     """Append-only raw array file with a fixed trailing shape."""
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import torch
 
+from holodex_cli.io.dataset import parse_index_list  # noqa: F401 (re-export)
 from holodex_cli.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -68,30 +69,6 @@ class TrainConfig:
     overwrite: bool = False
     num_threads: int | None = None  # torch / FAISS CPU threads; None: all cores
     method_options: dict[str, Any] = field(default_factory=dict)
-
-
-def parse_index_list(text: str | None) -> list[int] | None:
-    """``"0-3,7"`` -> [0, 1, 2, 3, 7]; ``"none"`` or ``""`` -> []; None -> None."""
-    if text is None:
-        return None
-    text = text.strip()
-    if text.lower() in ("", "none"):
-        return []
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        try:
-            if "-" in part:
-                a, b = part.split("-", 1)
-                lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                out.extend(range(lo, hi + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise UsageError(f"bad episode list {text!r}: use numbers and ranges like 0-7,9") from None
-    return out
 
 
 def resolve_device(name: str) -> torch.device:

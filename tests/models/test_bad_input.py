@@ -110,7 +110,7 @@ def test_cli_prints_one_line_and_exits_non_zero(tiny_dataset, tmp_path, capsys):
         (["--algo", "vicreg", "--optimizer", "sgd", "--lr", "1e30"], EXIT_TRAINING, "loss is nan"),
         (["--opt", "tau=0.9"], EXIT_USAGE, "byol has no option(s) tau"),
         (["--pretrained", str(garbage)], EXIT_INPUT, "cannot read weights"),
-        (["--val-episodes", "0-x"], EXIT_USAGE, "bad episode list '0-x'"),
+        (["--val-episodes", "0-x"], EXIT_USAGE, "--val-episodes '0-x': expected numbers"),
     ]
     for extra, code, text in cases:
         rc, out, err = _cli(capsys, str(tiny_dataset), "--out", str(tmp_path / "enc"), *common, *extra)
