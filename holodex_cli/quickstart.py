@@ -113,12 +113,13 @@ def _sweep_config(cfg: QuickstartConfig, camera: str | None) -> Any:
 def _headline(cells: list[dict[str, Any]], algo: str, largest: int) -> dict[str, Any]:
     def get(policy: str, a: str) -> dict[str, Any] | None:
         return next((c for c in cells if c["policy"] == policy and c["algo"] == a
-                     and c["demos"] == largest), None)
+                     and c["demos"] in (largest, 0)), None)
 
     out: dict[str, Any] = {"demos": largest}
     for key, (policy, a) in {"vinn": ("vinn", algo), "bc_rep": ("bc-rep", algo),
                              "bc": ("bc", "scratch"), "random_init": ("vinn", "random"),
-                             "mean_action": ("mean", "none")}.items():
+                             "mean_action": ("mean", "none"), "teacher": ("teacher", "none"),
+                             "random_actions": ("random-policy", "none")}.items():
         c = get(policy, a)
         if c is None:
             continue
@@ -183,7 +184,7 @@ def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
 
     report = build_report([out / "sweep"], out / "report", progress=progress)
     lap("report")
-    largest = max(c["demos"] for c in results.cells)
+    largest = max(int(c["demos"]) for c in results.cells)
     return {
         "out": str(out), "data": str(data), "dataset": str(out / "dataset"),
         "encoder": str(encoder), "index": str(out / "index"), "policy": str(out / "policy"),

@@ -203,7 +203,8 @@ def check_sim_task(task: str, cameras: Sequence[str], joint_names: Sequence[str]
 
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
                  progress: ProgressFactory = null_progress) -> dict[str, Any]:
-    """Closed-loop success of ``policy`` on ``objects`` ("train" or "unseen")."""
+    """Closed-loop success of ``policy`` (a PolicyLike, or the sim's "teacher" / "random") on
+    ``objects`` ("train" or "unseen")."""
     from holodex_cli.sim.evaluate import evaluate
 
     r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress)

@@ -27,6 +27,9 @@ RANDOM_ENCODER = "random"  # randomly initialised encoder (reference for VINN)
 MEAN_POLICY = "mean"  # mean-action predictor (reference)
 NO_ENCODER = "none"  # the mean predictor uses no encoder
 SCRATCH = "scratch"  # end-to-end BC trains its own encoder
+TEACHER = "teacher"  # the sim's scripted teacher (privileged state): the ceiling
+RANDOM_POLICY = "random-policy"  # random actions: the floor
+SIM_REFERENCES = (TEACHER, RANDOM_POLICY)  # sim-only reference cells (no dataset size: demos 0)
 
 
 @dataclass

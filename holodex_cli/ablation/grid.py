@@ -7,8 +7,8 @@ trained in exactly one shard:
 - ``encoder`` group per (seed, SSL algorithm): trains the encoder once, embeds every frame once,
   then VINN cells (all k from one search) and BC-Rep cells (heads on the cached features) for
   every dataset size;
-- ``reference`` group per seed: a randomly initialised encoder's VINN cells and the
-  mean-action predictor's cells;
+- ``reference`` group per seed: a randomly initialised encoder's VINN cells, the mean-action
+  predictor's cells and, with the sim, the scripted teacher and a random policy (demos 0);
 - ``bc`` group per seed: end-to-end BC cells (one BC training per dataset size).
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from holodex_cli.ablation.config import (MEAN_POLICY, NO_ENCODER, RANDOM_ENCODER, SCRATCH,
-                                         SweepConfig)
+                                         SIM_REFERENCES, SweepConfig)
 
 GROUP_ORDER = {"encoder": 0, "bc": 1, "reference": 2}  # expensive first: round-robin balances
 
@@ -73,6 +73,8 @@ def build_groups(config: SweepConfig, sizes: list[tuple[int, str]]) -> list[Grou
         for d, label in sizes:
             ref.cells.append(Cell(seed, RANDOM_ENCODER, "vinn", d, label))
             ref.cells.append(Cell(seed, NO_ENCODER, MEAN_POLICY, d, label))
+        if config.sim_task and config.sim_episodes > 0:  # resolved: the sim can score here
+            ref.cells += [Cell(seed, NO_ENCODER, p, 0, "-") for p in SIM_REFERENCES]
         groups.append(ref)
     groups.sort(key=lambda g: (GROUP_ORDER[g.kind], g.seed, g.algo))
     return groups

@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from holodex_cli.ablation import adapters, metrics
-from holodex_cli.ablation.config import MEAN_POLICY, RANDOM_ENCODER
+from holodex_cli.ablation.config import MEAN_POLICY, RANDOM_ENCODER, SIM_REFERENCES
 from holodex_cli.ablation.context import SweepContext
 from holodex_cli.ablation.grid import Cell, Group
 from holodex_cli.ablation.protocol import action_targets, derived_seed
@@ -80,6 +80,8 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
     for cell in pending:
         if cell.policy == MEAN_POLICY:
             record = _mean_cell(ctx, cell)
+        elif cell.policy in SIM_REFERENCES:
+            record = _sim_reference_cell(ctx, cell)
         else:
             if emb is None:
                 emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes",
@@ -162,6 +164,23 @@ def _mean_cell(ctx: SweepContext, cell: Cell) -> dict:
     train_actions = action_targets(ctx.states, ctx.next_index, db_rows)
     rec["mse"] = metrics.mean_action_mse(train_actions, sd.val_targets, sd.scale)
     rec["sim"] = None
+    return rec
+
+
+def _sim_reference_cell(ctx: SweepContext, cell: Cell) -> dict:
+    """The sim's scripted teacher or a random policy on the same episodes as every policy."""
+    cfg = ctx.config
+    rec = {"id": cell.id, "seed": cell.seed, "algo": cell.algo, "policy": cell.policy,
+           "demos": 0, "demos_label": "-", "mse": None,
+           "protocol": ctx.store.manifest.get("protocol_fingerprint")}
+    seed = derived_seed(cell.seed, "sim")
+    out: dict[str, Any] = {"task": ctx.sim_task}
+    name = "teacher" if cell.policy == "teacher" else "random"
+    with ctx.timed("sim"):
+        for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
+            out[objects] = adapters.sim_evaluate(name, ctx.sim_task, cfg.sim_episodes, seed, objects)
+            ctx.counters["sim_reference_evaluations"] += 1
+    rec["sim"] = out
     return rec
 
 

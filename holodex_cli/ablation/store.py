@@ -19,17 +19,15 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
-from holodex_cli.artifacts import (MANIFEST, atomic_directory, read_manifest, to_jsonable,
-                                   write_json, write_manifest)
+from holodex_cli.artifacts import (MANIFEST, atomic_directory, atomic_file, read_manifest,
+                                   to_jsonable, write_json, write_manifest)
 from holodex_cli.errors import InputError, OutputExistsError, UsageError
 
 log = logging.getLogger(__name__)
@@ -134,21 +132,18 @@ class SweepStore:
 
     def save_embeddings(self, name: str, embeddings: np.ndarray, key: str) -> None:
         p = self.embeddings_path(name)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
+        with atomic_file(p, "wb") as f:
             np.save(f, np.ascontiguousarray(embeddings, dtype=np.float32))
-        os.replace(tmp, p)
-        p.with_suffix(".key").write_text(key + "\n")
+        with atomic_file(p.with_suffix(".key"), "w") as f:
+            f.write(key + "\n")
 
     def write_curve(self, name: str, curve: Any) -> None:
         write_json(self.path / "curves" / f"{name}.json", curve)
 
     def write_neighbours(self, cell_id: str, **arrays: np.ndarray) -> str:
         p = self.path / "neighbours" / f"{cell_id}.npz"
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
+        with atomic_file(p, "wb") as f:
             np.savez_compressed(f, **arrays)
-        os.replace(tmp, p)
         return p.relative_to(self.path).as_posix()
 
     def write_results(self, **extra: Any) -> Path:

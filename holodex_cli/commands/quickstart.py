@@ -35,16 +35,21 @@ def register(app: typer.Typer) -> None:
             return
         h = s["headline"]
         lines = [f"quickstart finished in {s['wall_s']:.0f} s "
-                 f"({', '.join(f'{k} {v:.0f} s' for k, v in s['timings_s'].items())})",
+                 f"({', '.join(f'{k} {v:.1f} s' for k, v in s['timings_s'].items())})",
                  f"held-out action MSE with {h['demos']} demos (lower is better):"]
-        names = {"vinn": f"VINN ({algo})", "bc_rep": f"BC-Rep ({algo})", "bc": "BC",
-                 "random_init": "VINN, random-init encoder", "mean_action": "mean action"}
+        from holodex_cli.reporting.tables import ALGO_NAMES
+
+        pretty = ALGO_NAMES.get(cfg.algo, cfg.algo)
+        names = {"vinn": f"VINN ({pretty})", "bc_rep": f"BC-Rep ({pretty})", "bc": "BC",
+                 "random_init": "VINN, random-init encoder", "mean_action": "mean action",
+                 "teacher": "scripted teacher", "random_actions": "random actions"}
         for key, name in names.items():
             if key in h:
                 e = h[key]
                 succ = "".join(f", {o.split('_', 1)[1]} objects {v}" for o, v in e.items()
                                if o.startswith("success_"))
-                lines.append(f"  {name:<28} {e['mse']:.3f}{succ}")
+                mse = f"{e['mse']:.3f}" if e["mse"] is not None else "  -  "
+                lines.append(f"  {name:<28} {mse}{succ}")
         lines += [f"  ({s['sim']['note']})",
                   f"policy bundle: {s['policy']}  (try: holodex act {s['policy']} {s['dataset']})",
                   f"report: {s['report']}"]

@@ -62,7 +62,7 @@ def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
     if not policies:
         return None
     fig, axes = _figure(len(policies))
-    xs_all = sorted({int(c["demos"]) for c in cells})
+    xs_all = sorted({int(c["demos"]) for c in cells if int(c["demos"]) > 0})
     ref = {("vinn", "random"): dict(color="0.5", ls="--"), ("mean", "none"): dict(color="k", ls=":")}
     for ax, policy in zip(axes, policies):
         algos = sorted({c["algo"] for c in cells if c["policy"] == policy and c["algo"] != "random"},
@@ -83,17 +83,18 @@ def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
 
 def success_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
     sim_cells = [c for c in cells if c.get("sim")]
-    if not sim_cells:
-        return None
     policies = [p for p in ("vinn", "bc-rep", "bc") if any(c["policy"] == p for c in sim_cells)]
+    if not policies:
+        return None
     fig, axes = _figure(len(policies))
-    xs_all = sorted({int(c["demos"]) for c in sim_cells})
+    xs_all = sorted({int(c["demos"]) for c in sim_cells if int(c["demos"]) > 0})
     for ax, policy in zip(axes, policies):
         algos = sorted({c["algo"] for c in sim_cells if c["policy"] == policy},
                        key=lambda a: ALGO_ORDER.get(a, 9))
         for i, algo in enumerate(algos):
             color = f"C{i}"
-            for objects, ls in (("train", "-"), ("unseen", "--")):
+            # the two object sets are drawn slightly apart so their intervals stay readable
+            for objects, ls, dodge in (("train", "-", 0.97), ("unseen", "--", 1.03)):
                 pooled: dict[int, list[int]] = defaultdict(lambda: [0, 0])
                 for c in sim_cells:
                     r = c["sim"].get(objects)
@@ -106,8 +107,15 @@ def success_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
                 rate = np.array([pooled[x][0] / pooled[x][1] for x in xs])
                 lo_hi = np.array([wilson(*pooled[x]) for x in xs])
                 yerr = np.stack([rate - lo_hi[:, 0], lo_hi[:, 1] - rate])
-                ax.errorbar(xs, rate, yerr=yerr, marker="o", capsize=3, color=color, ls=ls,
+                ax.errorbar(np.array(xs) * dodge, rate, yerr=yerr, marker="o" if objects == "train"
+                            else "s", capsize=3, color=color, ls=ls,
                             label=f"{method_label(policy, algo)}, {objects} objects")
+        for ref, color in (("teacher", "0.3"), ("random-policy", "0.65")):
+            got = [c["sim"]["train"] for c in cells if c["policy"] == ref and c.get("sim")
+                   and c["sim"].get("train")]
+            if got:
+                rate = sum(r["successes"] for r in got) / max(sum(r["episodes"] for r in got), 1)
+                ax.axhline(rate, color=color, ls=":", label=f"{method_label(ref, 'none')}, train objects")
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(POLICY_TITLES[policy])
         ax.set_ylabel("closed-loop success rate (95% CI)")

@@ -59,7 +59,10 @@ def _setup_items(results: SweepResults) -> list[str]:
         + (f"{cfg.get('encoder_epochs')} epochs" if cfg.get("encoder_epochs")
            else f"{cfg.get('encoder_steps')} steps") + ")",
         f"policies: {', '.join(cfg.get('policies', []))}; VINN k values {cfg.get('k')}, "
-        f"headline k = {(m.get('protocol') or {}).get('policy_k')}, {cfg.get('weighting')} weighting",
+        f"headline k = {(m.get('protocol') or {}).get('policy_k')}, {cfg.get('weighting')} weighting; "
+        f"offline prediction: "
+        + ("neighbours' own actions s[t*+k] - s[t*]" if cfg.get("offline_mode", "relative") == "relative"
+           else "s[t*+k] - s_t") + f"; sim policy mode {cfg.get('sim_mode', 'current')}",
         f"dataset sizes (demos): {sizes}; seeds: {', '.join(map(str, seeds))}; "
         f"{cfg.get('val_episodes')} held-out episodes per seed",
         f"cells: {len(results.cells)}; sweep: {', '.join(str(p) for p in results.paths)}",

@@ -17,11 +17,16 @@ from typing import Any, Iterable
 
 ALGO_NAMES = {"byol": "BYOL", "simclr": "SimCLR", "vicreg": "VICReg", "mocov3": "MoCo v3",
               "random": "random-init encoder"}
-POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3}
+POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11}
+SIM_REFERENCES = ("teacher", "random-policy")  # sim-only references, no dataset size (demos 0)
 ALGO_ORDER = {"byol": 0, "simclr": 1, "vicreg": 2, "mocov3": 3, "scratch": 4, "random": 5, "none": 6}
 
 
 def method_label(policy: str, algo: str) -> str:
+    if policy == "teacher":
+        return "Scripted teacher (privileged, ref.)"
+    if policy == "random-policy":
+        return "Random actions (ref.)"
     if policy == "mean":
         return "Mean action (ref.)"
     if policy == "bc":
@@ -81,7 +86,8 @@ class Table:
 
 
 def _sizes(cells: Iterable[dict[str, Any]]) -> list[tuple[int, str]]:
-    return sorted({(int(c["demos"]), str(c.get("demos_label", c["demos"]))) for c in cells})
+    return sorted({(int(c["demos"]), str(c.get("demos_label", c["demos"]))) for c in cells
+                   if int(c["demos"]) > 0})
 
 
 def _size_header(demos: int, label: str) -> str:
@@ -149,7 +155,8 @@ def success_table(cells: list[dict[str, Any]]) -> Table | None:
             for objects, table in (("train", train), ("unseen", unseen)):
                 if objects == "unseen" and not unseen:
                     continue
-                acc = table.get((policy, algo, d))
+                # references without a dataset size read the same in every column
+                acc = table.get((policy, algo, 0 if policy in SIM_REFERENCES else d))
                 if not acc or acc[1] == 0:
                     row.append("–")
                     continue

@@ -34,8 +34,10 @@ def test_sweep_of_a_sim_dataset_scores_policies_in_closed_loop(sim_dataset, tmp_
                       encoder_steps=2)
     s = run_sweep(sim_dataset, tmp_path / "sw", cfg)
     assert s["sim"]["task"] == "touch"
-    # VINN and BC, each on training and unseen objects; references are not scored
+    # VINN and BC, each on training and unseen objects; offline references are not scored;
+    # the scripted teacher and random actions are, on the same episodes
     assert s["counters"]["sim_evaluations"] == 4
+    assert s["counters"]["sim_reference_evaluations"] == 4
     cells = {c["id"]: c for c in load_sweep([tmp_path / "sw"]).cells}
     for cid in ("s0-vinn-byol-d3", "s0-bc-scratch-d3"):
         sim = cells[cid]["sim"]
@@ -45,11 +47,17 @@ def test_sweep_of_a_sim_dataset_scores_policies_in_closed_loop(sim_dataset, tmp_
             lo, hi = sim[objects]["ci95"]
             assert 0.0 <= lo <= sim[objects]["rate"] <= hi <= 1.0
     assert cells["s0-vinn-random-d3"]["sim"] is None and cells["s0-mean-none-d3"]["sim"] is None
+    teacher = cells["s0-teacher-none-d0"]["sim"]["train"]
+    assert teacher["episodes"] == 1 and cells["s0-teacher-none-d0"]["mse"] is None
+    assert "s0-random-policy-none-d0" in cells
 
     from holodex_cli.reporting.report import build_report
 
     rep = build_report([tmp_path / "sw"], tmp_path / "report")
     assert "success" in rep["tables_csv"]
+    success = next(t for t in rep["tables"] if t["title"].startswith("Closed-loop"))
+    assert [r[0] for r in success["rows"]][-2:] == ["Scripted teacher (privileged, ref.)",
+                                                   "Random actions (ref.)"]
     assert any(f.endswith("success_vs_demos.png") for f in rep["figures"])
 
 

@@ -71,3 +71,17 @@ def test_mse_vs_k_uses_the_largest_size():
 def test_labels():
     assert method_label("bc-rep", "mocov3") == "BC-Rep (MoCo v3)"
     assert method_label("vinn", "vicreg") == "VINN (VICReg)"
+
+
+def test_sim_references_fill_every_size_column():
+    cells = [cell(0, "vinn", "byol", 2, 0.5, sim=sim(3, 2)), cell(0, "vinn", "byol", 5, 0.3, sim=sim(6, 5)),
+             cell(0, "teacher", "none", 0, None, label="-", sim=sim(10, 9)),
+             cell(1, "teacher", "none", 0, None, label="-", sim=sim(9, 9))]
+    t = success_table(cells)
+    assert t.columns[1:] == ["2 demos: training objects", "2 demos: unseen objects",
+                             "5 demos: training objects", "5 demos: unseen objects"]
+    teacher = t.rows[-1]
+    assert teacher[0] == "Scripted teacher (privileged, ref.)"
+    assert teacher[1] == teacher[3] and teacher[1].startswith("19/20")
+    assert teacher[2].startswith("18/20")
+    assert "0 demos" not in " ".join(mse_table(cells).columns)
