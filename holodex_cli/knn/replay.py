@@ -88,7 +88,7 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
                              path=dataset.path)
     eps = [e.index for e in dataset.episodes] if episodes is None else list(episodes)
     rows = dataset.rows(eps)
-    is_vinn = hasattr(policy, "variant")  # other types (bc) have no stored frames to find
+    is_vinn = policy.policy_type == "vinn"  # other types (bc) have no stored frames to find
     lookup = _index_rows_for(policy, dataset) if check and is_vinn else None
     notes = []
     if check and not is_vinn:
