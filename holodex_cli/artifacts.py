@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from holodex_cli import __version__
-from holodex_cli.errors import FormatVersionError, InputError, OutputExistsError
+from holodex_cli.errors import FormatVersionError, InputError, IntegrityError, OutputExistsError
 
 MANIFEST = "manifest.json"
 
@@ -189,3 +189,16 @@ def hash_tree(directory: str | os.PathLike, exclude: tuple[str, ...] = (MANIFEST
         for p in sorted(directory.rglob("*"))
         if p.is_file() and p.relative_to(directory).as_posix() not in exclude
     }
+
+
+def verify_files(directory: str | os.PathLike, files: dict[str, str], what: str, fix: str,
+                 error: type[IntegrityError] = IntegrityError) -> None:
+    """Every file listed (relative path -> sha256) must exist and match, else ``error``."""
+    directory = Path(directory)
+    for rel, digest in files.items():
+        p = directory / rel
+        if not p.is_file():
+            raise error(f"{what} file {rel} is missing; {fix}", path=directory)
+        if sha256_file(p) != digest:
+            raise error(f"{what} file {rel} failed its sha256 check (altered or damaged); {fix}",
+                        path=directory)

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from holodex_cli.artifacts import read_manifest, sha256_file
-from holodex_cli.errors import IntegrityError, InputError
+from holodex_cli.artifacts import read_manifest, verify_files
+from holodex_cli.errors import InputError
 
 KIND = "index"
 FORMAT_VERSION = 1
@@ -90,22 +90,11 @@ class IndexArtifact:
         return self.path / ENCODER_DIR
 
 
-def verify_files(directory: Path, files: dict[str, str], what: str) -> None:
-    """Every file listed with its sha256 must exist and match (IntegrityError otherwise)."""
-    for rel, digest in files.items():
-        p = directory / rel
-        if not p.is_file():
-            raise IntegrityError(f"{what} is missing {rel}; rebuild it", path=directory)
-        if sha256_file(p) != digest:
-            raise IntegrityError(f"{rel} failed its sha256 check: the {what} was altered or "
-                                 f"damaged; rebuild it", path=directory)
-
-
 def load_index(path: str | Path, *, verify: bool = True) -> IndexArtifact:
     path = Path(path)
     manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
     if verify:
-        verify_files(path, manifest.get("files", {}), "index")
+        verify_files(path, manifest.get("files", {}), "index", "rebuild it")
     art = IndexArtifact(path, manifest)
     for name in TABLES:
         f = path / table_file(name)

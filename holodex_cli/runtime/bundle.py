@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from holodex_cli.artifacts import read_manifest, sha256_file
+from holodex_cli.artifacts import read_manifest, verify_files
 from holodex_cli.errors import InputError, IntegrityError
 
 KIND = "policy"
@@ -61,11 +61,5 @@ def read_bundle(path: str | Path, *, verify: bool = True) -> Bundle:
     if "type" not in manifest["policy"]:
         raise BundleError("manifest has no policy.type; re-export the bundle", path=path)
     if verify:
-        for rel, digest in manifest["files"].items():
-            f = path / rel
-            if not f.is_file():
-                raise BundleIntegrityError(f"bundle file {rel} is missing; re-export the bundle", path=path)
-            if sha256_file(f) != digest:
-                raise BundleIntegrityError(f"bundle file {rel} failed its sha256 check (altered or "
-                                           f"damaged); re-export the bundle", path=path)
+        verify_files(path, manifest["files"], "bundle", "re-export the bundle", BundleIntegrityError)
     return Bundle(path, manifest)
