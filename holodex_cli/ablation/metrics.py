@@ -14,10 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-import faiss
 import numpy as np
 
-from holodex_cli.knn.vinn import neighbour_weights, true_l2, vinn_actions
+from holodex_cli.knn.offline import knn_search
+from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
 
 
 @dataclass
@@ -48,15 +48,6 @@ class VinnEval:
     distances: np.ndarray  # (Q, kmax) true L2 distances
 
 
-def search(db: np.ndarray, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Exact L2 search: (true distances, local ids), both (Q, k); -1 / inf pad short databases."""
-    index = faiss.IndexFlatL2(db.shape[1])
-    index.add(np.ascontiguousarray(db, dtype=np.float32))
-    sq, ids = index.search(np.ascontiguousarray(queries, dtype=np.float32), k)
-    dist = np.where(ids < 0, np.inf, true_l2(sq))
-    return dist, ids
-
-
 def vinn_offline(embeddings: np.ndarray, db_rows: np.ndarray, query_rows: np.ndarray,
                  states: np.ndarray, next_index: np.ndarray, ks: Sequence[int],
                  scale: ActionScale, *, weighting: str = "softmax",
@@ -71,7 +62,7 @@ def vinn_offline(embeddings: np.ndarray, db_rows: np.ndarray, query_rows: np.nda
     db_rows = np.asarray(db_rows, dtype=np.int64)
     query_rows = np.asarray(query_rows, dtype=np.int64)
     kmax = max(ks)
-    dist, local = search(embeddings[db_rows], embeddings[query_rows], kmax)
+    dist, local = knn_search(embeddings[db_rows], embeddings[query_rows], kmax)
     rows = np.where(local < 0, -1, db_rows[np.maximum(local, 0)])
     states = np.asarray(states)
     current = states[query_rows].astype(np.float64)
