@@ -99,22 +99,23 @@ def split_list(text: str | Sequence[Any]) -> list[str]:
     return [str(p).strip() for p in text]
 
 
+def _parse_choices(text: str | Sequence[str], allowed: Sequence[str], option: str,
+                   noun: str) -> list[str]:
+    """Comma list -> unique names in order, each one of ``allowed`` (UsageError otherwise)."""
+    names = [n.lower() for n in split_list(text)]
+    unknown = [n for n in names if n not in allowed]
+    if unknown or not names:
+        raise UsageError(f"unknown {noun} {', '.join(unknown) or '(none given)'} in "
+                         f"{option}; choose from {', '.join(allowed)}")
+    return list(dict.fromkeys(names))
+
+
 def parse_algos(text: str | Sequence[str]) -> list[str]:
-    algos = [a.lower() for a in split_list(text)]
-    unknown = [a for a in algos if a not in SSL_ALGOS]
-    if unknown or not algos:
-        raise UsageError(f"unknown algorithm(s) {', '.join(unknown) or '(none given)'} in "
-                         f"--algos; choose from {', '.join(SSL_ALGOS)}")
-    return list(dict.fromkeys(algos))
+    return _parse_choices(text, SSL_ALGOS, "--algos", "algorithm(s)")
 
 
 def parse_policies(text: str | Sequence[str]) -> list[str]:
-    pols = [p.lower() for p in split_list(text)]
-    unknown = [p for p in pols if p not in POLICIES]
-    if unknown or not pols:
-        raise UsageError(f"unknown policy(ies) {', '.join(unknown) or '(none given)'} in "
-                         f"--policies; choose from {', '.join(POLICIES)}")
-    return list(dict.fromkeys(pols))
+    return _parse_choices(text, POLICIES, "--policies", "policy(ies)")
 
 
 def parse_demos(text: str | Sequence[Any]) -> list[int | str]:

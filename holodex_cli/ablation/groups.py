@@ -133,6 +133,13 @@ def _bc_rep_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, 
     ctx.counters["bc_rep_head_trainings"] += 1
     with ctx.timed("offline_eval"):
         pred = predict_bc(model, None, ctx.states[sd.val_rows], features=emb[sd.val_rows])
+    return _finish_bc_cell(ctx, cell, rec, model, pred)
+
+
+def _finish_bc_cell(ctx: SweepContext, cell: Cell, rec: dict, model: Any,
+                    pred: np.ndarray) -> dict:
+    """Score a trained BC/BC-Rep head's held-out predictions, then export and sim-score it."""
+    sd = ctx.seeds[cell.seed]
     rec.update(mse=metrics.zscored_mse(pred, sd.val_targets, sd.scale),
                train_loss=model.curve[-1]["loss"])
     _policy_and_sim(ctx, cell, rec,
@@ -151,11 +158,7 @@ def _bc_cell(ctx: SweepContext, cell: Cell) -> dict:
     with ctx.timed("offline_eval"):
         pred = predict_bc(model, {c: RowView(ctx.dataset.images(c), sd.val_rows) for c in ctx.cameras},
                           ctx.states[sd.val_rows])
-    rec.update(mse=metrics.zscored_mse(pred, sd.val_targets, sd.scale),
-               train_loss=model.curve[-1]["loss"])
-    _policy_and_sim(ctx, cell, rec,
-                    lambda d, src: adapters.write_bc_policy(d, model, ctx.dataset, src))
-    return rec
+    return _finish_bc_cell(ctx, cell, rec, model, pred)
 
 
 def _mean_cell(ctx: SweepContext, cell: Cell) -> dict:
