@@ -15,6 +15,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
+from holodex_cli.stats import wilson_interval as wilson
+
 ALGO_NAMES = {"byol": "BYOL", "simclr": "SimCLR", "vicreg": "VICReg", "mocov3": "MoCo v3",
               "random": "random-init encoder"}
 POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11}
@@ -39,17 +41,6 @@ def method_label(policy: str, algo: str) -> str:
 
 def method_key(policy: str, algo: str) -> tuple[int, int]:
     return POLICY_ORDER.get(policy, 9) + (4 if algo == "random" else 0), ALGO_ORDER.get(algo, 9)
-
-
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score 95% interval of a binomial proportion (sensible at 0/n and n/n)."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def mean_std(values: list[float]) -> tuple[float, float]:

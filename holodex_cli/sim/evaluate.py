@@ -10,7 +10,6 @@ bundle, an in-memory policy (the ablation stage), or the references in ``sim.ref
 from __future__ import annotations
 
 import logging
-import math
 import statistics
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from holodex_cli.sim.references import reference_policy
 from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.tasks import Task, get_task
 from holodex_cli.sim.world import JOINT_NAMES
+from holodex_cli.stats import wilson_interval
 
 log = logging.getLogger(__name__)
 
@@ -64,17 +64,6 @@ class EvalResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval for a success rate (sensible at 0/n and n/n)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def check_policy(policy) -> tuple[np.ndarray, float]:

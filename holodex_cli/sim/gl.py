@@ -9,6 +9,7 @@ renders imports mujoco through :func:`import_mujoco`.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import subprocess
@@ -76,9 +77,23 @@ def select_backend() -> str:
     return _chosen
 
 
+def _load_triton_first() -> None:
+    """Load triton's native library (shipped with CUDA builds of torch) before Mesa's.
+
+    Both bundle LLVM: when Mesa's GL driver is loaded first, the first later import of
+    ``triton._C.libtriton`` (which ``torch.optim`` triggers through ``torch._dynamo``) crashes
+    the process with a segmentation fault. Loaded in this order both work.
+    """
+    try:
+        importlib.import_module("triton._C.libtriton")
+    except Exception:  # noqa: BLE001 - no triton (CPU torch) or an unusable one: nothing to order
+        pass
+
+
 def import_mujoco():
     """``import mujoco`` with a working rendering backend selected first."""
     select_backend()
+    _load_triton_first()
     try:
         import mujoco
     except ImportError as e:

@@ -35,3 +35,20 @@ def test_backend_choice():
     assert tried == ["egl", "osmesa"]
     with pytest.raises(UsageError, match="libegl1 libgl1 libgl1-mesa-dri libosmesa6.*MUJOCO_GL"):
         gl.choose_backend("", probe=lambda b: (False, f"{b} is missing"))
+
+
+def test_training_after_rendering_does_not_crash():
+    """Mesa's and triton's LLVM clash when Mesa loads first: render, then build an Adam optimiser."""
+    import subprocess
+    import sys
+
+    code = (
+        "from holodex_cli.sim.gl import import_mujoco\n"
+        "mujoco = import_mujoco()\n"
+        "m = mujoco.MjModel.from_xml_string(\"<mujoco><worldbody><geom size='1'/></worldbody></mujoco>\")\n"
+        "r = mujoco.Renderer(m, 16, 16); r.update_scene(mujoco.MjData(m)); r.render()\n"
+        "import torch\n"
+        "torch.optim.Adam([torch.nn.Parameter(torch.zeros(2))])\n"
+        "print('ok')\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
