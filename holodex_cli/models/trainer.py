@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from holodex_cli.errors import InputError, TrainingError, UsageError
+from holodex_cli.knn.offline import set_threads
 from holodex_cli.models import distributed
 from holodex_cli.models.augment import BatchAugment
 from holodex_cli.models.backbones import build_backbone, load_pretrained
@@ -65,14 +66,7 @@ def epoch_permutation(seed: int, epoch: int, n: int) -> torch.Tensor:
 
 
 def _set_threads(config: TrainConfig, world_size: int) -> None:
-    n = config.num_threads or max(1, (os.cpu_count() or 1) // world_size)
-    torch.set_num_threads(n)
-    try:
-        import faiss
-
-        faiss.omp_set_num_threads(n)
-    except ImportError:  # pragma: no cover - faiss is a dependency
-        pass
+    set_threads(config.num_threads or max(1, (os.cpu_count() or 1) // world_size))
 
 
 def build_model(p: Prepared, device: torch.device) -> SSLMethod:
