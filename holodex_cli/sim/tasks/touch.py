@@ -1,9 +1,18 @@
-"""Simple task: touch a randomly placed target with a fingertip, and hold, within 10 s.
+"""Simple task: press a randomly placed button down with a fingertip, and hold, within 10 s.
 
-The target (a sphere, a cube or a puck) floats, fixed, somewhere below the fingers, placed so
-that the top of it is reachable by the index, middle or ring fingertip. Success: a fingertip
-stays within 2 mm of the target's surface for 0.5 s (a press; a finger flailing blindly
-brushes targets but rarely stays on one).
+The target (a sphere, a cube or a puck) sits on a vertical spring-loaded slider (a push
+button) somewhere below the fingers, placed so that the top of it is reachable by the index,
+middle or ring fingertip. The spring is preloaded against the slider's top stop, so nothing
+moves until something pushes down with more than ``PRELOAD_N``. Success: for ``HOLD_S``
+without a break, the button is pushed down by at least ``PRESS_DEPTH_M`` *and* a fingertip
+(a ``*_tip`` geom) pushes on the target with a contact normal force of at least
+``PRESS_FORCE_N`` (MuJoCo contact data, ``mj_contactForce``). A finger resting on the target or
+brushing it in passing does neither; knuckles and links pressing it do not count.
+
+Why these numbers: a policy that moves by relative joint steps (``state + a``) pushes only as
+hard as its step is deep. The teacher commands its tip ~``PRESS_OVERSHOOT_M`` below the
+button's travel and holds it there; uniform random steps of up to 0.15 rad (the random
+reference) rarely push the same way for the ~3 control ticks the hold needs.
 """
 
 from __future__ import annotations
@@ -22,7 +31,14 @@ from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
 mujoco = gl.import_mujoco()
 
 TOUCH_DISTANCE = 0.002  # m between fingertip and target surfaces that counts as a touch
-HOLD_S = 0.5  # the touch must last this long (a press, not a brush in passing)
+HOLD_S = 0.5  # the press must last this long without a break
+PRESS_DEPTH_M = 0.005  # the button must be down by at least this much
+PRESS_FORCE_N = 0.5  # ... with a fingertip pushing on it at least this hard (normal force)
+TRAVEL_M = 0.012  # the slider's travel below its rest (top) stop
+SPRING_N_PER_M = 120.0  # button spring stiffness
+PRELOAD_N = 1.0  # spring force at rest, against the top stop
+REACH_MARGIN_M = 0.004  # the sampled finger must reach this far below the pressed surface
+PRESS_OVERSHOOT_M = 0.012  # the teacher aims its tip this far below the fully pressed surface
 REACHING_FINGERS = ("index", "middle", "ring")
 
 
@@ -55,13 +71,20 @@ class TouchTask(Task):
     catalogue = CATALOGUE
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
+        """The target on a spring-loaded vertical slider (gravity-compensated, preloaded up)."""
         size = obj.size if obj.shape != "cube" else obj.size * 3
         size_text = " ".join(f"{v:.4f}" for v in size)
-        return (f'<body name="target" pos="0 0.06 0.08"><geom name="target" class="world" '
-                f'type="{_GEOM[obj.shape]}" size="{size_text}" rgba="{obj.rgba_text}"/></body>', "")
+        springref = PRELOAD_N / SPRING_N_PER_M  # above the top stop: the preload
+        return (f'<body name="target" pos="0 0.06 0.08" gravcomp="1">'
+                f'<joint name="target_slide" type="slide" axis="0 0 1" limited="true" '
+                f'range="{-TRAVEL_M:.4f} 0" stiffness="{SPRING_N_PER_M}" '
+                f'springref="{springref:.5f}" damping="1.5" armature="0.02"/>'
+                f'<geom name="target" class="world" type="{_GEOM[obj.shape]}" size="{size_text}" '
+                f'mass="0.02" rgba="{obj.rgba_text}"/></body>', "")
 
     def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
-        """A target whose top a fingertip reaches in a random configuration of a random finger."""
+        """A target whose top a fingertip reaches in a random configuration of a random finger,
+        and that the same finger can push down past ``PRESS_DEPTH_M``."""
         ik = FingerIK(world)
         top = _top(obj)
         for _ in range(200):
@@ -73,6 +96,9 @@ class TouchTask(Task):
             centre = tip - np.array([0.0, 0.0, top + TIP_RADIUS])
             if (abs(centre[0]) > 0.06 or centre[1] < 0.02 or centre[2] - top < 0.02
                     or centre[2] + top > 0.115):
+                continue
+            pressed = tip - np.array([0.0, 0.0, PRESS_DEPTH_M + REACH_MARGIN_M])
+            if ik.solve(finger, pressed, q)[1] > 0.001:  # the press itself must be reachable
                 continue
             if self._clear_of_hand(world, centre, REST_POSE, 0.015):
                 return {"x": float(centre[0]), "y": float(centre[1]), "z": float(centre[2]),
@@ -101,8 +127,10 @@ class TouchTask(Task):
         m.body_pos[body] = (p["x"], p["y"], p["z"])
         world.target_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "target")
         world.target_centre = np.array([p["x"], p["y"], p["z"]])
-        world.touch_since, world.touch_succeeded = None, False
-        world.reset(setup.hand_q)
+        slide = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "target_slide")
+        world.press_qadr = int(m.jnt_qposadr[slide])
+        world.press_since, world.press_succeeded = None, False
+        world.reset(setup.hand_q)  # the slider starts at its top stop (qpos 0)
 
     def distance(self, world) -> float:
         """Smallest gap (m) between any fingertip and the target."""
@@ -113,29 +141,53 @@ class TouchTask(Task):
     def touching(self, world) -> bool:
         return self.distance(world) <= TOUCH_DISTANCE
 
+    def depth(self, world) -> float:
+        """How far (m) the button is pushed down from its top stop."""
+        return max(0.0, -float(world.data.qpos[world.press_qadr]))
+
+    def tip_force(self, world) -> float:
+        """Total contact normal force (N) between the fingertip geoms and the target."""
+        m, d = world.model, world.data
+        tips = set(world.tip_geoms.values())
+        target, total, f6 = world.target_geom, 0.0, np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            pair = (int(c.geom1), int(c.geom2))
+            if target in pair and (pair[0] in tips or pair[1] in tips):
+                mujoco.mj_contactForce(m, d, i, f6)
+                total += abs(float(f6[0]))  # f6[0]: normal force in the contact frame
+        return total
+
+    def pressing(self, world) -> bool:
+        """The button is down by ``PRESS_DEPTH_M`` with a fingertip pushing on it."""
+        return self.depth(world) >= PRESS_DEPTH_M and self.tip_force(world) >= PRESS_FORCE_N
+
     def success(self, world) -> bool:
-        """True once a fingertip has stayed on the target for ``HOLD_S`` (checked often)."""
-        if getattr(world, "touch_succeeded", False):
+        """True once a fingertip has kept the button pressed for ``HOLD_S`` (checked often)."""
+        if getattr(world, "press_succeeded", False):
             return True
-        if not self.touching(world):
-            world.touch_since = None
+        if not self.pressing(world):
+            world.press_since = None
             return False
-        if getattr(world, "touch_since", None) is None:
-            world.touch_since = world.time
-        world.touch_succeeded = world.time - world.touch_since >= HOLD_S - 1e-9
-        return world.touch_succeeded
+        if getattr(world, "press_since", None) is None:
+            world.press_since = world.time
+        world.press_succeeded = world.time - world.press_since >= HOLD_S - 1e-9
+        return world.press_succeeded
 
     def progress(self, world) -> float:
+        """Half for reaching the target, half for pushing it down; 1 on success."""
         if self.success(world):
             return 1.0
-        return float(np.clip(1.0 - (self.distance(world) - TOUCH_DISTANCE) / 0.08, 0.0, 0.99))
+        reach = float(np.clip(1.0 - (self.distance(world) - TOUCH_DISTANCE) / 0.08, 0.0, 1.0))
+        return round(min(0.99, 0.5 * reach + 0.49 * min(1.0, self.depth(world) / PRESS_DEPTH_M)), 4)
 
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
         return TouchTeacher(self, world, params, rng)
 
 
 class TouchTeacher(TaskTeacher):
-    """Reach above the target (missing a little at first, then correcting), then press down."""
+    """Reach above the target (missing a little at first, then correcting), then press it down
+    past its travel and hold; press deeper while the button is not down far enough."""
 
     def __init__(self, task: TouchTask, world, params: TeacherParams, rng: np.random.Generator):
         super().__init__(world, params, rng)
@@ -163,23 +215,24 @@ class TouchTeacher(TaskTeacher):
             self.finished = True
             return
         top = _top(self.world.object)
-        touch = self.world.target_centre + np.array([0, 0, top + TIP_RADIUS - 0.003])
-        hover = touch + np.array([0, 0, 0.022])
+        surface = self.world.target_centre + np.array([0, 0, top + TIP_RADIUS])  # tip on top
+        press = surface - np.array([0, 0, PRESS_DEPTH_M + PRESS_OVERSHOOT_M])
+        hover = surface + np.array([0, 0, 0.019])
         if self.stage == 0:
             miss = rng.normal(size=3) * np.array([1, 1, 0.3])
             miss *= self.params.aim_error_m / max(np.linalg.norm(miss), 1e-9)
-            finger, (first, above, down), _ = self._best_finger([hover + miss, hover, touch],
+            finger, (first, above, down), _ = self._best_finger([hover + miss, hover, press],
                                                                 m.end_pose)
             self.finger = finger
             m.move(first, 0.75)
             m.move(above, 0.35)
-            m.move(down, 0.45)
-        elif self.task.touching(self.world):  # keep still until the press has lasted long enough
+            m.move(down, 0.5)
+        elif self.task.pressing(self.world):  # hold still until the press has lasted long enough
             m.pause(0.15)
-        elif self.stage < 4:  # not touching yet: press a little further
-            q, _ = self.ik.solve(self.finger, touch - np.array([0, 0, 0.004 * self.stage]),
+        elif self.stage < 6:  # not pressed far enough yet: push a little further
+            q, _ = self.ik.solve(self.finger, press - np.array([0, 0, 0.005 * self.stage]),
                                  m.end_pose)
-            m.move(q, 0.3)
+            m.move(q, 0.3, hesitate=False)
         else:
             m.pause(0.5)
         self.stage += 1
