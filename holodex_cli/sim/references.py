@@ -1,27 +1,39 @@
-"""Reference policies for scoring: the scripted teacher (privileged) and a random policy.
+"""Reference policies for scoring: the yardstick every learned policy is read against.
 
-Both implement ``holodex_cli.policy.PolicyLike``, plus the sim-only hook
+- ``teacher``: the scripted teacher (privileged: it reads the object's true state). The ceiling.
+- ``random``: uniform random joint steps. The floor.
+- ``replay``: a training demo's commanded trajectory played back open loop, blind
+  (``sim.ref_replay``). It shows whether a task needs to look at all.
+- ``state-nn``: VINN with the image embedding replaced by the joint state (``sim.ref_state_nn``).
+  It shows whether images add anything over proprioception.
+
+All implement ``holodex_cli.policy.PolicyLike``, plus the sim-only hook
 ``attach_sim(world, task, start)`` that the scoring loop calls at the start of every episode:
 the teacher uses it to read the object's true state (which a real policy never gets), the
-random policy to draw its actions from the episode's own seed.
+random and replay references to draw from the episode's own seed. ``replay`` and ``state-nn``
+need the training demos: an ingested dataset (``open_demos``) whose joints are the rig's.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from holodex_cli.errors import UsageError
+from holodex_cli.errors import InputError, UsageError
 from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
 
-REFERENCE_NAMES = ("teacher", "random")
+REFERENCE_NAMES = ("teacher", "random", "replay", "state-nn")
+DEMO_REFERENCES = ("replay", "state-nn")  # the ones that need --demos
 
 
 class TeacherPolicy:
     """The recording teacher run through the scoring loop: targets its own plan 1/rate ahead."""
+
+    name = "teacher"
 
     def __init__(self, rate_hz: float = 5.0, image_size: int = 128):
         self.cameras = ["cam_1"]  # rendered like a real policy's input, though never looked at
@@ -51,6 +63,8 @@ class TeacherPolicy:
 class RandomPolicy:
     """Uniform random joint steps of up to ``scale`` rad per control tick."""
 
+    name = "random"
+
     def __init__(self, rate_hz: float = 5.0, scale: float = 0.15, image_size: int = 128):
         self.cameras = ["cam_1"]
         self.camera_shapes = {"cam_1": (image_size, image_size)}
@@ -72,13 +86,62 @@ class RandomPolicy:
         return [{"policy": "random", "scale": self.scale}]
 
 
-def reference_policy(name: str, **kwargs: Any):
-    if name == "teacher":
-        return TeacherPolicy(**kwargs)
-    if name == "random":
-        return RandomPolicy(**kwargs)
-    raise UsageError(f"unknown reference policy {name!r}; use one of {', '.join(REFERENCE_NAMES)} "
-                     "or a policy bundle directory")
+def open_demos(demos):
+    """The training demos for ``replay`` / ``state-nn``: a ``Dataset`` or a dataset directory.
+
+    Raises InputError (naming the dataset) when it cannot be opened, holds no frames, or its
+    joints are not the rig's 16 Allegro joints (any order is fine: the loop reorders).
+    """
+    from holodex_cli.io.dataset import Dataset
+
+    if isinstance(demos, Dataset):
+        ds = demos
+    else:
+        path = Path(demos)
+        if not path.exists():
+            raise InputError("no such dataset; give --demos an ingested holodex dataset "
+                             "(holodex ingest RECORDINGS --out DATASET)", path=path)
+        if not path.is_dir() or not (path / "manifest.json").is_file():
+            raise InputError("not a holodex dataset (no manifest.json); give --demos the "
+                             "output directory of holodex ingest", path=path)
+        ds = Dataset.open(path)
+    names = list(ds.joint_names)
+    if len(names) != len(JOINT_NAMES) or set(names) != set(JOINT_NAMES):
+        extra = [n for n in names if n not in JOINT_NAMES]
+        missing = [n for n in JOINT_NAMES if n not in names]
+        detail = "; ".join(p for p in (f"unknown: {', '.join(extra[:4])}" if extra else "",
+                                       f"missing: {', '.join(missing[:4])}" if missing else "",
+                                       "" if extra or missing else "repeated names") if p)
+        raise InputError(f"the dataset's {len(names)} joints do not match the sim's Allegro hand "
+                         f"({len(JOINT_NAMES)} joints {JOINT_NAMES[0]} .. {JOINT_NAMES[-1]}; "
+                         f"{detail}); record the demos with this rig", path=ds.path)
+    if ds.num_frames == 0 or not ds.episodes:
+        raise InputError("the dataset holds no frames; re-run ingest on the demos", path=ds.path)
+    return ds
 
 
-__all__ = ["CAMERAS", "REFERENCE_NAMES", "RandomPolicy", "TeacherPolicy", "reference_policy"]
+def reference_policy(name: str, *, demos=None, **kwargs: Any):
+    """The reference called ``name``; ``replay`` and ``state-nn`` need ``demos`` (a dataset)."""
+    if name not in REFERENCE_NAMES:
+        raise UsageError(f"unknown reference policy {name!r}; use one of "
+                         f"{', '.join(REFERENCE_NAMES)} or a policy bundle directory")
+    if name in DEMO_REFERENCES:
+        if demos is None:
+            raise UsageError(f"the {name} reference needs the training demos: pass --demos "
+                             "DATASET (an ingested holodex dataset)")
+        ds = open_demos(demos)
+        if name == "replay":
+            from holodex_cli.sim.ref_replay import ReplayPolicy
+
+            return ReplayPolicy(ds, **kwargs)
+        from holodex_cli.sim.ref_state_nn import StateNNPolicy
+
+        return StateNNPolicy(ds, **kwargs)
+    if demos is not None:
+        raise UsageError(f"the {name} reference takes no demos; --demos is for "
+                         f"{' and '.join(DEMO_REFERENCES)}")
+    return TeacherPolicy(**kwargs) if name == "teacher" else RandomPolicy(**kwargs)
+
+
+__all__ = ["CAMERAS", "DEMO_REFERENCES", "REFERENCE_NAMES", "RandomPolicy", "TeacherPolicy",
+           "open_demos", "reference_policy"]
