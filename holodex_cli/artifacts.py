@@ -12,19 +12,29 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 from holodex_cli import __version__
-from holodex_cli.errors import FormatVersionError, InputError, IntegrityError, OutputExistsError
+from holodex_cli.errors import (FormatVersionError, InputError, IntegrityError, OutputBusyError,
+                                OutputExistsError, UsageError)
+
+try:
+    import fcntl
+except ImportError:  # Windows
+    fcntl = None  # type: ignore[assignment]
 
 MANIFEST = "manifest.json"
+NAME_MAX = 255
+log = logging.getLogger(__name__)
 
 
 def _umask() -> int:
@@ -153,32 +163,184 @@ def read_manifest(directory: str | os.PathLike, kind: str,
     return manifest
 
 
+def refuse_output_over_inputs(out: str | os.PathLike, inputs: Iterable[Any],
+                              option: str = "--out", folders: Iterable[Any] = ()) -> None:
+    """UsageError when ``out`` is, contains or lies inside one of ``inputs`` (None skipped), or
+    is or contains one of ``folders`` (folders of inputs: ``out`` may lie inside those, as long
+    as it overlaps no input in them). Call it before anything is written or deleted."""
+    o = Path(os.path.abspath(out)).resolve()
+    for given, inside_ok in [*((p, False) for p in inputs), *((p, True) for p in folders)]:
+        if given is None:
+            continue
+        i = Path(os.path.abspath(given)).resolve()
+        same = o == i
+        with contextlib.suppress(OSError):
+            same = same or (o.exists() and i.exists() and os.path.samefile(o, i))
+        how = ("is" if same else "contains" if i.is_relative_to(o)
+               else "lies inside" if o.is_relative_to(i) and not inside_ok else None)
+        if how:
+            raise UsageError(f"{option} {out} {how} the input {given}; choose an {option} outside "
+                             f"the command's inputs (nothing was changed)")
+
+
+def check_output_path(out: str | os.PathLike, option: str = "--out") -> Path:
+    """UsageError for an ``out`` that can never be written: a file as parent, an over-long name."""
+    out = Path(out)
+    if len(os.fsencode(out.name)) > NAME_MAX - 40:  # room for ".NAME.PID.XXXXXXXX.partial"
+        raise UsageError(f"{option} {out}: the name is {len(os.fsencode(out.name))} bytes, longer "
+                         f"than this tool allows ({NAME_MAX - 40}); choose a shorter name")
+    for parent in Path(os.path.abspath(out)).parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"{option} {out}: {parent} is a file, not a directory; choose "
+                                 f"an {option} in a directory")
+            break
+    return out
+
+
+def _identity(out: Path) -> tuple | None:
+    """What an existing artefact is (directory and manifest inode + mtime), None if absent."""
+    try:
+        st = os.lstat(out)
+    except FileNotFoundError:
+        return None
+    ident: tuple = (st.st_dev, st.st_ino)
+    with contextlib.suppress(OSError):
+        m = os.stat(out / MANIFEST)
+        ident += (m.st_ino, m.st_mtime_ns, m.st_size)
+    return ident
+
+
+_held_locks: dict[str, dict[str, Any]] = {}  # resolved --out -> {"count", "identity"} (this process)
+
+
 @contextlib.contextmanager
-def atomic_directory(out: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
+def output_lock(out: str | os.PathLike) -> Iterator[None]:
+    """Hold ``.NAME.lock`` beside ``out`` for the whole command; a second process writing the
+    same ``out`` fails fast with OutputBusyError (exit 4). Re-entrant within one process; the
+    lock dies with its process (flock), and its file is removed on release."""
+    out = check_output_path(out)
+    key = os.path.abspath(out)
+    if key in _held_locks:
+        _held_locks[key]["count"] += 1
+        try:
+            yield
+        finally:
+            _held_locks[key]["count"] -= 1
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = out.parent / f".{out.name}.lock"
+    fd = _acquire(out, lock)
+    _held_locks[key] = {"count": 1, "identity": _identity(out)}
+    try:
+        yield
+    finally:
+        del _held_locks[key]
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+def _acquire(out: Path, lock: Path) -> int:
+    if fcntl is None:  # no flock (Windows): no lock, the final rename still refuses to replace
+        return os.open(os.devnull, os.O_RDONLY)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            raise OutputBusyError(out, int(pid) if pid.isdigit() else None, lock) from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:  # else the holder removed it between our open and flock: take the new one
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
+            return fd
+        os.close(fd)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def remove_stale_partials(out: str | os.PathLike) -> list[Path]:
+    """Remove ``.NAME.PID.XXXX.partial`` / ``.old`` siblings of ``out`` left by dead processes
+    (call with the output lock held). Returns what was removed; ones without a pid are logged."""
+    out = Path(out)
+    pattern = re.compile(r"^\." + re.escape(out.name) + r"\.(?:(\d+)\.)?[a-z0-9_]+\.(partial|old)$")
+    removed = []
+    if not out.parent.is_dir():
+        return removed
+    for p in out.parent.iterdir():
+        m = pattern.match(p.name)
+        if not m or not p.is_dir():
+            continue
+        pid = int(m.group(1)) if m.group(1) else None
+        if pid is not None and pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+            log.info("removed %s, left by an interrupted holodex run (pid %d)", p, pid)
+            removed.append(p)
+        elif pid is None:
+            log.warning("%s looks like the leftover of an interrupted run; remove it if no "
+                        "holodex is writing %s", p, out)
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
+                     inputs: Iterable[Any] = (), folders: Iterable[Any] = ()) -> Iterator[Path]:
     """Yield a temporary sibling directory that replaces ``out`` only on success.
 
-    On any exception (or KeyboardInterrupt) the temporary directory is removed and ``out`` is
-    left untouched. With ``overwrite`` an existing ``out`` is replaced only after the new one is
-    complete.
+    ``out`` may not be, contain or lie inside ``inputs`` (see refuse_output_over_inputs). The output lock is held
+    throughout (OutputBusyError when another process writes ``out``); stale partial
+    directories of dead runs are removed first. On any exception (or KeyboardInterrupt) the
+    temporary directory is removed and ``out`` is left untouched. With ``overwrite`` an existing
+    ``out`` is replaced only after the new one is complete, and only if it is still the one
+    that was there when the lock was taken: an artefact that appeared (or changed) while the
+    command ran is never replaced (OutputExistsError).
     """
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise OutputExistsError(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
-    try:
-        yield tmp
-        _publish_mode(tmp, directory=True)
-        if out.exists():
-            trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
-            os.replace(out, trash / "old")
-            os.replace(tmp, out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    refuse_output_over_inputs(out, inputs, folders=folders)
+    with output_lock(out):
+        before = _held_locks[os.path.abspath(out)]["identity"]
+        if out.exists() and not overwrite:
+            raise OutputExistsError(out)
+        remove_stale_partials(out)
+        tag = f".{out.name}.{os.getpid()}."
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".partial"))
+        try:
+            yield tmp
+            _publish_mode(tmp, directory=True)
+            if _identity(out) != before:
+                raise OutputExistsError(out, "appeared or changed while this command ran (another "
+                                             "process wrote it); it was not replaced: check it, "
+                                             "then rerun")
+            if before is not None:
+                trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".old"))
+                os.replace(out, trash / "old")
+                os.replace(tmp, out)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:
+                try:
+                    os.rename(tmp, out)  # never replaces a non-empty directory
+                except OSError:
+                    if out.exists():
+                        raise OutputExistsError(out, "appeared while this command ran; it was not "
+                                                     "replaced: check it, then rerun") from None
+                    raise
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
 
 
 def hash_tree(directory: str | os.PathLike, exclude: tuple[str, ...] = (MANIFEST,)) -> dict[str, str]:

@@ -37,11 +37,31 @@ class UsageError(HolodexError):
     exit_code = EXIT_USAGE
 
 
-class OutputExistsError(HolodexError):
+class OutputExistsError(HolodexError, FileExistsError):
+    """The output exists (or appeared while the command ran); also a FileExistsError."""
+
     exit_code = EXIT_EXISTS
 
-    def __init__(self, path: object):
-        super().__init__("already exists; pass --overwrite to replace it", path=path)
+    def __init__(self, path: object, message: str = "already exists; pass --overwrite to replace it"):
+        super().__init__(message, path=path)
+
+
+class OutputBusyError(OutputExistsError):
+    """Another holodex process is writing the same output right now."""
+
+    def __init__(self, path: object, pid: int | None = None, lock: object = None):
+        who = f"another holodex process (pid {pid})" if pid else "another holodex process"
+        super().__init__(path, f"is being written by {who} (lock {lock}); wait for it to finish "
+                               f"or choose another --out")
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived; unwinds like Ctrl-C so partial outputs are removed."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+        self.exit_code = 128 + int(signum)
 
 
 class FormatVersionError(InputError):

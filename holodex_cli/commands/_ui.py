@@ -66,6 +66,26 @@ def rich_progress(description: str = "", total: float | None = None,
         yield task
 
 
+@contextlib.contextmanager
+def guarded_output(out: Any, inputs: list[Any], *, rank_zero_only: bool = False,
+                   extra: dict[Any, str] | None = None) -> Iterator[None]:
+    """For a whole command: refuse an ``out`` over its inputs (exit 3), then hold the output
+    lock so a second run to the same ``out`` fails fast (exit 4). ``extra``: more paths the
+    command writes (path -> how to name it). Non-zero torchrun ranks write nothing: no lock."""
+    import os
+
+    from holodex_cli.artifacts import output_lock, refuse_output_over_inputs
+
+    refuse_output_over_inputs(out, inputs)
+    for path, name in (extra or {}).items():
+        refuse_output_over_inputs(path, inputs, option=name)
+    if rank_zero_only and int(os.environ.get("RANK", "0") or 0) != 0:
+        yield
+        return
+    with output_lock(out):
+        yield
+
+
 def print_json(data: Any) -> None:
     """The one JSON document a --json command prints on stdout."""
     sys.stdout.write(json.dumps(to_jsonable(data), indent=2) + "\n")

@@ -33,7 +33,8 @@ def register(app: typer.Typer) -> None:
         cfg = IndexConfig(cameras=list(camera) if camera else None, episodes=parse_episodes(episodes),
                           index_type=index, k_ahead=k_ahead, batch_size=batch_size, device=device,
                           threads=threads)
-        summary = run(dataset, encoder, out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
+        with _ui.guarded_output(out, [dataset, encoder]):
+            summary = run(dataset, encoder, out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
         summary.pop("manifest", None)
         if as_json:
             _ui.print_json(summary)

@@ -64,6 +64,7 @@ def register(app: typer.Typer) -> None:
         import sys
 
         from holodex_cli.commands import _ui
+        from holodex_cli.models.checkpoint import checkpoint_dir
         from holodex_cli.models.train_config import TrainConfig, parse_index_list
         from holodex_cli.models.trainer import train_encoder as run
 
@@ -77,7 +78,9 @@ def register(app: typer.Typer) -> None:
             val_every=val_every, checkpoint_every=checkpoint_every,
             keep_checkpoints=keep_checkpoints, resume=resume, seed=seed, num_threads=threads,
             method_options=_method_options(list(opt or [])), overwrite=overwrite)
-        result = run(cfg, progress=_ui.rich_progress, command=" ".join(sys.argv))
+        with _ui.guarded_output(out, [dataset, pretrained], rank_zero_only=True,
+                                extra={checkpoint_dir(out): "--out's checkpoint directory"}):
+            result = run(cfg, progress=_ui.rich_progress, command=" ".join(sys.argv))
         if result.out is None:  # a non-zero torchrun rank: rank 0 reports
             return
         last = (result.validation or {}).get("last")

@@ -208,7 +208,10 @@ def ingest(sources: Sequence[str | Path], out: str | Path, config: IngestConfig 
     srcs = resolve_sources(sources)
     out = Path(out)
     outcomes: list[EpisodeOutcome] = []
-    with atomic_directory(out, overwrite) as tmp:
+    # the recordings (and their video sidecar folders); ``out`` may lie in a folder of them
+    inputs = [*(s.path for s in srcs), *(s.path.with_suffix("") for s in srcs
+                                                if s.path.with_suffix("").is_dir())]
+    with atomic_directory(out, overwrite, inputs=inputs, folders=sources) as tmp:
         ctx = _Context(cfg, tmp, progress)
         for src in srcs:
             outcomes.append(ctx.episode(src))

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance, sha256_file,
-                                   write_manifest)
+from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
+                                   refuse_output_over_inputs, sha256_file, write_manifest)
 from holodex_cli.errors import UsageError
 from holodex_cli.knn.faiss_index import index_type_of, search_params, write_index
 from holodex_cli.knn.index_store import load_index
@@ -138,6 +138,7 @@ def export_policy(index_path: str | Path, out: str | Path,
                   progress: ProgressFactory = null_progress, command: str | None = None) -> dict[str, Any]:
     """Write a VINN bundle from an index directory; returns a summary."""
     index_path = Path(index_path)
+    refuse_output_over_inputs(out, [index_path])
     art = load_index(index_path)
     index_k = int(art.manifest["config"]["k_ahead"])
     opts = resolve_options(options, index_k)
@@ -152,7 +153,7 @@ def export_policy(index_path: str | Path, out: str | Path,
               "dataset": m["dataset"]}
     cfg = ExportConfig(index=str(index_path), options=opts)
     with progress("exporting policy", total=1, unit="bundle") as task:
-        with atomic_directory(out, overwrite) as tmp:
+        with atomic_directory(out, overwrite, inputs=[index_path, art.encoder_dir]) as tmp:
             manifest = write_vinn_bundle(
                 tmp, backbone=backbone, spec=spec, cameras=list(m["cameras"]),
                 camera_preprocess=m["camera_preprocess"], faiss_index=art.faiss_index(),

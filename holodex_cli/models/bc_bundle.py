@@ -85,7 +85,7 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
 def export_bc(model: BCModel, dataset: Any, out: str | Path, *, overwrite: bool = False,
               source: dict[str, Any] | None = None, command: str | None = None) -> dict[str, Any]:
     """Write ``model`` as a bundle at ``out`` (atomic); preprocessing and joints from ``dataset``."""
-    with atomic_directory(out, overwrite) as tmp:
+    with atomic_directory(out, overwrite, inputs=[getattr(dataset, "path", None)]) as tmp:
         manifest = write_bc_bundle(
             tmp, model, camera_preprocess=camera_preprocess_from_dataset(dataset, model.cameras),
             joint_names=list(dataset.joint_names), rate_hz=float(dataset.hz),
