@@ -48,12 +48,16 @@ def register(app: typer.Typer) -> None:
 
     @sim.command("eval")
     def eval_command(
-        policy: str = typer.Argument(..., help="Policy bundle directory, or 'teacher' / 'random' "
-                                     "(reference policies)."),
+        policy: str = typer.Argument(..., help="Policy bundle directory, or a reference: 'teacher' "
+                                     "(privileged), 'random', 'replay' (a demo played back blind) "
+                                     "or 'state-nn' (VINN on the joint state); the last two need "
+                                     "--demos."),
         task: str = typer.Option(..., "--task", help="Task name: spin | touch."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
+        demos: Optional[Path] = typer.Option(None, "--demos", help="Ingested dataset of the training "
+                                             "demos (for the replay and state-nn references)."),
         video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
         json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
     ) -> None:
@@ -62,19 +66,24 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.sim.references import REFERENCE_NAMES, reference_policy
 
         if policy in REFERENCE_NAMES:
-            loaded = reference_policy(policy)
+            loaded = reference_policy(policy, demos=demos)
+            label = policy if demos is None else f"{policy}:{demos}"
         else:
-            from holodex_cli.errors import InputError
+            from holodex_cli.errors import InputError, UsageError
 
             if not Path(policy).exists():
-                raise InputError("no such policy bundle (or use 'teacher' / 'random')", path=policy)
+                raise InputError("no such policy bundle (or use a reference: "
+                                 f"{', '.join(REFERENCE_NAMES)})", path=policy)
+            if demos is not None:
+                raise UsageError("--demos is only for the replay and state-nn references; a "
+                                 "policy bundle carries its own demos")
             from holodex_cli.runtime import Policy
 
             loaded = Policy.load(policy)
+            label = str(policy)
         result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
                           video=video, progress=_ui.rich_progress)
-        if policy not in REFERENCE_NAMES:
-            result.policy = str(policy)
+        result.policy = label
         if json_out:
             _ui.print_json(result.to_dict())
             return
