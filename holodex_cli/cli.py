@@ -6,10 +6,14 @@ Command modules import their library code inside the command function so that
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
+import os
+import signal
 import sys
-from typing import Optional
+import threading
+from typing import Iterator, Optional
 
 import typer
 
@@ -24,7 +28,7 @@ except ImportError:  # older typer on top of click
 
 from holodex_cli import __version__
 from holodex_cli.commands import _ui
-from holodex_cli.errors import HolodexError, LossyResult
+from holodex_cli.errors import HolodexError, Interrupted, LossyResult
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
@@ -85,23 +89,65 @@ def _fail(message: str, code: int) -> None:
     sys.exit(code)
 
 
-def main(argv: list[str] | None = None) -> None:
+_SIGNAL_NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
+_received: list[int] = []  # signals caught during this main()
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    """First SIGINT/SIGTERM: unwind like Ctrl-C (partial outputs are removed on the way out).
+    A second one while that cleanup runs quits at once (the next run removes what is left)."""
+    if _received:
+        os._exit(128 + signum)
+    _received.append(signum)
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _signal_handlers() -> Iterator[None]:
+    _received.clear()
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _on_signal) for s in _SIGNAL_NAMES}
     try:
-        app(args=argv, standalone_mode=False)
-    except LossyResult as e:
-        _ui.err_console.print(f"[bold yellow]warning:[/] {e}", highlight=False, soft_wrap=True)
-        sys.exit(e.exit_code)
-    except HolodexError as e:
-        if _ui._state["debug"]:
-            raise
-        _fail(str(e), e.exit_code)
-    except _Exit as e:
-        sys.exit(e.exit_code)
-    except _Abort:
-        _fail("aborted", 130)
-    except _ClickException as e:
-        e.show()
-        sys.exit(e.exit_code)
-    except KeyboardInterrupt:
-        _fail("interrupted; no partial output was kept", 130)
-    sys.exit(0)
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _interrupted(signum: int | None = None) -> None:
+    signum = signum or (_received[0] if _received else signal.SIGINT)
+    _fail(f"interrupted ({_SIGNAL_NAMES.get(signum, signum)}); no partial output was kept",
+          128 + int(signum))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI and exit with its code: 0 on success, the error's code on an expected
+    failure, 130 on SIGINT and 143 on SIGTERM (with one line on stderr)."""
+    with _signal_handlers():
+        try:
+            rv = app(args=argv, standalone_mode=False)
+        except LossyResult as e:
+            _ui.err_console.print(f"[bold yellow]warning:[/] {e}", highlight=False, soft_wrap=True)
+            sys.exit(e.exit_code)
+        except HolodexError as e:
+            if _ui._state["debug"]:
+                raise
+            _fail(str(e), e.exit_code)
+        except _Exit as e:
+            sys.exit(e.exit_code)
+        except _Abort:
+            if _received:
+                _interrupted()
+            _fail("aborted", 130)
+        except _ClickException as e:
+            e.show()
+            sys.exit(e.exit_code)
+        except KeyboardInterrupt as e:
+            _interrupted(getattr(e, "signum", None))
+        if _received or rv == 130:  # typer turns KeyboardInterrupt into a returned 130
+            _interrupted()
+        if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
+            sys.exit(rv)  # a command's ``raise typer.Exit(code)``, returned by typer
+        sys.exit(0)
