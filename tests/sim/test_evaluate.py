@@ -44,6 +44,7 @@ def test_wilson_interval_known_values():
 def test_references_are_policies():
     for name in ("teacher", "random"):
         assert isinstance(reference_policy(name), PolicyLike)
+        assert evaluate(name, "touch", episodes=1, seed=2).policy == name  # named as asked
     with pytest.raises(UsageError, match="unknown reference policy 'oracle'"):
         reference_policy("oracle")
 
