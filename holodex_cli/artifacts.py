@@ -33,6 +33,7 @@ except ImportError:  # Windows
     fcntl = None  # type: ignore[assignment]
 
 MANIFEST = "manifest.json"
+MANIFEST_SEAL = "manifest.sha256"  # sha256 of manifest.json (sha256sum format), where written
 NAME_MAX = 255
 log = logging.getLogger(__name__)
 
@@ -343,7 +344,8 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
             raise
 
 
-def hash_tree(directory: str | os.PathLike, exclude: tuple[str, ...] = (MANIFEST,)) -> dict[str, str]:
+def hash_tree(directory: str | os.PathLike,
+              exclude: tuple[str, ...] = (MANIFEST, MANIFEST_SEAL)) -> dict[str, str]:
     """sha256 of every file under ``directory`` (relative posix path -> digest)."""
     directory = Path(directory)
     return {
@@ -364,3 +366,58 @@ def verify_files(directory: str | os.PathLike, files: dict[str, str], what: str,
         if sha256_file(p) != digest:
             raise error(f"{what} file {rel} failed its sha256 check (altered or damaged); {fix}",
                         path=directory)
+
+
+def manifest_digest(manifest: dict[str, Any]) -> str:
+    """sha256 of a manifest's content but its ``files`` list (which the files themselves check),
+    as canonical JSON (sorted keys, no spaces)."""
+    body = {k: v for k, v in manifest.items() if k != "files"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"),
+                                     ensure_ascii=False).encode()).hexdigest()
+
+
+def seal_manifest(directory: str | os.PathLike) -> str:
+    """Record the manifest's digest beside it (``manifest.sha256``), so that the manifest's own
+    content (options, preprocessing, file paths) is covered by the integrity check."""
+    digest = manifest_digest(json.loads((Path(directory) / MANIFEST).read_text()))
+    write_json(Path(directory) / MANIFEST_SEAL, {
+        "manifest_sha256": digest,
+        "covers": f"{MANIFEST} but its files list, as JSON with sorted keys and no spaces"})
+    return digest
+
+
+def check_manifest_seal(directory: str | os.PathLike, manifest: dict[str, Any], what: str,
+                        fix: str, error: type[IntegrityError] = IntegrityError) -> None:
+    """``manifest`` must match the digest in ``manifest.sha256``, else ``error``."""
+    directory = Path(directory)
+    seal = directory / MANIFEST_SEAL
+    if not seal.is_file():
+        raise error(f"{what} has no {MANIFEST_SEAL} (its manifest is not covered); {fix}", path=directory)
+    try:
+        want = json.loads(seal.read_text())["manifest_sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        want = None
+    if want != manifest_digest(manifest):
+        raise error(f"{what} {MANIFEST} failed its check against {MANIFEST_SEAL} (altered or "
+                    f"damaged); {fix}", path=directory)
+
+
+def artefact_file(directory: str | os.PathLike, rel: Any, listed: Any = None, *, what: str,
+                  fix: str, error: type[InputError] = InputError) -> Path:
+    """The file a manifest names, as a path inside ``directory``: a relative posix path without
+    ``..`` that resolves (symlinks followed) inside it and, with ``listed``, is one of the
+    hashed files; otherwise ``error`` (a manifest cannot make a loader read elsewhere)."""
+    directory = Path(directory)
+    parts = rel.split("/") if isinstance(rel, str) else None
+    if (not parts or rel.startswith("/") or "\\" in rel or ":" in parts[0]
+            or any(p in ("", ".", "..") for p in parts)):
+        raise error(f"{what} manifest names the file {rel!r}, which is not a plain relative path "
+                    f"inside the {what}; {fix}", path=directory)
+    path = directory.joinpath(*parts)
+    if not path.resolve().is_relative_to(directory.resolve()):
+        raise error(f"{what} file {rel} resolves outside the {what} (a link to "
+                    f"{path.resolve()}); {fix}", path=directory)
+    if listed is not None and rel not in listed:
+        raise error(f"{what} manifest names the file {rel}, which is not among its hashed files; "
+                    f"{fix}", path=directory)
+    return path

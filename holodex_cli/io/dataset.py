@@ -27,7 +27,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from holodex_cli.artifacts import read_manifest, write_manifest
+from holodex_cli.artifacts import artefact_file, read_manifest, write_manifest
 from holodex_cli.errors import InputError, UsageError
 
 KIND = "dataset"
@@ -262,7 +262,10 @@ class Dataset:
         manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
         ds = cls(path, manifest)
         for name, spec in manifest["arrays"].items():
-            f = ds.path / spec["file"]
+            f = artefact_file(ds.path, spec["file"], what="dataset", fix="re-run ingest")
+            if np.dtype(spec["dtype"]).hasobject:
+                raise InputError(f"array {name} has dtype {spec['dtype']}; datasets hold plain "
+                                 f"numbers only, re-run ingest", path=ds.path)
             expected = int(np.prod(spec["shape"])) * np.dtype(spec["dtype"]).itemsize
             if not f.is_file():
                 raise InputError(f"dataset is missing {spec['file']}", path=ds.path)
@@ -286,7 +289,8 @@ class Dataset:
             if shape[0] == 0:
                 arr = np.zeros(shape, dtype=spec["dtype"])
             else:
-                arr = np.memmap(self.path / spec["file"], dtype=spec["dtype"], mode="r", shape=shape)
+                arr = np.memmap(artefact_file(self.path, spec["file"], what="dataset",
+                                              fix="re-run ingest"), dtype=spec["dtype"], mode="r", shape=shape)
             self._cache[name] = arr
         return self._cache[name]
 

@@ -19,7 +19,8 @@ import torch
 from torch import nn
 
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
-                                   refuse_output_over_inputs, sha256_file, write_manifest)
+                                   refuse_output_over_inputs, seal_manifest, sha256_file,
+                                   write_manifest)
 from holodex_cli.errors import UsageError
 from holodex_cli.knn.faiss_index import index_type_of, search_params, write_index
 from holodex_cli.knn.index_store import load_index
@@ -111,7 +112,7 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
         table_files[name] = f"tables/{name}.npy"
         np.save(directory / table_files[name], np.ascontiguousarray(tables[name]))
     opts = dataclasses.asdict(options)
-    return write_manifest(
+    manifest = write_manifest(
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "vinn", "options": opts},
         encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE, "arch": spec.arch,
@@ -131,6 +132,8 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
         provenance=provenance(command),
         files=hash_tree(directory),
     )
+    seal_manifest(directory)
+    return manifest
 
 
 def export_policy(index_path: str | Path, out: str | Path,

@@ -14,7 +14,8 @@ from typing import Any
 
 import torch
 
-from holodex_cli.artifacts import atomic_directory, hash_tree, provenance, write_manifest
+from holodex_cli.artifacts import (atomic_directory, hash_tree, provenance, seal_manifest,
+                                   write_manifest)
 from holodex_cli.models.bc import BCHead, BCModel
 from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
 from holodex_cli.runtime import bundle as fmt
@@ -58,7 +59,7 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
     torch.save({k: v.detach().cpu().clone() for k, v in head.state_dict().items()},
                directory / HEAD_STATE)
     variant = "bc-rep" if model.frozen_encoder else "bc"
-    return write_manifest(
+    manifest = write_manifest(
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
         encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
@@ -80,6 +81,8 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
         provenance=provenance(command),
         files=hash_tree(directory),
     )
+    seal_manifest(directory)
+    return manifest
 
 
 def export_bc(model: BCModel, dataset: Any, out: str | Path, *, overwrite: bool = False,

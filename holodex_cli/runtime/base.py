@@ -10,6 +10,11 @@ resized exactly as ingest did (``imageops.crop_resize``); an image already at th
 *stored* size (``stored_shapes``) is taken as is, so replaying dataset frames reproduces the
 index. Any other shape is a ValueError. Then ``imageops.to_model_input`` resizes to the
 encoder's input size and normalises. Imports numpy and torch (and faiss in the VINN type) only.
+
+Nothing in a bundle is executed: the encoder's architecture is rebuilt here from
+``encoder.arch`` and its weights read with ``torch.load(weights_only=True)``; every file read is
+on the manifest's sha256 list and inside the bundle (``Bundle.file``), and the manifest itself
+is checked against ``manifest.sha256``.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 import torch
 
 from holodex_cli.imageops import crop_resize, to_model_input
-from holodex_cli.runtime.bundle import ENCODER_PROGRAM, ENCODER_STATE, Bundle, BundleError, read_bundle
+from holodex_cli.runtime.bundle import ENCODER_STATE, Bundle, BundleError, read_bundle
 
 # policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.
 POLICY_TYPES: dict[str, str] = {"vinn": "holodex_cli.runtime.vinn:VinnPolicy",
@@ -37,20 +42,98 @@ class RuntimeOptions:
     """Options of the runtime itself (not of the policy); given to ``Policy.load``."""
 
     threads: int = 1  # torch and FAISS intra-op threads (set process-wide at load)
-    encoder: str = "exported"  # exported (torch.export program) | state_dict (needs the model code)
+    encoder: str = "state_dict"  # the only one: weights (tensors only) into a rebuilt architecture
     channels_last: bool | None = None  # channels-last encoder input; None: as exported (yes)
 
     def validate(self) -> "RuntimeOptions":
         if not isinstance(self.threads, (int, np.integer)) or self.threads < 1:
             raise ValueError(f"threads must be an integer >= 1, got {self.threads!r}")
-        if self.encoder not in ("exported", "state_dict"):
-            raise ValueError(f"encoder must be 'exported' or 'state_dict', got {self.encoder!r}")
+        if self.encoder == "exported":
+            raise ValueError("encoder='exported' is no longer supported: torch.export.load unpickles "
+                             "the program, which can run code from the bundle; the runtime loads "
+                             "the bare weights (encoder='state_dict') instead")
+        if self.encoder != "state_dict":
+            raise ValueError(f"encoder must be 'state_dict', got {self.encoder!r}")
         if self.channels_last not in (None, True, False):
             raise ValueError(f"channels_last must be True, False or None, got {self.channels_last!r}")
         return self
 
 
 RUNTIME_OPTIONS = tuple(f.name for f in dataclasses.fields(RuntimeOptions))
+
+
+# -- encoder architectures, rebuilt in code (no torchvision): the state-dict keys and the
+# forward pass of holodex_cli.models.backbones (torchvision ResNets without fc, SmallCNN) --
+def _conv_bn(cin: int, cout: int, k: int, stride: int = 1) -> list[torch.nn.Module]:
+    return [torch.nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), torch.nn.BatchNorm2d(cout)]
+
+
+class _Block(torch.nn.Module):
+    def __init__(self, cin: int, planes: int, stride: int, bottleneck: bool):
+        super().__init__()
+        out = planes * (4 if bottleneck else 1)
+        shapes = ([(cin, planes, 1, 1), (planes, planes, 3, stride), (planes, out, 1, 1)] if bottleneck
+                  else [(cin, planes, 3, stride), (planes, planes, 3, 1)])
+        for i, (a, b, k, s) in enumerate(shapes, 1):
+            conv, bn = _conv_bn(a, b, k, s)
+            setattr(self, f"conv{i}", conv)
+            setattr(self, f"bn{i}", bn)
+        self.n = len(shapes)
+        self.downsample = (torch.nn.Sequential(*_conv_bn(cin, out, 1, stride))
+                           if stride != 1 or cin != out else None)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = x
+        for i in range(1, self.n + 1):
+            y = getattr(self, f"bn{i}")(getattr(self, f"conv{i}")(y))
+            y = torch.relu(y) if i < self.n else y
+        return torch.relu(y + (x if self.downsample is None else self.downsample(x)))
+
+
+class _ResNet(torch.nn.Module):
+    def __init__(self, blocks: tuple[int, ...], bottleneck: bool):
+        super().__init__()
+        self.conv1, self.bn1 = _conv_bn(3, 64, 7, 2)
+        self.maxpool = torch.nn.MaxPool2d(3, 2, 1)
+        cin = 64
+        for i, (n, planes) in enumerate(zip(blocks, (64, 128, 256, 512)), 1):
+            layer = []
+            for j in range(n):
+                layer.append(_Block(cin, planes, 2 if j == 0 and i > 1 else 1, bottleneck))
+                cin = planes * (4 if bottleneck else 1)
+            setattr(self, f"layer{i}", torch.nn.Sequential(*layer))
+        self.feature_dim = cin
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.maxpool(torch.relu(self.bn1(self.conv1(x))))
+        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(x, 1), 1)
+
+
+class _SmallCNN(torch.nn.Module):
+    def __init__(self, width: int = 32, feature_dim: int = 128):
+        super().__init__()
+        chans = [3, width, width * 2, width * 4, feature_dim]
+        layers: list[torch.nn.Module] = []
+        for cin, cout in zip(chans[:-1], chans[1:]):
+            layers += [*_conv_bn(cin, cout, 3, 2), torch.nn.ReLU()]
+        self.features = torch.nn.Sequential(*layers)
+        self.feature_dim = feature_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(self.features(x), 1), 1)
+
+
+ARCHITECTURES = {"resnet18": lambda: _ResNet((2, 2, 2, 2), False),
+                 "resnet34": lambda: _ResNet((3, 4, 6, 3), False),
+                 "resnet50": lambda: _ResNet((3, 4, 6, 3), True), "small": _SmallCNN}
+
+
+def build_architecture(arch: Any, path: Any = None) -> torch.nn.Module:
+    if arch not in ARCHITECTURES:
+        raise BundleError(f"encoder architecture {arch!r} is not supported by this runtime "
+                          f"(supported: {', '.join(ARCHITECTURES)}); update holodex", path=path)
+    return ARCHITECTURES[arch]()
 
 
 def policy_class(policy_type: str) -> type["Policy"]:
@@ -91,6 +174,15 @@ class Policy:
         return impl(bundle, runtime.validate(), policy_overrides)
 
     def __init__(self, bundle: Bundle, runtime: RuntimeOptions, overrides: dict[str, Any]):
+        try:
+            self._setup(bundle, runtime, overrides)
+        except (KeyError, TypeError, AttributeError, IndexError, RuntimeError) as e:
+            # a manifest with missing or ill-typed fields, or a file FAISS/numpy cannot read
+            raise BundleError(f"inconsistent bundle ({e.__class__.__name__}: "
+                              f"{str(e).splitlines()[0][:200] if str(e) else ''}); re-export it",
+                              path=bundle.path) from None
+
+    def _setup(self, bundle: Bundle, runtime: RuntimeOptions, overrides: dict[str, Any]) -> None:
         self.bundle = bundle
         self.runtime = runtime
         m = bundle.manifest
@@ -217,24 +309,18 @@ class Policy:
                          f"size {(*raw, 3)} nor the dataset's stored size {(*stored, 3)}")
 
     def _load_encoder(self, enc: dict[str, Any]):
-        if self.runtime.encoder == "exported":
-            path = self.bundle.file(enc.get("program", ENCODER_PROGRAM))
-            try:
-                program = torch.export.load(str(path))
-            except Exception as e:  # noqa: BLE001 - any failure here means an unusable bundle
-                raise BundleError(f"cannot load the exported encoder ({e.__class__.__name__}: {e}); it "
-                                  f"was exported with torch {enc.get('torch_version')}, this is "
-                                  f"torch {torch.__version__}", path=path) from None
-            module = program.module()
-            if self.runtime.channels_last:
-                module = module.to(memory_format=torch.channels_last)
-            return module
-        from holodex_cli.models.backbones import build_backbone  # needs the model code (torchvision)
-
-        net = build_backbone(enc["arch"])
-        state = torch.load(self.bundle.file(enc.get("state_dict", ENCODER_STATE)), map_location="cpu",
-                           weights_only=True)
-        net.load_state_dict(state, strict=True)
+        """The architecture named by ``encoder.arch``, rebuilt here in code, with the bundle's
+        bare weights loaded strictly through ``torch.load(weights_only=True)``: tensors only,
+        nothing in the bundle is executed (the torch.export program is not loaded)."""
+        net = build_architecture(enc.get("arch"), self.bundle.path)
+        path = self.bundle.file(enc.get("state_dict", ENCODER_STATE))
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            net.load_state_dict(state, strict=True)
+        except Exception as e:  # noqa: BLE001 - pickled objects, wrong keys or shapes: unusable
+            raise BundleError(f"cannot load the encoder weights ({e.__class__.__name__}: "
+                              f"{str(e).splitlines()[0][:200]}); the file must hold only the "
+                              f"{enc.get('arch')} backbone's tensors; re-export", path=path) from None
         net = net.eval()
         if self.runtime.channels_last:
             net = net.to(memory_format=torch.channels_last)

@@ -4,25 +4,37 @@ A bundle is a directory that needs neither the dataset nor training code's extra
 
     manifest.json           kind "policy": policy.type + options, encoder and preprocessing,
                             joint_names, rate_hz, versions, sha256 of every other file
-    encoder/encoder.pt2     torch.export program: normalised (N, 3, S, S) float32 -> (N, F)
-    encoder/backbone.pt     the bare backbone state dict (reference; ``encoder="state_dict"``)
+    manifest.sha256         sha256 of manifest.json but its files list (format 2): the
+                            manifest's content is covered by the integrity check too
+    encoder/backbone.pt     the bare backbone state dict: what the runtime loads (tensors only,
+                            ``weights_only``) into the architecture it rebuilds from ``encoder.arch``
+    encoder/encoder.pt2     torch.export program (for other tools; the runtime does not load it:
+                            ``torch.export.load`` unpickles, which can run code)
     <type-specific files>   e.g. for "vinn": index/index.faiss and tables/*.npy
+
+Trust model: loading checks the manifest against ``manifest.sha256`` and every file against the
+manifest's sha256 list, reads only files that are on that list and inside the bundle, and
+reads them as data (tensors, .npy without pickles, FAISS). The hashes catch damage and edits,
+not a forger who re-hashes; what makes a downloaded bundle safe is that nothing in it is code.
 
 Shared by the exporter (which writes it) and the runtime (which reads it); stdlib only.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from holodex_cli.artifacts import read_manifest, verify_files
+from holodex_cli.artifacts import artefact_file, check_manifest_seal, read_manifest, verify_files
 from holodex_cli.errors import InputError, IntegrityError
 
 KIND = "policy"
-FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+FORMAT_VERSION = 2  # 2: manifest.sha256 beside the manifest
+SUPPORTED_VERSIONS = (1, 2)
+FIX = "re-export the bundle"
+log = logging.getLogger(__name__)
 ENCODER_PROGRAM = "encoder/encoder.pt2"
 ENCODER_STATE = "encoder/backbone.pt"
 
@@ -45,7 +57,9 @@ class Bundle:
         return str(self.manifest["policy"]["type"])
 
     def file(self, rel: str) -> Path:
-        return self.path / rel
+        """A file the manifest names: inside the bundle and on its hash list, else BundleError."""
+        return artefact_file(self.path, rel, self.manifest["files"], what="bundle", fix=FIX,
+                             error=BundleError)
 
 
 def read_bundle(path: str | Path, *, verify: bool = True) -> Bundle:
@@ -58,8 +72,18 @@ def read_bundle(path: str | Path, *, verify: bool = True) -> Bundle:
     for key in ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"):
         if key not in manifest:
             raise BundleError(f"manifest has no {key!r}; re-export the bundle", path=path)
-    if "type" not in manifest["policy"]:
+    if not isinstance(manifest["policy"], dict) or "type" not in manifest["policy"]:
         raise BundleError("manifest has no policy.type; re-export the bundle", path=path)
+    if not isinstance(manifest["files"], dict):
+        raise BundleError("manifest's files is not a list of sha256 by path; re-export the bundle",
+                          path=path)
+    for rel in manifest["files"]:
+        artefact_file(path, rel, what="bundle", fix=FIX, error=BundleError)
     if verify:
-        verify_files(path, manifest["files"], "bundle", "re-export the bundle", BundleIntegrityError)
+        if manifest["format_version"] >= 2:
+            check_manifest_seal(path, manifest, "bundle", FIX, BundleIntegrityError)
+        else:
+            log.warning("%s: a format 1 bundle, whose manifest is not covered by its hash check; "
+                        "re-export it with this version", path)
+        verify_files(path, manifest["files"], "bundle", FIX, BundleIntegrityError)
     return Bundle(path, manifest)
