@@ -1,0 +1,59 @@
+"""The yardstick per task (issue 9), over 50 episodes on fixed seeds: teacher >= 90%, random
+<= 5%, replay <= 35%, state-nn <= 35%. Demos: 30 teacher episodes recorded on seed 5150 (one
+16 px camera: the references never look), scored on eval seed 7000, training objects.
+
+These are the issue's acceptance bounds, not tuned to pass: a task that fails one is a task
+that does not yet measure what it should (e.g. one a blind replay solves), and the test stays
+red until the task is fixed.
+"""
+
+import pytest
+
+from holodex_cli.io.ingest import ingest
+from holodex_cli.sim.evaluate import evaluate
+from holodex_cli.sim.recorder import RecordConfig, record
+from holodex_cli.sim.references import reference_policy
+
+EPISODES = 50
+EVAL_SEED = 7000
+RECORD_SEED = 5150
+DEMOS = 30
+BOUNDS = {"teacher": (0.90, 1.0), "random": (0.0, 0.05), "replay": (0.0, 0.35),
+          "state-nn": (0.0, 0.35)}
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    cache = {}
+
+    def get(task):
+        if task not in cache:
+            root = tmp_path_factory.mktemp(f"{task}_demos")
+            record(RecordConfig(task=task, episodes=DEMOS, seed=RECORD_SEED, image_size=16,
+                                cameras=("cam_1",), depth_cameras=()), root / "rec")
+            ingest([str(root / "rec")], root / "ds")
+            cache[task] = root / "ds"
+        return cache[task]
+
+    return get
+
+
+def _check(task, name, demos):
+    policy = reference_policy(name, demos=demos(task) if name in ("replay", "state-nn") else None)
+    result = evaluate(policy, task, episodes=EPISODES, seed=EVAL_SEED, objects="train")
+    lo, hi = BOUNDS[name]
+    assert lo <= result.success_rate <= hi, (
+        f"{name} on {task}: {result.successes}/{result.episodes} (95% CI {result.ci95[0]:.2f}-"
+        f"{result.ci95[1]:.2f}), outside the yardstick's {lo:.0%}..{hi:.0%}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["teacher", "random", "replay", "state-nn"])
+def test_touch_bounds(demos, name):
+    _check("touch", name, demos)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["teacher", "random", "replay", "state-nn"])
+def test_spin_bounds(demos, name):
+    _check("spin", name, demos)
