@@ -187,8 +187,15 @@ class DatasetWriter:
         ep = self._current
         if ep is None:
             raise RuntimeError("append called outside an episode")
-        states = np.asarray(states, dtype=np.float32).reshape(-1, len(self.joint_names))
+        with np.errstate(over="ignore"):  # an overflow to inf is refused just below
+            states = np.asarray(states, dtype=np.float32).reshape(-1, len(self.joint_names))
         n = states.shape[0]
+        for what, values in (("joint states", states), ("commands", commands)):
+            with np.errstate(over="ignore"):
+                finite = values is None or np.isfinite(np.asarray(values, np.float32)).all()
+            if not finite:
+                raise InputError(f"episode {ep.name}: non-finite {what} (NaN, inf, or beyond "
+                                 f"float32) would be stored; drop those rows first", path=ep.source)
         self._files["states"].append(states)
         self._files["timestamps"].append(np.asarray(timestamps, np.int64).reshape(n))
         self._files["tick_index"].append(np.asarray(tick_index, np.int64).reshape(n))

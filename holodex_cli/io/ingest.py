@@ -174,6 +174,33 @@ def _reorder(stream: Stream, joint_names: list[str], rec: Recording) -> np.ndarr
     return stream.values[:, [names.index(n) for n in joint_names]]
 
 
+def _drop_nonfinite(al: Alignment, cfg: IngestConfig, rec: Recording) -> Alignment:
+    """Drop (and count) kept ticks whose state or command is not finite as stored (float32:
+    interpolating or storing huge values overflows); with --fail-on-nan refuse instead."""
+    bad = np.zeros(len(al.kept), bool)
+    for what, values in (("state", al.states), ("command", al.commands)):
+        if values is None or not len(values):
+            continue
+        with np.errstate(over="ignore", invalid="ignore"):
+            rows = ~np.isfinite(np.asarray(values, np.float64).astype(np.float32)).all(axis=1)
+        if rows.any() and cfg.fail_on_nan:
+            i = int(np.flatnonzero(rows)[0])
+            raise InputError(f"the {what} at tick {int(al.ticks[al.kept[i]])} ns is not finite as "
+                             f"float32 ({values[i].tolist()[:4]}...); without --fail-on-nan such "
+                             f"ticks are dropped", path=rec.path)
+        if (rows & ~bad).any():
+            al.dropped[f"non-finite {what}"] = int((rows & ~bad).sum())
+        bad |= rows
+    if not bad.any():
+        return al
+    keep = ~bad
+    return dataclasses.replace(
+        al, kept=al.kept[keep], states=al.states[keep],
+        commands=None if al.commands is None else al.commands[keep],
+        frame_index={s: i[keep] for s, i in al.frame_index.items()},
+        frame_age_ns={s: a[keep] for s, a in al.frame_age_ns.items()})
+
+
 def _needs(sel: Selection, streams: dict[str, Stream], al: Alignment) -> dict[str, dict[int, list[int]]]:
     """topic -> message ordinal -> the dataset rows (within the episode) that use it."""
     out: dict[str, dict[int, list[int]]] = {}
@@ -297,6 +324,7 @@ class _Context:
             names = self.joint_names or list(state.names or [])
             al = align(_align_input(sel, streams, cfg, names, rec), cfg.hz, state_sync=cfg.state_sync,
                        min_motion=cfg.min_motion)
+            al = _drop_nonfinite(al, cfg, rec)
             outcome.alignment = al
             if len(al.ticks) == 0:
                 return outcome.skip("the streams do not overlap in time")
