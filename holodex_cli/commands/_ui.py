@@ -93,5 +93,13 @@ def print_json(data: Any) -> None:
 
 
 def info(message: str) -> None:
+    """Logs and notes: stderr (hidden with -q)."""
     if _state["verbosity"] >= 0:
         err_console.print(message)
+
+
+def result(message: str) -> None:
+    """A command's result summary: stdout, so ``holodex CMD > r.txt`` keeps it (hidden with -q;
+    --json prints the JSON document instead). Not wrapped at the terminal width."""
+    if _state["verbosity"] >= 0:
+        out_console.print(message, soft_wrap=True, highlight=False, markup=False)

@@ -39,6 +39,6 @@ def register(app: typer.Typer) -> None:
         if as_json:
             _ui.print_json(summary)
         else:
-            _ui.info(f"wrote {out}: {summary['rows']} frames of {summary['episodes']} episodes, "
+            _ui.result(f"wrote {out}: {summary['rows']} frames of {summary['episodes']} episodes, "
                      f"{summary['embedding_dim']}-d ({', '.join(summary['cameras'])}), "
                      f"{summary['index_type']} index, {summary['frames_per_second']} frames/s")

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         k: Optional[int] = typer.Option(None, "--k", help="Neighbours per action (default 5)."),
         weighting: Optional[str] = typer.Option(None, "--weighting", help="softmax (VINN, default), uniform or nearest."),
         temperature: Optional[float] = typer.Option(None, "--temperature", help="Softmax temperature T (default 1.0)."),
-        mode: Optional[str] = typer.Option(None, "--mode", help="current: sum w s[t*+k] - s_t (default); relative: sum w (s[t*+k] - s[t*])."),
+        mode: Optional[str] = typer.Option(None, "--mode", help=r"current: sum w s\[t*+k] - s_t (default); relative: sum w (s\[t*+k] - s\[t*])."),
         k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead in the neighbour's episode (default: the index's)."),
         buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (Holo-Dex: 10 with --k 1)."),
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
             _ui.print_json(summary)
         else:
             o = summary["options"]
-            _ui.info(f"wrote {out}: vinn policy over {summary['rows']} frames ({summary['index_type']}), "
+            _ui.result(f"wrote {out}: vinn policy over {summary['rows']} frames ({summary['index_type']}), "
                      f"k={o['k']} {o['weighting']} T={o['temperature']} mode={o['mode']} "
                      f"k_ahead={o['k_ahead']} buffer={o['buffer']} state_weight={o['state_weight']}, "
                      f"{summary['size_bytes'] / 1e6:.1f} MB")

@@ -63,9 +63,9 @@ def _report(summary: dict, json_out: bool) -> None:
         _ui.print_json(summary)
         return
     cams = ", ".join(summary["topics"]["cameras"])
-    _ui.info(f"ingested {summary['num_episodes']} episode(s), {summary['num_frames']} frames "
-             f"(cameras: {cams}) -> {summary['dataset']}")
+    _ui.result(f"ingested {summary['num_episodes']} episode(s), {summary['num_frames']} frames "
+               f"(cameras: {cams}) -> {summary['dataset']}")
     if summary["dropped_ticks"]:
-        _ui.info("dropped ticks: " + ", ".join(f"{k}: {v}" for k, v in summary["dropped_ticks"].items()))
+        _ui.result("dropped ticks: " + ", ".join(f"{k}: {v}" for k, v in summary["dropped_ticks"].items()))
     for s in summary["skipped_episodes"]:
         _ui.info(f"[yellow]skipped[/] {s['source']}: {s['reason']}")

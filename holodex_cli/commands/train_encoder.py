@@ -96,6 +96,6 @@ def register(app: typer.Typer) -> None:
                 val = (f"; held-out action MSE@k={last['k']} {last['mse_at_k']:.3f} "
                        f"(untrained {last['baseline_mse_at_k']:.3f}, mean action "
                        f"{last['mean_action_mse']:.3f})")
-            _ui.info(f"wrote {result.out}: {cfg.algo} {cfg.backbone}, {result.steps} steps, "
+            _ui.result(f"wrote {result.out}: {cfg.algo} {cfg.backbone}, {result.steps} steps, "
                      f"loss {result.final_loss:.4f}, {result.images_per_s:.0f} images/s on "
                      f"{result.config.device}/{result.config.precision}{val}")
