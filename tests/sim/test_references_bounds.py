@@ -13,11 +13,13 @@ from holodex_cli.io.ingest import ingest
 from holodex_cli.sim.evaluate import evaluate
 from holodex_cli.sim.recorder import RecordConfig, record
 from holodex_cli.sim.references import reference_policy
+from holodex_cli.sim.tasks import task_names
 
 EPISODES = 50
 EVAL_SEED = 7000
 RECORD_SEED = 5150
 DEMOS = 30
+REFERENCES = ("teacher", "random", "replay", "state-nn")
 BOUNDS = {"teacher": (0.90, 1.0), "random": (0.0, 0.05), "replay": (0.0, 0.35),
           "state-nn": (0.0, 0.35)}
 
@@ -48,12 +50,7 @@ def _check(task, name, demos):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["teacher", "random", "replay", "state-nn"])
-def test_touch_bounds(demos, name):
-    _check("touch", name, demos)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["teacher", "random", "replay", "state-nn"])
-def test_spin_bounds(demos, name):
-    _check("spin", name, demos)
+@pytest.mark.parametrize("name", REFERENCES)
+@pytest.mark.parametrize("task", task_names())  # every registered task, new ones included
+def test_reference_bounds(demos, task, name):
+    _check(task, name, demos)
