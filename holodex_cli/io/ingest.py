@@ -24,6 +24,7 @@ from holodex_cli.errors import InputError, LossyResult, UsageError
 from holodex_cli.io.align import AlignInput, Alignment, align, median_interval
 from holodex_cli.io.dataset import CameraSpec, DatasetWriter
 from holodex_cli.io.frames import Crop, RowAssembler, Slot, decode_frames
+from holodex_cli.io.ingest_options import check_bounds, check_span
 from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats, summarise
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream, scan
@@ -57,20 +58,7 @@ class IngestConfig:
     workers: int = 0  # image decoding threads (0: min(4, CPU count))
 
     def validate(self) -> None:
-        if not self.hz > 0:
-            raise UsageError(f"--hz must be > 0, got {self.hz}")
-        if self.skip < 1:
-            raise UsageError(f"--skip must be >= 1, got {self.skip}")
-        if self.state_sync not in ("linear", "nearest"):
-            raise UsageError(f"--state-sync must be linear or nearest, got {self.state_sync!r}")
-        if self.time_source not in ("auto", "header", "log"):
-            raise UsageError(f"--time-source must be auto, header or log, got {self.time_source!r}")
-        if self.size is not None and self.size <= 0:
-            raise UsageError(f"--size must be > 0, got {self.size}")
-        if self.tolerance is not None and not self.tolerance > 0:
-            raise UsageError(f"--tolerance must be > 0 seconds, got {self.tolerance}")
-        if self.min_motion < 0:
-            raise UsageError(f"--min-motion must be >= 0, got {self.min_motion}")
+        check_bounds(self)
 
 
 def _camera_specs(sel: Selection, cfg: IngestConfig) -> list[CameraSpec]:
@@ -315,13 +303,19 @@ class _Context:
                         done[0] = pos
                 return cb
 
-            streams = scan(rec, sel.topics, time_source=cfg.time_source, fail_on_nan=cfg.fail_on_nan,
-                           on_progress=advance(0))
+            try:
+                streams = scan(rec, sel.topics, time_source=cfg.time_source,
+                               fail_on_nan=cfg.fail_on_nan, on_progress=advance(0))
+            except OverflowError as e:  # a stamp or log time beyond int64 nanoseconds
+                raise InputError(f"a message time does not fit in int64 nanoseconds ({e}); the "
+                                 f"recording's clock is corrupt: try --time-source log or header",
+                                 path=rec.path) from None
             state = streams[sel.state]
             outcome = EpisodeOutcome(src, rec.truncation, streams)
             if len(state.times) == 0:
                 return outcome.skip("no valid joint states")
             names = self.joint_names or list(state.names or [])
+            check_span([streams[t].times for t in sel.topics if t != sel.command], cfg.hz, rec.path)
             al = align(_align_input(sel, streams, cfg, names, rec), cfg.hz, state_sync=cfg.state_sync,
                        min_motion=cfg.min_motion)
             al = _drop_nonfinite(al, cfg, rec)

@@ -2,11 +2,53 @@
 
 from __future__ import annotations
 
-from typing import Iterable
+import math
+from typing import TYPE_CHECKING, Any, Iterable
 
-from holodex_cli.errors import UsageError
+from holodex_cli.errors import InputError, UsageError
+
+if TYPE_CHECKING:
+    from holodex_cli.io.ingest import IngestConfig
 
 Crop = tuple[int, int, int, int]
+MAX_HZ = 1000.0  # far above any camera; a higher rate only multiplies duplicate frames
+MAX_TOLERANCE_S = 3600.0
+MAX_SIZE = 4096
+MAX_TICKS = 20_000_000  # per episode (46 days at 5 Hz): beyond that a clock is corrupt
+
+
+def check_bounds(cfg: "IngestConfig") -> None:
+    """UsageError (exit 3) for an option outside its documented range."""
+    def finite(x: Any) -> bool:
+        return isinstance(x, (int, float)) and math.isfinite(x)
+
+    if not (finite(cfg.hz) and 0 < cfg.hz <= MAX_HZ):
+        raise UsageError(f"--hz must be > 0 and at most {MAX_HZ:g} Hz, got {cfg.hz}")
+    if cfg.skip < 1:
+        raise UsageError(f"--skip must be >= 1, got {cfg.skip}")
+    if cfg.state_sync not in ("linear", "nearest"):
+        raise UsageError(f"--state-sync must be linear or nearest, got {cfg.state_sync!r}")
+    if cfg.time_source not in ("auto", "header", "log"):
+        raise UsageError(f"--time-source must be auto, header or log, got {cfg.time_source!r}")
+    if cfg.size is not None and not 0 < cfg.size <= MAX_SIZE:
+        raise UsageError(f"--size must be > 0 and at most {MAX_SIZE}, got {cfg.size}")
+    if cfg.tolerance is not None and not (finite(cfg.tolerance) and 0 < cfg.tolerance <= MAX_TOLERANCE_S):
+        raise UsageError(f"--tolerance must be > 0 seconds and at most {MAX_TOLERANCE_S:g}, "
+                         f"got {cfg.tolerance}")
+    if not (finite(cfg.min_motion) and cfg.min_motion >= 0):
+        raise UsageError(f"--min-motion must be >= 0 (and finite), got {cfg.min_motion}")
+
+
+def check_span(streams: list, hz: float, path: Any) -> None:
+    """InputError when the streams' common span holds more than MAX_TICKS ticks at ``hz``."""
+    if not streams or any(len(s) == 0 for s in streams):
+        return
+    start, end = max(int(s[0]) for s in streams), min(int(s[-1]) for s in streams)
+    ticks = (end - start) / 1e9 * hz
+    if ticks > MAX_TICKS:
+        raise InputError(f"the streams overlap for {(end - start) / 1e9:.4g} s, {ticks:.3g} ticks at "
+                         f"{hz:g} Hz (more than {MAX_TICKS}); a message time is implausible (a "
+                         f"corrupt clock?): try --time-source log or header", path=path)
 
 
 def parse_cameras(values: Iterable[str]) -> dict[str, str | None]:
