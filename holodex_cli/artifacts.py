@@ -187,6 +187,9 @@ def refuse_output_over_inputs(out: str | os.PathLike, inputs: Iterable[Any],
 def check_output_path(out: str | os.PathLike, option: str = "--out") -> Path:
     """UsageError for an ``out`` that can never be written: a file as parent, an over-long name."""
     out = Path(out)
+    if out.name in ("", ".", ".."):
+        raise UsageError(f"{option} {out}: name a new directory (e.g. {option} runs/dataset), "
+                         f"not the current or a parent one")
     if len(os.fsencode(out.name)) > NAME_MAX - 40:  # room for ".NAME.PID.XXXXXXXX.partial"
         raise UsageError(f"{option} {out}: the name is {len(os.fsencode(out.name))} bytes, longer "
                          f"than this tool allows ({NAME_MAX - 40}); choose a shorter name")

@@ -76,3 +76,14 @@ def test_the_dataset_writer_refuses_non_finite_rows(tmp_path):
         with pytest.raises(InputError, match="non-finite joint states .* would be stored"):
             w.append(images={"c": img}, states=np.array([[0.0, 1.0], [bad, 0.0]]),
                      timestamps=np.arange(2), tick_index=np.arange(2))
+
+
+def test_repeated_joint_names_skip_the_episode_naming_the_fault(tmp_path):
+    ok = write_recording(tmp_path / "a.mcap", Spec(duration=1.0))
+    dup = write_recording(tmp_path / "b.mcap", Spec(duration=1.0, joints=["j0", "j1", "j1", "j2"]))
+    s = ingest([dup, ok], tmp_path / "ds", IngestConfig())
+    assert s["num_episodes"] == 1 and Dataset.open(tmp_path / "ds").joint_names == recordings.JOINTS
+    assert s["skipped_episodes"] == [{"source": str(dup), "reason": "/joint_states names the joint(s) j1 "
+                                      "more than once; one of each would be lost (fix the publisher's names)"}]
+    with pytest.raises(InputError, match="j1 more than once"):
+        ingest([dup], tmp_path / "ds2", IngestConfig())

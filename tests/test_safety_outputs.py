@@ -243,3 +243,12 @@ def test_out_whose_parent_is_a_file_or_name_too_long(tmp_path, capsys, recs):
     code, _, err = run(capsys, "ingest", recs, "--out", tmp_path / ("n" * 250))
     assert code == EXIT_USAGE and "choose a shorter name" in err
     assert artifacts.NAME_MAX == 255
+
+
+def test_out_must_name_a_directory_of_its_own(tmp_path, capsys, recs, monkeypatch):
+    monkeypatch.chdir(recs)
+    before = snapshot(tmp_path)
+    for out in (".", "..", "/"):
+        code, _, err = run(capsys, "ingest", recs / "ep_0.mcap", "--out", out, "--overwrite")
+        assert code == EXIT_USAGE and ("name a new directory" in err or "the input" in err), (out, err)
+    assert snapshot(tmp_path) == before

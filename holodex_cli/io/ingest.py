@@ -314,6 +314,10 @@ class _Context:
             outcome = EpisodeOutcome(src, rec.truncation, streams)
             if len(state.times) == 0:
                 return outcome.skip("no valid joint states")
+            repeated = sorted({n for n in state.names or [] if (state.names or []).count(n) > 1})
+            if repeated:
+                return outcome.skip(f"{sel.state} names the joint(s) {', '.join(repeated)} more than "
+                                    f"once; one of each would be lost (fix the publisher's names)")
             names = self.joint_names or list(state.names or [])
             check_span([streams[t].times for t in sel.topics if t != sel.command], cfg.hz, rec.path)
             al = align(_align_input(sel, streams, cfg, names, rec), cfg.hz, state_sync=cfg.state_sync,
