@@ -10,9 +10,11 @@ without a break, the button is pushed down by at least ``PRESS_DEPTH_M`` *and* a
 brushing it in passing does neither; knuckles and links pressing it do not count.
 
 Why these numbers: a policy that moves by relative joint steps (``state + a``) pushes only as
-hard as its step is deep. The teacher commands its tip ~``PRESS_OVERSHOOT_M`` below the
-button's travel and holds it there; uniform random steps of up to 0.15 rad (the random
-reference) rarely push the same way for the ~3 control ticks the hold needs.
+hard as its step is deep. The teacher aims its tip ``PRESS_OVERSHOOT_M`` below the
+success depth and holds it there; uniform random steps of up to 0.15 rad (the random
+reference) rarely push the same way for the ~3 control ticks the hold needs. Measured over 50
+episodes (eval seed 7000, training objects): teacher 50/50, random 0/50, a blind replay of a
+demo 5/50, state-nn 3/50 (the old "within 2 mm for 0.5 s" rule gave random actions 4/10).
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def _top(obj: ObjectSpec) -> float:
 
 class TouchTask(Task):
     name = "touch"
-    description = "press the target with a fingertip for 0.5 s within 10 s"
+    description = "push the button down 5 mm with a fingertip and hold it 0.5 s, within 10 s"
     time_limit_s = 10.0
     catalogue = CATALOGUE
 
