@@ -1,7 +1,10 @@
-"""The MJCF world: a table, the fixed right Allegro hand palm-down above it, three cameras.
+"""The MJCF world: a table, the fixed right Allegro hand above it, three cameras.
 
-Tasks add their own bodies (``task_xml``) and assets. The hand's palm faces the table with the
-fingers pointing along world +y; the wrist is fixed, as the paper's arm was during a task.
+Tasks add their own bodies (``task_xml``) and assets, and choose the rig's layout
+(``RigLayout``: where the hand is, which way its palm faces, where the cameras look). The
+default, ``PALM_DOWN``, has the palm facing the table with the fingers pointing along world
++y; ``PALM_UP`` turns the palm to the sky (fingers still along +y) for in-hand tasks with a
+free object on the palm. The wrist is fixed, as the paper's arm was during a task.
 World frame: z up, table top at z = 0.
 """
 
@@ -36,6 +39,35 @@ CAMERA_POSES = (
 )
 
 
+@dataclass(frozen=True)
+class RigLayout:
+    """Where the hand sits and faces, and where the cameras look (one per task)."""
+
+    name: str
+    hand_pos: tuple[float, float, float]
+    hand_xyaxes: str  # MJCF xyaxes of the palm body (hand x = palm normal, hand z = fingers)
+    camera_poses: tuple[CameraPose, ...]
+
+    @property
+    def palm_normal(self) -> tuple[float, float, float]:
+        return tuple(float(v) for v in self.hand_xyaxes.split()[:3])
+
+
+PALM_DOWN = RigLayout("palm-down", HAND_POS, HAND_XYAXES, CAMERA_POSES)
+
+# Palm up: hand x (palm normal) -> world +z, hand y (towards the index) -> world +x, fingers ->
+# world +y. The palm's surface is at z = 0.10 + 0.0111, the palm spans y in [-0.095, 0] and
+# x in [-0.0565, 0.0565]; the table is 11 cm below, where a dropped object lands.
+PALM_UP_HAND_POS = (0.0, 0.0, 0.10)
+PALM_UP = RigLayout(
+    "palm-up", PALM_UP_HAND_POS, "0 0 1 1 0 0",
+    (  # above the palm: front-left over the fingers, right side, behind the wrist
+        CameraPose("cam_1", (-0.13, 0.17, 0.27), (0.0, -0.035, 0.115), 50.0),
+        CameraPose("cam_2", (0.21, -0.02, 0.26), (0.0, -0.035, 0.115), 50.0),
+        CameraPose("cam_3", (0.03, -0.22, 0.29), (0.0, -0.03, 0.115), 50.0),
+    ))
+
+
 def _camera_xml(cam: CameraPose) -> str:
     """A fixed camera looking from ``pos`` at ``target`` (z up in the image)."""
     import numpy as np
@@ -52,10 +84,11 @@ def _camera_xml(cam: CameraPose) -> str:
 
 
 def scene_xml(task_xml: str = "", task_assets: str = "", *, max_image_size: int = 256,
-              gains: hand_mjcf.HandGains = hand_mjcf.HandGains()) -> str:
+              gains: hand_mjcf.HandGains = hand_mjcf.HandGains(),
+              rig: RigLayout = PALM_DOWN) -> str:
     """The full MJCF document; ``max_image_size`` sizes the offscreen framebuffer."""
     size = max(64, int(max_image_size))
-    hand_pos = " ".join(str(v) for v in HAND_POS)
+    hand_pos = " ".join(str(v) for v in rig.hand_pos)
     return f"""<mujoco model="holodex_allegro_rig">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="5"/>
@@ -91,8 +124,8 @@ def scene_xml(task_xml: str = "", task_assets: str = "", *, max_image_size: int 
           conaffinity="0" rgba="0.68 0.7 0.74 1"/>
     <geom name="wall_front" type="box" size="0.6 0.01 0.5" pos="0 0.6 0.4" contype="0"
           conaffinity="0" rgba="0.6 0.64 0.68 1"/>
-    {"".join(_camera_xml(c) for c in CAMERA_POSES)}
-    {hand_mjcf.hand_body(hand_pos, HAND_XYAXES)}
+    {"".join(_camera_xml(c) for c in rig.camera_poses)}
+    {hand_mjcf.hand_body(hand_pos, rig.hand_xyaxes)}
     {task_xml}
   </worldbody>
   {hand_mjcf.hand_contact_excludes()}

@@ -27,7 +27,8 @@ class SimWorld:
         self.task = task
         self.object = obj
         bodies, assets = task.mjcf(obj)
-        self.xml = scene.scene_xml(bodies, assets, max_image_size=max_image_size)
+        self.rig = getattr(task, "rig", scene.PALM_DOWN)
+        self.xml = scene.scene_xml(bodies, assets, max_image_size=max_image_size, rig=self.rig)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model

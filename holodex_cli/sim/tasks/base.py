@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.scene import PALM_DOWN, RigLayout
 from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
 
 
@@ -25,6 +26,7 @@ class Task:
     description: str = ""
     time_limit_s: float = 10.0
     catalogue: tuple[ObjectSpec, ...] = ()
+    rig: RigLayout = PALM_DOWN  # hand placement and camera poses of this task's scene
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
         """(bodies, assets) MJCF fragments for ``obj``."""
@@ -45,6 +47,10 @@ class Task:
 
     def success(self, world) -> bool:
         raise NotImplementedError
+
+    def failed(self, world) -> bool:
+        """True once the episode can no longer succeed (e.g. the object was dropped)."""
+        return False
 
     def progress(self, world) -> float:
         """0..1 towards success (for logs and partial credit in reports)."""

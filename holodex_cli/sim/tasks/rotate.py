@@ -1,0 +1,208 @@
+"""In-hand task (the paper's planar rotation): turn a free object on the upturned palm by 90°.
+
+The hand lies palm up (``scene.PALM_UP``), the wrist fixed. A free object (a bar, a can, a
+cross, a block, a tee; each with a pale mark on top so that its yaw shows in
+the images) rests on the palm at a random position and yaw. Success: it has turned >= 90
+degrees counter-clockwise about the palm normal (seen from above) from its starting yaw within
+30 s and is still in the hand (resting on the palm or the fingers, upright). An object that
+falls off the hand is a failure (``failed``), and the teacher stops.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from holodex_cli.sim import gl
+from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.scene import PALM_UP
+from holodex_cli.sim.tasks.base import EpisodeSetup, Task
+from holodex_cli.sim.teacher import TaskTeacher, TeacherParams
+
+mujoco = gl.import_mujoco()
+
+GOAL_RAD = math.pi / 2
+PALM_TOP = PALM_UP.hand_pos[2] + 0.0111  # z of the palm's surface (palm box top in hand x)
+PALM_X = (-0.0565, 0.0565)  # the palm's extent in world x and y
+PALM_Y = (-0.095, 0.0)
+DROP_MARGIN = 0.012  # an object whose centre sinks this far below its resting height fell off
+MAX_TILT_RAD = math.radians(25)  # "planar": the object must stay upright to count
+START_X = (-0.012, 0.012)  # object centre at the start (world, m): the front half of the palm,
+START_Y = (-0.040, -0.028)  # behind the curled fingers' knuckles, where the fingertips reach
+OBJECT_DENSITY = 600.0
+MARK_RGBA = "0.97 0.97 0.95 1"
+
+
+def _obj(name, shape, size, rgba, split):
+    return ObjectSpec(name=name, shape=shape, size=size, rgba=rgba, split=split)
+
+
+# size: box (half x, half y, half z); disc (radius, half height); cross (arm half-length,
+# arm half-width, half height); tee (bar half-length, half-width, half height): a bar along x
+# with a stem of the same width along -y from the centre.
+CATALOGUE = (
+    _obj("red-bar", "box", (0.031, 0.018, 0.016), (0.85, 0.15, 0.12, 1), "train"),
+    _obj("blue-can", "disc", (0.024, 0.017), (0.15, 0.3, 0.85, 1), "train"),
+    _obj("green-cross", "cross", (0.028, 0.010, 0.016), (0.2, 0.7, 0.25, 1), "train"),
+    _obj("yellow-block", "box", (0.022, 0.019, 0.018), (0.92, 0.85, 0.15, 1), "unseen"),
+    _obj("purple-can", "disc", (0.021, 0.018), (0.55, 0.2, 0.7, 1), "unseen"),
+    _obj("orange-tee", "tee", (0.028, 0.011, 0.017), (0.95, 0.55, 0.1, 1), "unseen"),
+)
+
+
+def half_height(obj: ObjectSpec) -> float:
+    return obj.size[1] if obj.shape == "disc" else obj.size[2]
+
+
+def footprint(obj: ObjectSpec) -> list[tuple[str, tuple[float, ...], tuple[float, float]]]:
+    """The object's parts in its own frame: (kind, 2-D half sizes or radius, centre xy)."""
+    s = obj.size
+    if obj.shape == "box":
+        return [("box", (s[0], s[1]), (0.0, 0.0))]
+    if obj.shape == "disc":
+        return [("disc", (s[0],), (0.0, 0.0))]
+    if obj.shape == "cross":
+        return [("box", (s[0], s[1]), (0.0, 0.0)), ("box", (s[1], s[0]), (0.0, 0.0))]
+    if obj.shape == "tee":
+        stem = s[0] * 0.8
+        return [("box", (s[0], s[1]), (0.0, 0.0)), ("box", (s[1], stem / 2), (0.0, -stem / 2))]
+    raise ValueError(f"unknown rotate shape {obj.shape!r}")
+
+
+def ray_hit(obj: ObjectSpec, theta: float) -> tuple[float, float]:
+    """Where a ray from the object's centre at object-frame angle ``theta`` leaves its outline:
+    (distance, angle between the ray and the outline's outward normal there)."""
+    u = np.array([math.cos(theta), math.sin(theta)])
+    best, off = 0.0, 0.0
+    for kind, half, centre in footprint(obj):
+        if kind == "disc":
+            if half[0] > best:
+                best, off = half[0], 0.0
+            continue
+        c = np.array(centre)
+        lo, hi = c - np.array(half), c + np.array(half)
+        if np.any(lo > 1e-9) or np.any(hi < -1e-9):
+            continue  # parts that do not contain the centre are reached through another part
+        t, axis = math.inf, 0
+        for k in range(2):
+            if abs(u[k]) > 1e-9:
+                tk = (hi[k] if u[k] > 0 else lo[k]) / u[k]
+                if tk < t:
+                    t, axis = tk, k
+        if t > best:
+            best, off = t, math.acos(min(1.0, abs(float(u[axis]))))
+    return best, off
+
+
+def ray_extent(obj: ObjectSpec, theta: float) -> float:
+    """Distance from the object's centre to its outline along object-frame angle ``theta``."""
+    return ray_hit(obj, theta)[0]
+
+
+def pinch_angles(obj: ObjectSpec, max_off_deg: float = 32.0) -> list[float]:
+    """Object-frame angles where two fingertips may press from opposite sides (a pinch): the
+    ray meets the outline within ``max_off_deg`` of its normal on both sides."""
+    out = []
+    for a in range(0, 360, 5):
+        th = math.radians(a)
+        if all(ray_hit(obj, t)[1] <= math.radians(max_off_deg) for t in (th, th + math.pi)):
+            out.append(th)
+    return out
+
+
+def _geoms(obj: ObjectSpec) -> str:
+    rgba, hz = obj.rgba_text, half_height(obj)
+    out = []
+    for i, (kind, half, (cx, cy)) in enumerate(footprint(obj)):
+        if kind == "disc":
+            out.append(f'<geom name="rot_part_{i}" class="world" type="cylinder" '
+                       f'size="{half[0]} {hz}" pos="{cx} {cy} 0" rgba="{rgba}" '
+                       f'density="{OBJECT_DENSITY}"/>')
+        else:
+            out.append(f'<geom name="rot_part_{i}" class="world" type="box" '
+                       f'size="{half[0]} {half[1]} {hz}" pos="{cx} {cy} 0" rgba="{rgba}" '
+                       f'density="{OBJECT_DENSITY}"/>')
+    # a pale mark on top towards the object's +x end: its yaw is visible, even for a disc
+    reach = ray_extent(obj, 0.0)
+    w = min(0.006, 0.6 * (obj.size[1] if obj.shape != "disc" else 0.01))
+    out.append(f'<geom name="rot_mark" type="box" size="{reach * 0.3:.4f} {w:.4f} 0.0008" '
+               f'pos="{reach * 0.6:.4f} 0 {hz:.4f}" contype="0" conaffinity="0" mass="0" '
+               f'rgba="{MARK_RGBA}"/>')
+    return "".join(out)
+
+
+class RotateTask(Task):
+    name = "rotate"
+    description = ("rotate the object on the upturned palm 90 degrees counter-clockwise "
+                   "within 30 s, without dropping it")
+    time_limit_s = 30.0
+    catalogue = CATALOGUE
+    rig = PALM_UP
+
+    def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
+        z = PALM_TOP + half_height(obj)
+        return (f'<body name="rot_object" pos="0 -0.035 {z:.4f}">'
+                '<freejoint name="rot_free"/>' + _geoms(obj) + '</body>', "")
+
+    def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
+        return {"x": float(rng.uniform(*START_X)), "y": float(rng.uniform(*START_Y)),
+                "yaw": float(rng.uniform(0, 2 * math.pi))}
+
+    def reset(self, world, setup: EpisodeSetup) -> None:
+        world.reset(setup.hand_q)
+        m, d = world.model, world.data
+        joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rot_free")
+        world.rot_qadr = int(m.jnt_qposadr[joint])
+        world.rot_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "rot_object")
+        pose = setup.object_pose
+        yaw = pose["yaw"]
+        z = PALM_TOP + half_height(world.object) + 0.0005
+        d.qpos[world.rot_qadr:world.rot_qadr + 7] = (
+            pose["x"], pose["y"], z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        world.rot_start_yaw = float(yaw)
+        world.rot_rest_z = PALM_TOP + half_height(world.object)
+        mujoco.mj_forward(m, d)
+
+    # -- privileged object state ---------------------------------------------------------
+    def object_position(self, world) -> np.ndarray:
+        return world.data.xpos[world.rot_body].copy()
+
+    def object_yaw(self, world) -> float:
+        r = world.data.xmat[world.rot_body].reshape(3, 3)
+        return math.atan2(r[1, 0], r[0, 0])
+
+    def tilt(self, world) -> float:
+        r = world.data.xmat[world.rot_body].reshape(3, 3)
+        return math.acos(float(np.clip(r[2, 2], -1.0, 1.0)))
+
+    def rotation(self, world) -> float:
+        """Counter-clockwise yaw since the start, in (-pi, pi] (rad)."""
+        delta = self.object_yaw(world) - world.rot_start_yaw
+        return math.atan2(math.sin(delta), math.cos(delta))
+
+    def in_hand(self, world) -> bool:
+        """Still held: resting at palm height (not fallen towards the table) and upright."""
+        z = float(world.data.xpos[world.rot_body, 2])
+        return z > world.rot_rest_z - DROP_MARGIN and self.tilt(world) < MAX_TILT_RAD
+
+    def dropped(self, world) -> bool:
+        z = float(world.data.xpos[world.rot_body, 2])
+        return z < world.rot_rest_z - DROP_MARGIN
+
+    def failed(self, world) -> bool:
+        return self.dropped(world)
+
+    def success(self, world) -> bool:
+        return self.in_hand(world) and self.rotation(world) >= GOAL_RAD
+
+    def progress(self, world) -> float:
+        if not self.in_hand(world):
+            return 0.0
+        return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))
+
+    def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
+        from holodex_cli.sim.tasks.rotate_teacher import RotateTeacher
+
+        return RotateTeacher(self, world, params, rng)
