@@ -17,7 +17,7 @@ from holodex_cli.cli import main
 from holodex_cli.errors import EXIT_INPUT, EXIT_INTEGRITY, InputError
 from holodex_cli.models.checkpoint import FORMAT, load_latest, save_checkpoint
 from holodex_cli.runtime import Policy
-from holodex_cli.runtime.base import ARCHITECTURES, build_architecture
+from holodex_cli.runtime.base import ARCHITECTURES, build_architecture, fold_batchnorm
 from holodex_cli.runtime.bundle import BundleError, BundleIntegrityError
 from tests.knn.helpers import make_bundle
 from tests.synthetic import make_dataset
@@ -134,6 +134,10 @@ def test_runtime_architectures_match_the_training_backbones():
         net.load_state_dict(ref.state_dict(), strict=True)
         with torch.no_grad():
             torch.testing.assert_close(net(x), ref(x), rtol=0, atol=1e-6)
+            folded = fold_batchnorm(net)
+            assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+            want = ref(x)  # folding changes float rounding only
+            assert float((folded(x) - want).abs().max()) <= 1e-5 * float(want.abs().max())
         assert net.feature_dim == ref.feature_dim
     with pytest.raises(BundleError, match="architecture 'vit' is not supported"):
         build_architecture("vit")

@@ -129,6 +129,25 @@ ARCHITECTURES = {"resnet18": lambda: _ResNet((2, 2, 2, 2), False),
                  "resnet50": lambda: _ResNet((3, 4, 6, 3), True), "small": _SmallCNN}
 
 
+def fold_batchnorm(net: torch.nn.Module) -> torch.nn.Module:
+    """Fold each eval-mode BatchNorm into the convolution before it (as the exporter's program
+    did: the same function up to float rounding, a few % faster)."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    conv, bn = torch.nn.Conv2d, torch.nn.BatchNorm2d
+    for m in list(net.modules()):
+        if isinstance(m, torch.nn.Sequential):
+            for i in range(len(m) - 1):
+                if isinstance(m[i], conv) and isinstance(m[i + 1], bn):
+                    m[i], m[i + 1] = fuse_conv_bn_eval(m[i], m[i + 1]), torch.nn.Identity()
+        for i in (1, 2, 3):
+            c, b = getattr(m, f"conv{i}", None), getattr(m, f"bn{i}", None)
+            if isinstance(c, conv) and isinstance(b, bn):
+                setattr(m, f"conv{i}", fuse_conv_bn_eval(c, b))
+                setattr(m, f"bn{i}", torch.nn.Identity())
+    return net
+
+
 def build_architecture(arch: Any, path: Any = None) -> torch.nn.Module:
     if arch not in ARCHITECTURES:
         raise BundleError(f"encoder architecture {arch!r} is not supported by this runtime "
@@ -321,7 +340,7 @@ class Policy:
             raise BundleError(f"cannot load the encoder weights ({e.__class__.__name__}: "
                               f"{str(e).splitlines()[0][:200]}); the file must hold only the "
                               f"{enc.get('arch')} backbone's tensors; re-export", path=path) from None
-        net = net.eval()
+        net = fold_batchnorm(net.eval())
         if self.runtime.channels_last:
             net = net.to(memory_format=torch.channels_last)
         return net
