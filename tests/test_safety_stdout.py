@@ -44,3 +44,25 @@ def test_markup_in_paths_and_help_is_shown_literally(tmp_path, capsys):
     assert code == 0 and "[red]ds" in out
     code, out, _ = run(capsys, "export", "--help")
     assert code == 0 and "s[t*+k] - s_t" in " ".join(out.split())
+
+
+def test_progress_without_a_terminal_prints_plain_lines(capsys, monkeypatch):
+    from holodex_cli.commands import _ui
+
+    monkeypatch.setattr(_ui, "PLAIN_EVERY_S", 0.0)
+    with _ui.rich_progress("train byol", total=4, unit="step") as task:
+        for _ in range(4):
+            task.advance(1, loss=0.5)
+    with _ui.rich_progress("ep_0", total=2e6, unit="B") as task:
+        task.advance(1e6)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("train byol: 1/4 (25%), ") and " step/s, " in err[0]
+    assert "eta " in err[0] and err[0].endswith("loss=0.5")
+    assert err[4].startswith("train byol: 4/4 (100%)") and "eta" not in err[4]
+    assert err[5].startswith("ep_0: 1.0 MB/2.0 MB (50%), ") and " MB/s" in err[5]
+    assert len(err) == 7
+    monkeypatch.setattr(_ui, "PLAIN_EVERY_S", 3600.0)
+    with _ui.rich_progress("quiet stage", total=10) as task:
+        task.advance(10)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("quiet stage: 10/10 (100%)")  # only the final line

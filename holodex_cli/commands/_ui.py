@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import time
 from typing import Any, Iterator
 
 from rich.console import Console
@@ -36,10 +37,59 @@ class _RichTask:
         self._progress.update(self._id, total=total)
 
 
+PLAIN_EVERY_S = 5.0  # where stderr is not a terminal: a plain progress line this often
+
+
+def _amount(x: float, unit: str) -> str:
+    return f"{x / 1e6:.1f} MB" if unit == "B" else f"{x:.0f}"
+
+
+class _PlainTask:
+    """Progress as plain lines on stderr (nohup, SLURM, CI): one every PLAIN_EVERY_S seconds
+    and one at the end, with count, percentage, rate and ETA."""
+
+    def __init__(self, description: str, total: float | None, unit: str):
+        self.description, self.total, self.unit = description, total, unit
+        self.done, self.info = 0.0, ""
+        self.start = self.last = time.monotonic()
+
+    def advance(self, amount: float = 1, **fields: Any) -> None:
+        self.done += amount
+        if fields:
+            self.info = "  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                  for k, v in fields.items())
+        if time.monotonic() - self.last >= PLAIN_EVERY_S:
+            self.line()
+
+    def set_total(self, total: float | None) -> None:
+        self.total = total
+
+    def line(self) -> None:
+        now = time.monotonic()
+        self.last, elapsed = now, now - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        parts = [f"{self.description}: {_amount(self.done, self.unit)}"]
+        if self.total:
+            parts[0] += f"/{_amount(self.total, self.unit)} ({100 * self.done / self.total:.0f}%)"
+        per = "MB/s" if self.unit == "B" else f"{self.unit}/s"
+        parts.append(f"{rate / 1e6 if self.unit == 'B' else rate:.1f} {per}")
+        parts.append(f"{elapsed:.0f} s elapsed")
+        if self.total and rate > 0 and self.done < self.total:
+            parts.append(f"eta {(self.total - self.done) / rate:.0f} s")
+        err_console.print(", ".join(parts) + (f"  {self.info}" if self.info else ""),
+                          markup=False, highlight=False, soft_wrap=True)
+
+
 @contextlib.contextmanager
 def rich_progress(description: str = "", total: float | None = None,
-                  unit: str = "it") -> Iterator[_RichTask]:
-    """A progress bar on stderr with throughput and ETA (hidden with -q)."""
+                  unit: str = "it") -> Iterator[Any]:
+    """A progress bar on stderr with throughput and ETA (hidden with -q); where stderr is not a
+    terminal, plain lines every few seconds instead (a bar would print nothing until the end)."""
+    if _state["verbosity"] >= 0 and not err_console.is_terminal:
+        plain = _PlainTask(description, total, unit)
+        yield plain
+        plain.line()
+        return
     if unit == "B":
         rate = TransferSpeedColumn()
     else:
