@@ -232,9 +232,18 @@ def output_lock(out: str | os.PathLike) -> Iterator[None]:
         finally:
             _held_locks[key]["count"] -= 1
         return
-    out.parent.mkdir(parents=True, exist_ok=True)
     lock = out.parent / f".{out.name}.lock"
-    fd = _acquire(out, lock)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd = _acquire(out, lock)
+    except PermissionError as e:
+        raise UsageError(f"--out {out}: cannot create files in {out.parent} ({e.strerror}); "
+                         f"choose a writable place") from None
+    try:
+        remove_stale_partials(out)
+    except BaseException:
+        os.close(fd)
+        raise
     _held_locks[key] = {"count": 1, "identity": _identity(out)}
     try:
         yield
@@ -279,7 +288,9 @@ def _pid_alive(pid: int) -> bool:
 
 def remove_stale_partials(out: str | os.PathLike) -> list[Path]:
     """Remove ``.NAME.PID.XXXX.partial`` / ``.old`` siblings of ``out`` left by dead processes
-    (call with the output lock held). Returns what was removed; ones without a pid are logged."""
+    (call with the output lock held; ``output_lock`` does). An old artefact that a run killed
+    mid-replace had moved aside is put back when ``out`` is missing. Returns what was removed;
+    ones without a pid are logged by name."""
     out = Path(out)
     pattern = re.compile(r"^\." + re.escape(out.name) + r"\.(?:(\d+)\.)?[a-z0-9_]+\.(partial|old)$")
     removed = []
@@ -291,6 +302,9 @@ def remove_stale_partials(out: str | os.PathLike) -> list[Path]:
             continue
         pid = int(m.group(1)) if m.group(1) else None
         if pid is not None and pid != os.getpid() and not _pid_alive(pid):
+            if m.group(2) == "old" and (p / "old").exists() and not os.path.lexists(out):
+                os.rename(p / "old", out)
+                log.warning("restored %s, which an interrupted run (pid %d) had moved aside", out, pid)
             shutil.rmtree(p, ignore_errors=True)
             log.info("removed %s, left by an interrupted holodex run (pid %d)", p, pid)
             removed.append(p)
@@ -319,7 +333,6 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
         before = _held_locks[os.path.abspath(out)]["identity"]
         if out.exists() and not overwrite:
             raise OutputExistsError(out)
-        remove_stale_partials(out)
         tag = f".{out.name}.{os.getpid()}."
         tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".partial"))
         try:

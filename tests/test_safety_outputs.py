@@ -252,3 +252,26 @@ def test_out_must_name_a_directory_of_its_own(tmp_path, capsys, recs, monkeypatc
         code, _, err = run(capsys, "ingest", recs / "ep_0.mcap", "--out", out, "--overwrite")
         assert code == EXIT_USAGE and ("name a new directory" in err or "the input" in err), (out, err)
     assert snapshot(tmp_path) == before
+
+
+def test_an_old_artefact_moved_aside_by_a_killed_replace_is_restored(tmp_path, caplog):
+    dead = _dead_pid()
+    aside = tmp_path / f".ds.{dead}.k3j.old"
+    (aside / "old").mkdir(parents=True)
+    (aside / "old" / "manifest.json").write_text("the old one")
+    with caplog.at_level("WARNING", logger="holodex_cli.artifacts"):
+        with pytest.raises(OutputExistsError):  # it is back, so without --overwrite: exists
+            with atomic_directory(tmp_path / "ds"):
+                pass
+    assert (tmp_path / "ds" / "manifest.json").read_text() == "the old one"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"] and "restored" in caplog.text
+
+
+def test_unwritable_parent_is_a_usage_error(tmp_path, monkeypatch):
+    def denied(out, lock):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(artifacts, "_acquire", denied)  # (the tests may run as root)
+    with pytest.raises(UsageError, match="cannot create files in .*Permission denied.*choose a writable place"):
+        with atomic_directory(tmp_path / "ro" / "ds"):
+            pass
