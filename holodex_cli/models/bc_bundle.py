@@ -1,8 +1,10 @@
 """Export a trained BC / BC-Rep model as a policy bundle (``policy.type`` "bc").
 
-Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder as a ``torch.export``
-program plus its bare state dict, the preprocessing, joint names and rate, sha256 of every
-file; the BC part is the exported head (``holodex_cli.runtime.bc``). ``holodex act`` and
+Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder's bare state dict
+(plus a ``torch.export`` program for other tools), the preprocessing, joint names and rate,
+sha256 of every file; the BC part is the head's bare state dict, which the runtime loads
+(tensors only) into the head it rebuilds from ``bc`` in the manifest, and the head as a
+``torch.export`` program for other tools (``holodex_cli.runtime.bc``). ``holodex act`` and
 ``holodex sim eval`` load it through ``holodex_cli.runtime.Policy`` like any other bundle.
 """
 
@@ -72,8 +74,9 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
                     "channel_order": "RGB"},
         joint_names=list(joint_names),
         rate_hz=float(rate_hz),
-        bc={"head": HEAD_PROGRAM, "head_state": HEAD_STATE, "variant": variant,
+        bc={"head_state": HEAD_STATE, "program": HEAD_PROGRAM, "variant": variant,
             "input_dim": input_dim, "state_dim": net.state_dim, "use_state": net.use_state,
+            "hidden_dim": int(model.config.hidden_dim), "num_layers": int(model.config.num_layers),
             "k_ahead": int(k_ahead), "frozen_encoder": model.frozen_encoder,
             "final_loss": model.curve[-1]["loss"] if model.curve else None},
         source=source or {},

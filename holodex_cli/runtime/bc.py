@@ -1,10 +1,13 @@
 """The BC policy type: a behaviour-cloning head on the encoder's features (BC and BC-Rep).
 
-Bundle files beside the common encoder: ``bc/head.pt2``, a ``torch.export`` program mapping
-``(features (N, cameras * F), state (N, D))`` float32 to the action in joint units (the head's
-feature/state/action normalisation is inside it), and ``bc/head.pt``, its state dict for
-reference. The base class prepares images and runs the encoder exactly as for VINN, so both
-types see the same pixels. Imports numpy and torch only.
+Bundle files beside the common encoder: ``bc/head.pt``, the head's bare state dict (the MLP
+plus its feature/state/action normalisation buffers), which the runtime loads with
+``torch.load(weights_only=True)`` into the head it rebuilds here from the manifest
+(``bc.input_dim``, ``bc.state_dim``, ``bc.hidden_dim``, ``bc.num_layers``, ``bc.use_state``);
+and ``bc/head.pt2``, a ``torch.export`` program of the same head for other tools, which the
+runtime never loads (``torch.export.load`` unpickles, which can run code from the file).
+The base class prepares images and runs the encoder exactly as for VINN, so both types see the
+same pixels. Imports numpy and torch only.
 """
 
 from __future__ import annotations
@@ -17,8 +20,43 @@ import torch
 from holodex_cli.runtime.base import Policy
 from holodex_cli.runtime.bundle import BundleError
 
-HEAD_PROGRAM = "bc/head.pt2"
+HEAD_PROGRAM = "bc/head.pt2"  # for other tools; not loaded by the runtime
 HEAD_STATE = "bc/head.pt"
+NORM_BUFFERS = ("feature_mean", "feature_std", "state_mean", "state_std", "action_mean",
+                "action_std")
+
+
+class BCHeadModule(torch.nn.Module):
+    """``holodex_cli.models.bc.BCHead`` rebuilt in code (same state-dict keys and forward):
+    ``(features (N, F), state (N, D))`` float32 -> action in joint units."""
+
+    def __init__(self, input_dim: int, state_dim: int, hidden_dim: int, num_layers: int,
+                 use_state: bool):
+        super().__init__()
+        mods: list[torch.nn.Module] = []
+        d = input_dim + (state_dim if use_state else 0)
+        for _ in range(num_layers):
+            mods += [torch.nn.Linear(d, hidden_dim), torch.nn.ReLU()]
+            d = hidden_dim
+        mods.append(torch.nn.Linear(d, state_dim))
+        self.head = torch.nn.Sequential(*mods)
+        self.use_state = use_state
+        for name in NORM_BUFFERS:
+            self.register_buffer(name, torch.zeros(input_dim if name.startswith("feature")
+                                                   else state_dim))
+
+    def forward(self, features: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        x = (features - self.feature_mean) / self.feature_std
+        if self.use_state:
+            x = torch.cat([x, (state - self.state_mean) / self.state_std], dim=1)
+        return self.head(x) * self.action_std + self.action_mean
+
+
+def _head_shape(manifest: dict[str, Any]) -> tuple[int, int]:
+    """(hidden_dim, num_layers) from ``bc``, else from the training config (older bundles)."""
+    b, config = manifest["bc"], manifest.get("config") or {}
+    return (int(b.get("hidden_dim", config.get("hidden_dim", 256))),
+            int(b.get("num_layers", config.get("num_layers", 2))))
 
 
 class BCPolicy(Policy):
@@ -27,21 +65,27 @@ class BCPolicy(Policy):
 
     def _configure(self, manifest: dict[str, Any], overrides: dict[str, Any]) -> None:
         b = manifest.get("bc")
-        if not isinstance(b, dict) or "head" not in b:
-            raise BundleError("manifest has no bc.head; re-export the bundle", path=self.bundle.path)
-        path = self.bundle.file(b["head"])
-        try:
-            self._head = torch.export.load(str(path)).module()
-        except Exception as e:  # noqa: BLE001 - any failure here means an unusable bundle
-            raise BundleError(f"cannot load the exported BC head ({e.__class__.__name__}: {e}); it was "
-                              f"exported with torch {manifest['encoder'].get('torch_version')}, this "
-                              f"is torch {torch.__version__}", path=path) from None
+        if not isinstance(b, dict) or "head_state" not in b:
+            raise BundleError("manifest has no bc.head_state; re-export the bundle",
+                              path=self.bundle.path)
         if int(b["input_dim"]) != self.embedding_dim:
             raise BundleError(f"BC head takes {b['input_dim']}-d features but the encoder gives "
                               f"{self.embedding_dim}; re-export", path=self.bundle.path)
         self.bc_variant = str(b.get("variant", "bc"))  # "bc" or "bc-rep"
         self.use_state = bool(b.get("use_state", False))
         self.k_ahead = int(b.get("k_ahead", 1))
+        hidden, layers = _head_shape(manifest)
+        head = BCHeadModule(int(b["input_dim"]), int(b.get("state_dim", len(self.joint_names))),
+                            hidden, layers, self.use_state)
+        path = self.bundle.file(b["head_state"])  # inside the bundle and hashed, else BundleError
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            head.load_state_dict(state, strict=True)
+        except Exception as e:  # noqa: BLE001 - pickled objects, wrong keys or shapes: unusable
+            raise BundleError(f"cannot load the BC head weights ({e.__class__.__name__}: "
+                              f"{str(e).splitlines()[0][:200] if str(e) else ''}); the file must "
+                              f"hold only the head's tensors; re-export", path=path) from None
+        self._head = head.eval()
         self._last: list[dict[str, Any]] = []
 
     def act_on_embedding(self, embedding: np.ndarray, state: np.ndarray) -> np.ndarray:
