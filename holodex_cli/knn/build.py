@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance, sha256_file,
-                                   write_manifest)
+from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
+                                   refuse_output_over_inputs, sha256_file, write_manifest)
 from holodex_cli.errors import IntegrityError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
@@ -68,6 +68,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     if cfg.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
     device = _resolve_device(cfg.device)
+    refuse_output_over_inputs(out, [dataset_path, encoder_path])  # before the work, not only at the end
     dataset = Dataset.open(dataset_path)
     encoder_path = Path(encoder_path)
     backbone, spec, enc_manifest = load_encoder(encoder_path, device)
@@ -126,7 +127,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     }
 
     frames = len(rows) * len(cfg.cameras)
-    with atomic_directory(out, overwrite) as tmp:
+    with atomic_directory(out, overwrite, inputs=[dataset_path, encoder_path]) as tmp:
         np.save(tmp / store.EMBEDDINGS, embeddings)
         write_index(index, tmp / store.FAISS_FILE)
         (tmp / "tables").mkdir()

@@ -52,7 +52,8 @@ def write_encoder(out: str | Path, overwrite: bool, backbone: nn.Module, spec: E
                   config: Any, *, method: dict, training: dict, validation: dict,
                   train_rows: list[dict], val_rows: list[dict], baseline: dict | None,
                   command: str | None, inputs: dict[str, str]) -> dict[str, Any]:
-    with atomic_directory(out, overwrite=overwrite) as tmp:
+    # out may not be, contain or lie inside an input (the dataset, --pretrained): exit 3
+    with atomic_directory(out, overwrite=overwrite, inputs=list(inputs.values())) as tmp:
         write_curve(tmp, train_rows, val_rows, baseline)
         return save_encoder(tmp, bare_backbone(backbone), spec,
                             config=dataclasses.asdict(config), method=method, training=training,

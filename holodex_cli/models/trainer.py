@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from holodex_cli.artifacts import refuse_output_over_inputs
 from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.knn.offline import set_threads
 from holodex_cli.models import distributed
@@ -310,6 +311,10 @@ def train_encoder(config: TrainConfig, progress: ProgressFactory = null_progress
 
     Under torchrun (WORLD_SIZE > 1) every process calls this; rank 0 writes.
     """
+    inputs = [config.dataset, config.pretrained]
+    refuse_output_over_inputs(config.out, inputs)  # exit 3 before training, not after it
+    refuse_output_over_inputs(checkpoint_dir(config.out), inputs,
+                              option="--out's checkpoint directory")
     device = resolve_device(config.device)
     ctx = distributed.init_from_env(device.type)
     try:
