@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from holodex_cli.artifacts import hash_tree, sha256_file
+from holodex_cli.artifacts import hash_tree, seal_manifest, sha256_file
 from holodex_cli.errors import OutputExistsError, UsageError
 from holodex_cli.knn.export import export_policy
 from holodex_cli.knn.replay import replay, write_actions
@@ -106,6 +106,7 @@ def test_a_broken_table_fails_the_self_retrieval_check(built, tmp_path):
     m = json.loads((bad / "manifest.json").read_text())  # re-sign the tampered table
     m["files"]["tables/next_row.npy"] = sha256_file(bad / "tables" / "next_row.npy")
     (bad / "manifest.json").write_text(json.dumps(m))
+    seal_manifest(bad)  # a forger re-seals too: what is left to catch it is the self-retrieval check
     res = replay(bad, ds.path)
     assert not res.self_check["passed"] and res.self_check["action_mismatches"] > 0
 
