@@ -11,8 +11,9 @@ resized exactly as ingest did (``imageops.crop_resize``); an image already at th
 index. Any other shape is a ValueError. Then ``imageops.to_model_input`` resizes to the
 encoder's input size and normalises. Imports numpy and torch (and faiss in the VINN type) only.
 
-Nothing in a bundle is executed: the encoder's architecture is rebuilt here from
-``encoder.arch`` and its weights read with ``torch.load(weights_only=True)``; every file read is
+Nothing in a bundle is executed: the encoder's architecture is rebuilt in code from
+``encoder.arch`` (``holodex_cli.runtime.architectures``) and its weights read with
+``torch.load(weights_only=True)``; every file read is
 on the manifest's sha256 list and inside the bundle (``Bundle.file``), and the manifest itself
 is checked against ``manifest.sha256``.
 """
@@ -29,6 +30,8 @@ import numpy as np
 import torch
 
 from holodex_cli.imageops import crop_resize, to_model_input
+from holodex_cli.runtime.architectures import (ARCHITECTURES, build_architecture,  # noqa: F401
+                                               fold_batchnorm)
 from holodex_cli.runtime.bundle import ENCODER_STATE, Bundle, BundleError, read_bundle
 
 # policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.
@@ -60,99 +63,6 @@ class RuntimeOptions:
 
 
 RUNTIME_OPTIONS = tuple(f.name for f in dataclasses.fields(RuntimeOptions))
-
-
-# -- encoder architectures, rebuilt in code (no torchvision): the state-dict keys and the
-# forward pass of holodex_cli.models.backbones (torchvision ResNets without fc, SmallCNN) --
-def _conv_bn(cin: int, cout: int, k: int, stride: int = 1) -> list[torch.nn.Module]:
-    return [torch.nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), torch.nn.BatchNorm2d(cout)]
-
-
-class _Block(torch.nn.Module):
-    def __init__(self, cin: int, planes: int, stride: int, bottleneck: bool):
-        super().__init__()
-        out = planes * (4 if bottleneck else 1)
-        shapes = ([(cin, planes, 1, 1), (planes, planes, 3, stride), (planes, out, 1, 1)] if bottleneck
-                  else [(cin, planes, 3, stride), (planes, planes, 3, 1)])
-        for i, (a, b, k, s) in enumerate(shapes, 1):
-            conv, bn = _conv_bn(a, b, k, s)
-            setattr(self, f"conv{i}", conv)
-            setattr(self, f"bn{i}", bn)
-        self.n = len(shapes)
-        self.downsample = (torch.nn.Sequential(*_conv_bn(cin, out, 1, stride))
-                           if stride != 1 or cin != out else None)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = x
-        for i in range(1, self.n + 1):
-            y = getattr(self, f"bn{i}")(getattr(self, f"conv{i}")(y))
-            y = torch.relu(y) if i < self.n else y
-        return torch.relu(y + (x if self.downsample is None else self.downsample(x)))
-
-
-class _ResNet(torch.nn.Module):
-    def __init__(self, blocks: tuple[int, ...], bottleneck: bool):
-        super().__init__()
-        self.conv1, self.bn1 = _conv_bn(3, 64, 7, 2)
-        self.maxpool = torch.nn.MaxPool2d(3, 2, 1)
-        cin = 64
-        for i, (n, planes) in enumerate(zip(blocks, (64, 128, 256, 512)), 1):
-            layer = []
-            for j in range(n):
-                layer.append(_Block(cin, planes, 2 if j == 0 and i > 1 else 1, bottleneck))
-                cin = planes * (4 if bottleneck else 1)
-            setattr(self, f"layer{i}", torch.nn.Sequential(*layer))
-        self.feature_dim = cin
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.maxpool(torch.relu(self.bn1(self.conv1(x))))
-        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
-        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(x, 1), 1)
-
-
-class _SmallCNN(torch.nn.Module):
-    def __init__(self, width: int = 32, feature_dim: int = 128):
-        super().__init__()
-        chans = [3, width, width * 2, width * 4, feature_dim]
-        layers: list[torch.nn.Module] = []
-        for cin, cout in zip(chans[:-1], chans[1:]):
-            layers += [*_conv_bn(cin, cout, 3, 2), torch.nn.ReLU()]
-        self.features = torch.nn.Sequential(*layers)
-        self.feature_dim = feature_dim
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(self.features(x), 1), 1)
-
-
-ARCHITECTURES = {"resnet18": lambda: _ResNet((2, 2, 2, 2), False),
-                 "resnet34": lambda: _ResNet((3, 4, 6, 3), False),
-                 "resnet50": lambda: _ResNet((3, 4, 6, 3), True), "small": _SmallCNN}
-
-
-def fold_batchnorm(net: torch.nn.Module) -> torch.nn.Module:
-    """Fold each eval-mode BatchNorm into the convolution before it (as the exporter's program
-    did: the same function up to float rounding, a few % faster)."""
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
-    conv, bn = torch.nn.Conv2d, torch.nn.BatchNorm2d
-    for m in list(net.modules()):
-        if isinstance(m, torch.nn.Sequential):
-            for i in range(len(m) - 1):
-                if isinstance(m[i], conv) and isinstance(m[i + 1], bn):
-                    m[i], m[i + 1] = fuse_conv_bn_eval(m[i], m[i + 1]), torch.nn.Identity()
-        for i in (1, 2, 3):
-            c, b = getattr(m, f"conv{i}", None), getattr(m, f"bn{i}", None)
-            if isinstance(c, conv) and isinstance(b, bn):
-                setattr(m, f"conv{i}", fuse_conv_bn_eval(c, b))
-                setattr(m, f"bn{i}", torch.nn.Identity())
-    return net
-
-
-def build_architecture(arch: Any, path: Any = None) -> torch.nn.Module:
-    if arch not in ARCHITECTURES:
-        raise BundleError(f"encoder architecture {arch!r} is not supported by this runtime "
-                          f"(supported: {', '.join(ARCHITECTURES)}); update holodex", path=path)
-    return ARCHITECTURES[arch]()
 
 
 def policy_class(policy_type: str) -> type["Policy"]:

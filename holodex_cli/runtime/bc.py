@@ -17,41 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from holodex_cli.runtime.architectures import BCHeadModule
 from holodex_cli.runtime.base import Policy
 from holodex_cli.runtime.bundle import BundleError
 
 HEAD_PROGRAM = "bc/head.pt2"  # for other tools; not loaded by the runtime
 HEAD_STATE = "bc/head.pt"
-NORM_BUFFERS = ("feature_mean", "feature_std", "state_mean", "state_std", "action_mean",
-                "action_std")
-
-
-class BCHeadModule(torch.nn.Module):
-    """``holodex_cli.models.bc.BCHead`` rebuilt in code (same state-dict keys and forward):
-    ``(features (N, F), state (N, D))`` float32 -> action in joint units."""
-
-    def __init__(self, input_dim: int, state_dim: int, hidden_dim: int, num_layers: int,
-                 use_state: bool):
-        super().__init__()
-        mods: list[torch.nn.Module] = []
-        d = input_dim + (state_dim if use_state else 0)
-        for _ in range(num_layers):
-            mods += [torch.nn.Linear(d, hidden_dim), torch.nn.ReLU()]
-            d = hidden_dim
-        mods.append(torch.nn.Linear(d, state_dim))
-        self.head = torch.nn.Sequential(*mods)
-        self.use_state = use_state
-        for name in NORM_BUFFERS:
-            self.register_buffer(name, torch.zeros(input_dim if name.startswith("feature")
-                                                   else state_dim))
-
-    def forward(self, features: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        x = (features - self.feature_mean) / self.feature_std
-        if self.use_state:
-            x = torch.cat([x, (state - self.state_mean) / self.state_std], dim=1)
-        return self.head(x) * self.action_std + self.action_mean
-
-
 def _head_shape(manifest: dict[str, Any]) -> tuple[int, int]:
     """(hidden_dim, num_layers) from ``bc``, else from the training config (older bundles)."""
     b, config = manifest["bc"], manifest.get("config") or {}
