@@ -1,12 +1,16 @@
 """Runtime latency and index-building throughput (prints figures; no assertions).
 
-    /work/venv/bin/python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
+    python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
 
 Per-action latency on 1 thread (torch and FAISS) with a random-init ResNet-18 at 128 px and
 indices of random 512-d embeddings, against the original Holo-Dex deployment approach measured
-in the same run (eager model, torch distances to every embedding, then a full sort). Also the
-search alone, and index building (frames embedded per second). Figures on shared cores are
-noisy: run it on an idle machine for numbers to quote.
+in the same run (eager torchvision model, torch distances to every embedding, then a full
+sort). "ours" is what ``Policy.load`` gives: the encoder rebuilt in code from the bundle's bare
+weights (``holodex_cli.runtime.architectures``, BatchNorm folded into the convolutions, the
+memory format the bundle records), FAISS flat search and VINN weighting; no torch.export
+program is loaded. Variants at the first size: the other memory format, and stored-size input
+(no crop/resize). Also the search alone, and index building (frames embedded per second).
+Figures on shared cores are noisy: run it on an idle machine for numbers to quote.
 """
 
 from __future__ import annotations
@@ -43,6 +47,10 @@ def percentiles(times: list[float]) -> str:
     a = np.asarray(times) * 1e3
     return (f"p50 {np.percentile(a, 50):7.2f} ms  p99 {np.percentile(a, 99):7.2f} ms  "
             f"mean {a.mean():7.2f} ms  ({len(a)} calls)")
+
+
+def row(n: int, what: str, label: str, times: list[float], extra: str = "") -> None:
+    print(f"  N={n:>6}  {what:<6}  {label:<38} {percentiles(times)}{extra}")
 
 
 def timed(fn, calls: int, warmup: int = 20) -> list[float]:
@@ -113,22 +121,23 @@ def bench_latency(args, root: Path) -> None:
         # the original is slow at large N: cap its calls there to keep the bench a few minutes
         orig_calls = args.calls if n <= 10000 else min(args.calls, args.orig_cap)
         orig_search = timed(lambda i: orig.search(tq[i % 64]), orig_calls)
-        print(f"  N={n:>6}  search  ours (FAISS flat + VINN)  {percentiles(ours_search)}")
-        print(f"  N={n:>6}  search  original (norm + sort)    {percentiles(orig_search)}")
+        row(n, "search", "ours (FAISS flat + VINN)", ours_search)
+        row(n, "search", "original (norm + full sort)", orig_search)
         ours_act = timed(lambda i: policy.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
-        print(f"  N={n:>6}  act     ours (exported, CL)       {percentiles(ours_act)}  "
-              f"({1 / np.percentile(ours_act, 99):.0f} Hz at p99)")
+        fmt = "CL" if policy.runtime.channels_last else "contiguous"
+        row(n, "act", f"ours (rebuilt, BN folded, {fmt})", ours_act,
+            f"  ({1 / np.percentile(ours_act, 99):.0f} Hz at p99)")
         orig_act = timed(lambda i: orig.act(images[i % 8]), orig_calls)
-        print(f"  N={n:>6}  act     original                  {percentiles(orig_act)}")
-        if n == 10000 and args.variants:
-            for label, over in (("exported, contiguous", {"channels_last": False}),
-                                ("eager state_dict, CL", {"encoder": "state_dict"})):
-                p2 = Policy.load(path, threads=1, **over)
-                t = timed(lambda i: p2.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls // 2)
-                print(f"  N={n:>6}  act     ours ({label:<20}) {percentiles(t)}")
+        row(n, "act", "original (eager torchvision)", orig_act)
+        if n == args.sizes[0] and args.variants:
+            other = not policy.runtime.channels_last
+            p2 = Policy.load(path, threads=1, channels_last=other)
+            t = timed(lambda i: p2.act({"cam_1": images[i % 8]}, states[i % 64]), max(1, args.calls // 2))
+            label = "CL" if other else "contiguous"
+            row(n, "act", f"ours (rebuilt, BN folded, {label})", t)
             stored = crop_resize(images, CROP, STORED)
-            t = timed(lambda i: policy.act({"cam_1": stored[i % 8]}, states[i % 64]), args.calls // 2)
-            print(f"  N={n:>6}  act     ours (stored-size input)  {percentiles(t)}")
+            t = timed(lambda i: policy.act({"cam_1": stored[i % 8]}, states[i % 64]), max(1, args.calls // 2))
+            row(n, "act", f"ours (stored-size input, {fmt})", t)
         if n >= args.ivf_from:
             bench_ivf(policy, args.calls, rng)
         shutil.rmtree(path)
@@ -154,8 +163,8 @@ def bench_ivf(flat_policy, calls: int, rng) -> None:
     times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
     truth = flat.search(queries, 1)[1][:, 0]
     found = ivf.search(queries, 1)[1][:, 0]
-    print(f"  N={flat.ntotal:>6}  search  ours (IVF nlist {ivf.nlist}, nprobe 8) {percentiles(times)}  "
-          f"recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
+    row(flat.ntotal, "search", f"ours (IVF nlist {ivf.nlist}, nprobe 8)", times,
+        f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
 
 
 def bench_build(args, root: Path) -> None:
@@ -187,7 +196,8 @@ def main() -> None:
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--orig-cap", type=int, default=200, help="calls of the original approach above 10k")
     ap.add_argument("--ivf-from", type=int, default=100000, help="also time an IVF index from this size")
-    ap.add_argument("--no-variants", dest="variants", action="store_false")
+    ap.add_argument("--no-variants", dest="variants", action="store_false",
+                    help="skip the other memory format and stored-size input (timed at the first size)")
     ap.add_argument("--build-threads", default="1,2")
     ap.add_argument("--skip-build", action="store_true")
     args = ap.parse_args()
