@@ -12,6 +12,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 MAX_STAMP_LATENCY_NS = 1_000_000_000  # header.stamp further than this from log_time: other clock
+MAX_STAMP_AHEAD_NS = 1_000_000_000  # a stamp later than its own log time by more: not one clock
+MAX_STAMP_JUMP_BACK_NS = 1_000_000_000  # stamps going back by more (in log order): a clock reset
+MIN_STAMPED = 0.9  # auto: header.stamp only when set on at least this share of messages
 
 
 @dataclass
@@ -22,23 +25,82 @@ class SortedStream:
     duplicates: int = 0  # samples dropped because another had the same time (the last is kept)
 
 
-def choose_times(stamps: np.ndarray, log_times: np.ndarray, mode: str = "auto") -> tuple[np.ndarray, str]:
-    """Per-message times of one topic and where they came from (``header.stamp`` or ``log_time``).
+@dataclass
+class TimeChoice:
+    """One topic's per-message times, where they came from, and why stamps were not used."""
 
-    ``auto`` uses ``header.stamp`` when it is sane for the topic: set (non-zero) on at least 90% of
-    messages and on the recorder's clock (median |log_time - stamp| <= 1 s). Messages without a
-    stamp then use their log time. ``header`` forces stamps where set; ``log`` forces log time.
+    times: np.ndarray
+    source: str  # "header.stamp" or "log_time"
+    problem: str | None = None  # what is implausible about the topic's header stamps, if anything
+
+
+def _s(ns: float) -> str:
+    return f"{ns / 1e9:.3g} s"
+
+
+def stamp_problem(stamps: np.ndarray, log_times: np.ndarray) -> str | None:
+    """What makes one topic's header stamps implausible against its log times, or None.
+
+    Log time is the recorder's one clock for every stream, so each stream's stamps are checked
+    against it: a median distance over 1 s (another clock), any stamp over 1 s *ahead* of the
+    time it was logged (it cannot have been acquired after it was received), or stamps that
+    jump back by over 1 s from one logged message to the next (a clock reset mid-recording).
+    Messages without a stamp (0) are not checked.
+    """
+    stamps = np.asarray(stamps, np.int64)
+    log_times = np.asarray(log_times, np.int64)
+    has = stamps > 0
+    if not has.any():
+        return None
+    order = np.argsort(log_times[has], kind="stable")
+    st, lg = stamps[has][order], log_times[has][order]
+    offset = st.astype(np.float64) - lg.astype(np.float64)  # float: a far clock overflows int64
+    median = float(np.median(offset))
+    if abs(median) > MAX_STAMP_LATENCY_NS:
+        return (f"header.stamp is {_s(abs(median))} {'ahead of' if median > 0 else 'behind'} "
+                f"log_time (median): another clock")
+    ahead = offset > MAX_STAMP_AHEAD_NS
+    if ahead.any():
+        return (f"header.stamp runs up to {_s(offset.max())} ahead of log_time "
+                f"({int(ahead.sum())} of {len(st)} messages, the first at log time "
+                f"+{_s(float(lg[np.argmax(ahead)] - lg[0]))})")
+    if len(st) >= 2:
+        step = np.diff(st.astype(np.float64))
+        worst = int(np.argmin(step))
+        if step[worst] < -MAX_STAMP_JUMP_BACK_NS:
+            back = -(offset[worst + 1] - offset[worst])  # how far the clock went back
+            return (f"header.stamp jumps back {_s(back)} at log time "
+                    f"+{_s(float(lg[worst + 1] - lg[0]))} ({int((step < -MAX_STAMP_JUMP_BACK_NS).sum())} "
+                    f"such jump(s)): a clock reset")
+    return None
+
+
+def choose_time_source(stamps: np.ndarray, log_times: np.ndarray, mode: str = "auto") -> TimeChoice:
+    """Per-message times of one topic, their source and any implausibility of its stamps.
+
+    ``auto`` uses ``header.stamp`` when it is set (non-zero) on at least 90% of messages and
+    plausible (``stamp_problem``); messages without a stamp then use their log time. Otherwise
+    the topic uses ``log_time`` (``problem`` says why, when the stamps were implausible).
+    ``header`` forces stamps where set (``problem`` still reported); ``log`` forces log time.
     """
     stamps = np.asarray(stamps, np.int64)
     log_times = np.asarray(log_times, np.int64)
     has = stamps > 0
     if mode == "log" or not has.any():
-        return log_times.copy(), "log_time"
+        return TimeChoice(log_times.copy(), "log_time")
+    problem = stamp_problem(stamps, log_times)
     if mode == "auto":
-        latency = np.median(np.abs(log_times[has] - stamps[has]))
-        if has.mean() < 0.9 or latency > MAX_STAMP_LATENCY_NS:
-            return log_times.copy(), "log_time"
-    return np.where(has, stamps, log_times), "header.stamp"
+        if has.mean() < MIN_STAMPED:
+            return TimeChoice(log_times.copy(), "log_time")
+        if problem is not None:
+            return TimeChoice(log_times.copy(), "log_time", problem)
+    return TimeChoice(np.where(has, stamps, log_times), "header.stamp", problem)
+
+
+def choose_times(stamps: np.ndarray, log_times: np.ndarray, mode: str = "auto") -> tuple[np.ndarray, str]:
+    """``choose_time_source`` as (times, source)."""
+    c = choose_time_source(stamps, log_times, mode)
+    return c.times, c.source
 
 
 def sort_stream(times: np.ndarray) -> SortedStream:

@@ -6,6 +6,7 @@ at once), so memory holds a few integers per frame however long the recording is
 
 from __future__ import annotations
 
+import logging
 from array import array
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -13,10 +14,12 @@ from typing import Any, Callable
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.io.align import SortedStream, choose_times, sort_stream
+from holodex_cli.io.align import SortedStream, choose_time_source, sort_stream
 from holodex_cli.io import cdr_fast
 from holodex_cli.io.messages import IMAGE_KINDS, JointMessage, normalise_type, stamp_ns, to_joints
 from holodex_cli.io.recording import Recording, UndecodableTopic
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -24,7 +27,7 @@ class Stream:
     """One topic's samples after the time choice, sorted and de-duplicated."""
 
     topic: str
-    time_source: str  # "header.stamp" or "log_time"
+    time_source: str  # "header.stamp", "log_time", or "log_time (header.stamp implausible: ...)"
     sorted: SortedStream
     ordinals: np.ndarray  # file-order ordinal of each sorted sample
     count: int  # messages read (before dropping)
@@ -32,6 +35,7 @@ class Stream:
     names: list[str] | None = None  # joints: order of the value columns
     nonfinite: int = 0  # joints: messages dropped for NaN/inf positions
     malformed: int = 0  # joints: messages dropped for an empty or mis-sized position
+    stamp_problem: str | None = None  # what was implausible about the header stamps
 
     @property
     def times(self) -> np.ndarray:
@@ -108,6 +112,19 @@ def _np(a: array) -> np.ndarray:
     return np.frombuffer(a, np.int64) if len(a) else np.zeros(0, np.int64)
 
 
+def _describe_source(rec: Recording, topic: str, source: str, problem: str | None) -> str:
+    """The stream's time source as the manifest records it; warns about implausible stamps."""
+    if problem is None:
+        return source
+    if source == "log_time":
+        log.warning("%s: %s: %s; using log_time for this stream (recorded in the dataset's "
+                    "time_source; --time-source header keeps the stamps)", rec.path, topic, problem)
+        return f"log_time (header.stamp implausible: {problem})"
+    log.warning("%s: %s: %s; kept header.stamp as --time-source header asks (frames may be "
+                "misaligned)", rec.path, topic, problem)
+    return f"header.stamp (implausible, kept by --time-source header: {problem})"
+
+
 def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_on_nan: bool = False,
          on_progress: Callable[[int], None] | None = None) -> dict[str, Stream]:
     """Read timing (and joint positions) of ``topics``; one sorted :class:`Stream` per topic."""
@@ -152,9 +169,11 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
         on_progress(rec.stats.bytes_read)
     out: dict[str, Stream] = {}
     for t in topics:
-        times, source = choose_times(_np(stamps[t]), _np(logs[t]), time_source)
-        s = sort_stream(times)
-        stream = Stream(t, source, s, _np(ordinals[t])[s.index], counts[t])
+        choice = choose_time_source(_np(stamps[t]), _np(logs[t]), time_source)
+        source = _describe_source(rec, t, choice.source, choice.problem)
+        s = sort_stream(choice.times)
+        stream = Stream(t, source, s, _np(ordinals[t])[s.index], counts[t],
+                        stamp_problem=choice.problem)
         if t in joints:
             jc = joints[t]
             d = len(jc.names or [])
