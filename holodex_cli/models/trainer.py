@@ -39,7 +39,7 @@ from holodex_cli.models.ssl import SSLMethod, build_method
 from holodex_cli.models.train_config import TrainConfig, fingerprint, resolve_device
 from holodex_cli.models.train_output import write_encoder
 from holodex_cli.models.train_setup import Prepared, prepare
-from holodex_cli.models.validation import Validator
+from holodex_cli.models.validation import MEASURE, Validator
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
@@ -154,6 +154,10 @@ class _Run:
         self.curve, self.validations = ckpt["curve"], ckpt["validations"]
         self.baseline, self.acc = ckpt["baseline"], ckpt["acc"]
         self.last_ckpt, self.last_loss = ckpt["path"], float(ckpt["last_loss"])
+        if self.baseline is not None and self.baseline.get("measure") != MEASURE:
+            log.warning("--resume: the checkpoint's validation figures (and the untrained baseline) "
+                        "were measured with the deployed rule s[t*+k]-s[t], not the report's "
+                        "measure; figures from now on are the report's, on another scale")
         log.info("resumed from %s (step %d)", ckpt["path"], self.start_step)
 
     # -- pieces of a step --------------------------------------------------------------------
@@ -186,13 +190,18 @@ class _Run:
             return
         res = self.validator(self.method.backbone, self.p.spec, self.device, self.c.precision,
                              self.c.channels_last)
-        self.validations.append({
-            "step": step, "epoch": step / self.p.steps_per_epoch, "k": self.c.val_k,
-            "mse_at_k": res.at(self.c.val_k), "baseline_mse_at_k": self.baseline["mse_at_k"],
-            "mean_action_mse": res.mean_action_mse, "mse": res.mse, "ks": res.ks})
-        log.info("step %d: validation action MSE@k=%d %.4f (untrained %.4f, mean action %.4f)",
-                 step, self.c.val_k, res.at(self.c.val_k), self.baseline["mse_at_k"],
-                 res.mean_action_mse)
+        k = self.c.val_k
+        record = {"step": step, "epoch": step / self.p.steps_per_epoch, "k": k,
+                  "mse_at_k": res.at(k), "baseline_mse_at_k": self.baseline["mse_at_k"],
+                  "mean_action_mse": res.mean_action_mse, "mse": res.report.mse,
+                  "ks": res.report.ks, "mode": res.report.mode, "measure": MEASURE}
+        if res.deployed is not None:
+            record["deployed_rule"] = {"mode": res.deployed.mode, "mse_at_k": res.deployed.at(k),
+                                       "mse": res.deployed.mse}
+        self.validations.append(record)
+        log.info("step %d: held-out action MSE (z-scored, as in the report) at k=%d: %.3f; "
+                 "untrained encoder %.3f, mean-action predictor %.3f (lower is better)",
+                 step, k, res.at(k), self.baseline["mse_at_k"], res.mean_action_mse)
 
     def _baseline(self) -> None:
         if self.validator is None or self.baseline is not None:
