@@ -1,4 +1,5 @@
-"""``holodex act``: replay a dataset through a policy bundle; actions for every frame + self-retrieval check."""
+"""``holodex act``: replay a dataset through a policy bundle; actions for every frame, the
+self-retrieval check on indexed frames and the held-out action error on the others."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def register(app: typer.Typer) -> None:
         threads: int = typer.Option(1, "--threads", help="Torch/FAISS threads."),
         as_json: bool = typer.Option(False, "--json", help="Print summary and per-frame actions as one JSON document."),
     ) -> None:
-        """Compute the action for every frame as a robot would, and check self-retrieval on indexed frames."""
+        """Compute the action for every frame as a robot would; check self-retrieval on indexed frames and report the held-out action error on the episodes the bundle was not built from."""
         from holodex_cli.commands import _ui
         from holodex_cli.commands._episodes import parse_episodes
         from holodex_cli.errors import UsageError
@@ -62,6 +63,17 @@ def register(app: typer.Typer) -> None:
                          f"{chk['duplicate_ties']} duplicate ties, {chk['misses']} misses, "
                          f"{chk['action_mismatches']} action mismatches over {chk['frames_checked']} "
                          f"frames; max self distance {chk['max_self_distance']:.3g}")
+            held = summary["held_out"]
+            if held is not None:
+                eps = held["episodes"]
+                shown = ", ".join(map(str, eps[:8])) + (", ..." if len(eps) > 8 else "")
+                from rich.markup import escape
+
+                _ui.info(escape(f"held-out action error on {held['frames']} frames of episode(s) {shown} "
+                         f"(MSE z-scored per joint; lower is better): "
+                         f"{held['mse_report_protocol']:.3f} with the report's protocol s[t*+k]-s[t*], "
+                         f"{held['mse_as_replayed']:.3f} as replayed (mode {held['replayed_mode']}); "
+                         f"mean-action predictor {held['mean_action_mse']:.3f}"))
         if summary["self_retrieval"] is not None and not summary["self_retrieval"]["passed"]:
             from holodex_cli.errors import IntegrityError
 

@@ -12,6 +12,14 @@ self-retrieval check runs beside it with a pure-image, single-nearest variant of
 
 A nearest neighbour that is another frame at the same distance (a duplicate image) is counted
 as a tie, not a failure.
+
+Frames of the same dataset whose episodes are *not* in the bundle's index (its ``dataset_row``
+table says which are) are held out: for them the held-out action error is reported, z-scored
+per joint by the std of the indexed frames' actions ``s_{t+k} - s_t`` (the report's measure,
+``holodex_cli.ablation.metrics``: the mean-action predictor scores about 1.0), both for the
+actions as replayed (the bundle's options) and with the report's offline protocol (the
+neighbours' own actions ``s[t*+k] - s[t*]``, no recency buffer or state term), beside the
+mean-action predictor's.
 """
 
 from __future__ import annotations
@@ -44,10 +52,12 @@ class ReplayResult:
     options: dict[str, Any]
     self_check: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
+    held_out: dict[str, Any] | None = None  # action error on frames of episodes not indexed
 
     def summary(self) -> dict[str, Any]:
         return {"frames": int(len(self.frame)), "episodes": sorted({int(e) for e in self.episode}),
-                "options": self.options, "self_retrieval": self.self_check, "notes": self.notes,
+                "options": self.options, "self_retrieval": self.self_check,
+                "held_out": self.held_out, "notes": self.notes,
                 "action_abs_mean": float(np.abs(self.actions).mean()) if len(self.actions) else None}
 
 
@@ -89,19 +99,25 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     eps = [e.index for e in dataset.episodes] if episodes is None else list(episodes)
     rows = dataset.rows(eps)
     is_vinn = policy.policy_type == "vinn"  # other types (bc) have no stored frames to find
-    lookup = _index_rows_for(policy, dataset) if check and is_vinn else None
+    lookup = _index_rows_for(policy, dataset) if is_vinn else None
     notes = []
-    if check and not is_vinn:
-        notes.append(f"a {policy.policy_type} policy stores no frames: no self-retrieval check")
-    elif check and lookup is None:
-        notes.append("frames are not from the dataset this bundle was built from: no self-retrieval check")
+    if not is_vinn:
+        notes.append(f"a {policy.policy_type} policy stores no frames: no self-retrieval check "
+                     f"and no held-out split to score")
+    elif lookup is None:
+        notes.append("frames are not from the dataset this bundle was built from: no self-retrieval "
+                     "check and no held-out action error")
     probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current") \
-        if lookup is not None else None
-    k_ahead = policy.vinn_options.k_ahead if hasattr(policy, "vinn_options") else None
-    expected_next = np.asarray(dataset.next_indices(k_ahead)) if probe is not None else None
+        if lookup is not None and check else None
+    k_ahead = policy.vinn_options.k_ahead if is_vinn else None
+    expected_next = np.asarray(dataset.next_indices(k_ahead)) if lookup is not None else None
+    held = lookup[rows] < 0 if lookup is not None else np.zeros(len(rows), bool)
+    protocol = policy.variant(mode="relative", buffer=0, state_weight=0.0) if held.any() else None
 
     n, d = len(rows), len(policy.joint_names)
     actions = np.zeros((n, d), dtype=np.float64)
+    protocol_actions = np.zeros((int(held.sum()), d), dtype=np.float64)
+    held_at = np.cumsum(held) - 1  # position of each held-out frame among them
     nearest_row = np.full(n, -1, dtype=np.int64)
     nearest_d = np.full(n, np.nan)
     chk = {"frames_checked": 0, "self_hits": 0, "duplicate_ties": 0, "misses": 0,
@@ -124,6 +140,8 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
                 nearest_row[i], nearest_d[i] = why[0]["row"], why[0]["distance"]
             if probe is not None:
                 _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk)
+            if protocol is not None and held[i]:
+                protocol_actions[held_at[i]] = protocol.act_on_embedding(emb, state)
             task.advance(1)
     self_check = None
     if probe is not None and chk["frames_checked"] == 0:
@@ -135,8 +153,40 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
         self_check = chk
     episode = np.asarray(ep_of[rows], dtype=np.int64)
     frame = rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)
+    held_out = None
+    if protocol is not None:
+        held_out = _held_out_error(policy, states, expected_next, rows[held], episode[held],
+                                   actions[held], protocol_actions, int(k_ahead))
+    elif lookup is not None:
+        notes.append("every replayed episode is in the bundle's index: no held-out action error "
+                     "(replay episodes it was not built from, e.g. build-index --episodes)")
     return ReplayResult(episode, frame, rows.astype(np.int64), actions, nearest_row, nearest_d,
-                        list(policy.joint_names), policy.options(), self_check, notes)
+                        list(policy.joint_names), policy.options(), self_check, notes, held_out)
+
+
+HELD_OUT_MEASURE = ("action MSE on frames of episodes not in the bundle's index, z-scored per joint "
+                    "by the std of the indexed frames' actions s[t+k]-s[t] (the report's measure: "
+                    "the mean-action predictor scores about 1.0)")
+
+
+def _held_out_error(policy, states, expected_next: np.ndarray, rows: np.ndarray,
+                    episodes: np.ndarray, replayed: np.ndarray, protocol: np.ndarray,
+                    k_ahead: int) -> dict[str, Any]:
+    """Held-out action error of the replayed actions and of the report's protocol, with the
+    mean-action predictor's, all on the same targets and scale."""
+    from holodex_cli.ablation.metrics import ActionScale, mean_action_mse, zscored_mse
+
+    states = np.asarray(states, dtype=np.float64)
+    indexed = np.asarray(policy.tables["dataset_row"], dtype=np.int64)
+    train_actions = states[expected_next[indexed]] - states[indexed]
+    target = states[expected_next[rows]] - states[rows]
+    scale = ActionScale.from_actions(train_actions)
+    return {"measure": HELD_OUT_MEASURE, "frames": int(len(rows)),
+            "episodes": sorted({int(e) for e in episodes}), "k_ahead": k_ahead,
+            "mse_as_replayed": zscored_mse(replayed, target, scale),
+            "replayed_mode": policy.vinn_options.mode,
+            "mse_report_protocol": zscored_mse(protocol, target, scale),
+            "mean_action_mse": mean_action_mse(train_actions, target, scale)}
 
 
 def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np.ndarray,
