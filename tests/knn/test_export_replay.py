@@ -1,5 +1,6 @@
 """export (bundle contents, options) and replay (actions for every frame, self-retrieval check)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from holodex_cli.artifacts import hash_tree, seal_manifest, sha256_file
 from holodex_cli.errors import OutputExistsError, UsageError
 from holodex_cli.knn.export import export_policy
+from holodex_cli.knn.retrieval import VinnOptions
 from holodex_cli.knn.replay import replay, write_actions
 from holodex_cli.runtime import BundleIntegrityError, Policy
 from tests.knn.helpers import make_bundle
@@ -26,8 +28,10 @@ def test_bundle_layout_and_manifest(built):
     root, ds, path = built
     m = json.loads((path / "manifest.json").read_text())
     assert m["kind"] == "policy" and m["policy"]["type"] == "vinn"
-    assert m["policy"]["options"] == {"k": 2, "weighting": "uniform", "temperature": 1.0, "mode": "current",
-                                      "k_ahead": 3, "buffer": 1, "state_weight": 0.0, "candidates": None}
+    # the options given at export, every other one at its default (new options included)
+    defaults = dataclasses.asdict(VinnOptions())
+    assert m["policy"]["options"] == {**defaults, "k": 2, "weighting": "uniform", "k_ahead": 3, "buffer": 1}
+    assert (defaults["temperature"], defaults["mode"], defaults["state_weight"]) == (1.0, "current", 0.0)
     assert set(m["files"]) == {"encoder/encoder.pt2", "encoder/backbone.pt", "index/index.faiss",
                                *(f"tables/{t}.npy" for t in ("state", "next_row", "episode", "frame",
                                                              "dataset_row", "timestamp"))}
