@@ -3,6 +3,7 @@ recorded in the dataset's time_source (issue 11: silently wrong data)."""
 
 from __future__ import annotations
 
+import json
 import logging
 import struct
 from pathlib import Path
@@ -120,6 +121,8 @@ def test_a_camera_stamped_seconds_ahead_falls_back_to_log_time(tmp_path, clean, 
     assert source[STATE] == "header.stamp"
     assert source[CAM].startswith("log_time (header.stamp implausible: header.stamp is 4 s ahead of log_time")
     assert f"{bad}: {CAM}: header.stamp is 4 s ahead of log_time" in log and "using log_time" in log
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert manifest["episodes"][0]["stats"]["time_source"][CAM] == source[CAM]  # said in the manifest
     assert _frames_ok(ds, spec) and ds.num_frames == 16  # the right frames, the whole span
     np.testing.assert_allclose(ds.states[:, 1], joint_value(1, (ds.timestamps - T0) / S), atol=1e-6)
 
