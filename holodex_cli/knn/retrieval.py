@@ -43,6 +43,9 @@ class VinnOptions:
     buffer: int = 0  # recency buffer size B (Holo-Dex used 10 with k = 1); 0 = off
     state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
+    # dynamic k: move on in the neighbour's demo until the target is at least this far (L2 in
+    # state units, rad for joints) from the current state; 0 = off (see knn.vinn.advance_rows)
+    min_step: float = 0.0
 
     def validate(self) -> "VinnOptions":
         """Raise ValueError naming the bad option; returns self."""
@@ -62,6 +65,8 @@ class VinnOptions:
              f"buffer must be an integer >= 0, got {self.buffer!r}")
         need(np.isfinite(self.state_weight) and self.state_weight >= 0,
              f"state_weight must be >= 0, got {self.state_weight!r}")
+        need(np.isfinite(self.min_step) and self.min_step >= 0,
+             f"min_step must be >= 0, got {self.min_step!r}")
         need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
              f"candidates must be an integer >= 1, got {self.candidates!r}")
         return self
@@ -78,6 +83,11 @@ class VinnOptions:
         if self.state_weight > 0:
             return max(base, self.candidates or max(64, 4 * base))
         return base
+
+
+def last_rows(episode: np.ndarray) -> np.ndarray:
+    """The last row of each row's run of equal episode ids (its demo's final frame)."""
+    return next_rows(episode, len(episode))
 
 
 def next_rows(episode: np.ndarray, k: int) -> np.ndarray:

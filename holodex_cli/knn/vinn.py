@@ -47,18 +47,54 @@ def neighbour_weights(distances: np.ndarray, weighting: str = "softmax",
     return w / w.sum(axis=1, keepdims=True)
 
 
+def advance_rows(rows: np.ndarray, reference: np.ndarray, states: np.ndarray,
+                 last_row: np.ndarray, min_distance: float) -> np.ndarray:
+    """Move each row forward in its own demo until its state is ``min_distance`` from ``reference``.
+
+    rows: (Q, k) future rows (already ``k_ahead`` past the neighbours); reference: (Q, D) or
+    (Q, k, D) states to measure from; last_row: (N,) the last row of each row's demo. A row stops
+    at its demo's end. This is Holo-Dex's deploy-time dynamic k (``min_action_distance``): a
+    neighbour inside a pause of the demonstrator would otherwise command a zero action, and a
+    policy that does not move sees the same image and picks the same pause again.
+    """
+    rows = np.array(rows, dtype=np.int64, copy=True)
+    if min_distance <= 0 or rows.size == 0:
+        return rows
+    ref = np.asarray(reference, dtype=np.float64)
+    if ref.ndim == 2:
+        ref = ref[:, None, :]
+    end = last_row[np.maximum(rows, 0)]
+    while True:
+        near = np.linalg.norm(states[np.maximum(rows, 0)] - ref, axis=-1) < min_distance
+        move = near & (rows < end) & (rows >= 0)
+        if not move.any():
+            return rows
+        rows[move] += 1
+
+
 def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray,
                  next_index: np.ndarray, current: np.ndarray | None = None,
-                 mode: str = "current") -> np.ndarray:
+                 mode: str = "current", *, last_row: np.ndarray | None = None,
+                 min_step: float = 0.0) -> np.ndarray:
     """Actions for Q queries.
 
     neighbours: (Q, k) row ids into the state table; weights: (Q, k); states: (N, D) table;
     next_index: (N,) row k-ahead within each row's episode (already clamped); current: (Q, D)
-    robot states (mode ``"current"`` only).
+    robot states (mode ``"current"`` only). With ``min_step`` > 0 each neighbour's future row
+    moves on in its demo (``advance_rows``) until its state is that far from the reference
+    (the current state, or the neighbour's own in mode ``"relative"``); ``last_row`` is needed.
     """
     neighbours = np.asarray(neighbours)
     safe = np.where(neighbours < 0, 0, neighbours)  # padded ids carry weight 0
-    future = states[next_index[safe]].astype(np.float64)  # (Q, k, D)
+    rows = next_index[safe]
+    if min_step > 0:
+        if last_row is None:
+            raise ValueError("min_step needs last_row (each row's last row in its demo)")
+        if mode == "current" and current is None:
+            raise ValueError("mode 'current' needs the current state")
+        ref = np.asarray(current) if mode == "current" else states[safe]
+        rows = advance_rows(rows, ref, states, last_row, min_step)
+    future = states[rows].astype(np.float64)  # (Q, k, D)
     w = np.asarray(weights, dtype=np.float64)[..., None]
     if mode == "current":
         if current is None:

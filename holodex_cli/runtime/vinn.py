@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from holodex_cli.knn.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
-from holodex_cli.knn.retrieval import NeighbourSearch, Neighbours, VinnOptions, next_rows
+from holodex_cli.knn.retrieval import NeighbourSearch, Neighbours, VinnOptions, last_rows, next_rows
 from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
 from holodex_cli.runtime.base import Policy
 from holodex_cli.runtime.bundle import BundleError
@@ -39,6 +39,7 @@ class VinnPolicy(Policy):
                               f"encoder's {self.embedding_dim}-d embeddings; re-export",
                               path=self.bundle.path)
         self.tables["state"] = np.ascontiguousarray(self.tables["state"], dtype=np.float32)
+        self.last_row = last_rows(self.tables["episode"])
         self._export_k_ahead = int(v["k_ahead"])
         search = {k: overrides.pop(k) for k in SEARCH_OPTIONS if k in overrides}
         set_search_params(self.index, **search)
@@ -75,7 +76,8 @@ class VinnPolicy(Policy):
         nb = self.search.search(embedding, state)
         w = neighbour_weights(nb.distances[None], opts.weighting, opts.temperature)[0]
         action = vinn_actions(nb.ids[None], w[None], self.tables["state"], self.next_row,
-                              current=state[None], mode=opts.mode)[0]
+                              current=state[None], mode=opts.mode, last_row=self.last_row,
+                              min_step=opts.min_step)[0]
         self.search.remember(nb.ids, w)
         t = self.tables
         self._last = [

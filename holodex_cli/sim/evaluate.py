@@ -19,9 +19,11 @@ import numpy as np
 
 from holodex_cli.errors import UsageError
 from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.sim import privileged
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.objects import select_objects
 from holodex_cli.sim.references import reference_policy
+from holodex_cli.sim.retrieval_quality import RetrievalProbe
 from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.tasks import Task, get_task
 from holodex_cli.sim.world import JOINT_NAMES
@@ -61,6 +63,8 @@ class EvalResult:
     time_limit_s: float
     outcomes: list[EpisodeOutcome] = field(default_factory=list)
     video: str | None = None
+    # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
+    retrieval: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -102,7 +106,7 @@ def _describe(policy) -> str:
 
 
 def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
-                rate: float, video=None) -> EpisodeOutcome:
+                rate: float, video=None, probe: RetrievalProbe | None = None) -> EpisodeOutcome:
     sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
     start = start_episode(task, objects, seed, episode, max(sizes))
     world = start.world
@@ -117,6 +121,8 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
         limit_steps = int(round(task.time_limit_s / dt))
         if video is not None:
             video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
+        if probe is not None:
+            probe.start_episode()
         while steps < limit_steps and success_time is None:
             images = {c: world.render(c, *map(int, policy.camera_shapes[c]))[0]
                       for c in policy.cameras}
@@ -125,6 +131,9 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
             if action.shape != state.shape:
                 raise UsageError(f"the policy returned an action of shape {action.shape}; the "
                                  f"sim expects {state.shape} (one value per joint)")
+            if probe is not None:
+                probe.observe(privileged.current_pose(task, world, start.setup), world.object,
+                              policy.explain())
             target = np.empty(len(JOINT_NAMES))
             target[joint_index] = state + np.nan_to_num(action)
             world.set_target(target)
@@ -141,6 +150,8 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
                     break
         if video is not None:
             video.end_episode(success_time is not None)
+        if probe is not None:
+            probe.end_episode()
         return EpisodeOutcome(
             episode=episode, object=world.object.name, success=success_time is not None,
             time_to_success_s=None if success_time is None else round(success_time, 3),
@@ -152,8 +163,13 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
 
 def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
-             progress: ProgressFactory = null_progress) -> EvalResult:
-    """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes."""
+             progress: ProgressFactory = null_progress, demos: str | Path | None = None,
+             retrieval: bool = True) -> EvalResult:
+    """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
+
+    With ``retrieval`` (and a policy that retrieves rows of a sim-recorded dataset: ``demos``, or
+    the dataset its bundle records) the result carries the retrieval-quality diagnostic.
+    """
     if isinstance(policy, str):
         policy = reference_policy(policy)
     task = get_task(task) if isinstance(task, str) else task
@@ -166,10 +182,11 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         from holodex_cli.sim.video import RolloutVideo
 
         recorder = RolloutVideo(video, tile=128, fps=VIDEO_FPS)
+    probe = RetrievalProbe.for_policy(task, policy, demos) if retrieval else None
     outcomes: list[EpisodeOutcome] = []
     with progress(f"eval {task.name}", total=episodes, unit="ep") as bar:
         for ep in range(episodes):
-            outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder)
+            outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder, probe)
             outcomes.append(outcome)
             bar.advance(1, ok=sum(o.success for o in outcomes))
     k = sum(o.success for o in outcomes)
@@ -180,4 +197,5 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         episodes=episodes, successes=k, success_rate=k / episodes, ci95=wilson_interval(k, episodes),
         time_to_success_s={"mean": round(statistics.fmean(times), 3) if times else None,
                            "median": round(statistics.median(times), 3) if times else None},
-        rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes, video=video_path)
+        rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes, video=video_path,
+        retrieval=probe.summary() if probe is not None else None)

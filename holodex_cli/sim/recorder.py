@@ -22,7 +22,7 @@ from holodex_cli import __version__
 from holodex_cli.artifacts import atomic_directory, provenance, sha256_file, write_manifest
 from holodex_cli.errors import UsageError
 from holodex_cli.progress import ProgressFactory, null_progress
-from holodex_cli.sim import rosbag
+from holodex_cli.sim import privileged, rosbag
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.objects import select_objects
 from holodex_cli.sim.scene import CAMERAS, DEPTH_CAMERAS
@@ -128,6 +128,9 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
     success_time = None
     dropped = 0
     prev_cmd = world.target()
+    track_every = _period_steps(privileged.TRACK_HZ, dt, "object track")
+    track_t: list[float] = []
+    track: list[dict[str, float]] = []
     with rosbag.RosbagMcap(path) as bag:
         try:
             step = 0
@@ -147,6 +150,9 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
                                     stamp + jitter + int(rng.uniform(2e5, 1.5e6)), JOINT_NAMES,
                                     world.joint_positions(), world.joint_velocities(),
                                     world.joint_efforts())
+                if step % track_every == 0:
+                    track_t.append(t)
+                    track.append(privileged.current_pose(task, world, start.setup))
                 dropped += _publish_cameras(bag, world, config, rng, t, t0_ns, next_frame)
                 if step % 10 == 0 and success_time is None and task.success(world):
                     success_time = t
@@ -176,6 +182,8 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
                 "physics_hz": f"{1 / dt:.0f}", "camera_hz": f"{config.camera_hz:g}",
                 "joint_state_hz": f"{config.joint_state_hz:g}", "image_size": str(size),
                 "holodex_version": __version__,
+                "stamp_origin_ns": str(t0_ns),  # header stamp of sim time 0
+                privileged.TRACK_KEY: privileged.encode_track(track_t, track),
             }
             bag.close({METADATA_NAME: metadata})
             summary["messages"] = dict(sorted(bag.counts.items()))

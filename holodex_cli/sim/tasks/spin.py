@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from holodex_cli.sim import gl
+from holodex_cli.sim import gl, scene
 from holodex_cli.sim.hand_mjcf import FINGER_JOINTS, JOINT_LIMITS, TIP_RADIUS
 from holodex_cli.sim.kinematics import FingerIK
 from holodex_cli.sim.objects import ObjectSpec
@@ -22,24 +22,38 @@ from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
 
 mujoco = gl.import_mujoco()
 
-SPOKES = {"bar": 2, "cross": 4, "tri": 3, "knob": 1}
+SPOKES = {"bar": 2, "cross": 4, "tri": 3, "knob": 1, "lever": 1, "tee": 1}
 SPINDLE_HEIGHT = 0.072  # spoke mid-plane (m); the palm is at 0.16
-SPINDLE_CENTER = (0.0, 0.05)
+SPINDLE_CENTER = (0.0, 0.0525)
+# Half-ranges (m) of the spindle's random placement. Wide enough that a blind replay of a demo
+# (or the nearest joint state) pushes at the wrong place: the policy has to look.
+SPINDLE_RANGE = (0.015, 0.01)
 GOAL_RAD = math.pi / 2
+
+# cam_1 as in every palm-down task; cam_2 and cam_3 look down on the spindle from between the
+# table and the fingers, where the handle's angle (the thing a policy must see) is large in view
+# and the hand's rest pose is mostly out of frame.
+RIG = scene.RigLayout("palm-down-spindle", scene.HAND_POS, scene.HAND_XYAXES, (
+    scene.CAMERA_POSES[0],
+    scene.CameraPose("cam_2", (0.13, 0.085, 0.12), (0.0, 0.05, 0.058), 44.0),
+    scene.CameraPose("cam_3", (-0.05, 0.20, 0.125), (0.0, 0.05, 0.058), 44.0),
+))
 
 
 def _spin(name, shape, size, rgba, split):
     return ObjectSpec(name=name, shape=shape, size=size, rgba=rgba, split=split)
 
 
-# size = (spoke length from the axis, spoke half-width, spoke half-height)
+# size = (handle length from the axis, handle half-width, handle half-height). Every object has
+# a single handle, so its angle (random per episode over the full turn) decides where a finger
+# must push: a blind push lands on it by chance only.
 CATALOGUE = (
-    _spin("red-bar", "bar", (0.046, 0.0065, 0.010), (0.85, 0.15, 0.12, 1), "train"),
-    _spin("blue-cross", "cross", (0.043, 0.006, 0.010), (0.15, 0.3, 0.85, 1), "train"),
-    _spin("orange-valve", "tri", (0.045, 0.006, 0.010), (0.95, 0.55, 0.1, 1), "train"),
-    _spin("green-bar", "bar", (0.050, 0.008, 0.011), (0.2, 0.7, 0.25, 1), "unseen"),
-    _spin("yellow-knob", "knob", (0.046, 0.006, 0.009), (0.92, 0.85, 0.15, 1), "unseen"),
-    _spin("purple-cross", "cross", (0.040, 0.0055, 0.009), (0.55, 0.2, 0.7, 1), "unseen"),
+    _spin("red-lever", "lever", (0.046, 0.0065, 0.010), (0.85, 0.15, 0.12, 1), "train"),
+    _spin("blue-tee", "tee", (0.044, 0.006, 0.010), (0.15, 0.3, 0.85, 1), "train"),
+    _spin("orange-knob", "knob", (0.046, 0.006, 0.009), (0.95, 0.55, 0.1, 1), "train"),
+    _spin("green-lever", "lever", (0.050, 0.008, 0.011), (0.2, 0.7, 0.25, 1), "unseen"),
+    _spin("yellow-knob", "knob", (0.042, 0.0055, 0.009), (0.92, 0.85, 0.15, 1), "unseen"),
+    _spin("purple-tee", "tee", (0.048, 0.0065, 0.010), (0.55, 0.2, 0.7, 1), "unseen"),
 )
 
 
@@ -48,6 +62,7 @@ class SpinTask(Task):
     description = "spin the object on its spindle 90 degrees counter-clockwise within 30 s"
     time_limit_s = 30.0
     catalogue = CATALOGUE
+    rig = RIG
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
         length, hw, hh = obj.size[:3]
@@ -59,6 +74,9 @@ class SpinTask(Task):
                 f'<geom name="spoke_{k}" class="world" type="box" size="{length / 2:.4f} {hw} {hh}" '
                 f'pos="{length / 2 * math.cos(a):.5f} {length / 2 * math.sin(a):.5f} 0" '
                 f'euler="0 0 {a:.6f}" rgba="{obj.rgba_text}"/>')
+        if obj.shape == "tee":  # a crossbar at the handle's end
+            geoms.append(f'<geom name="tee" class="world" type="box" size="0.004 {2 * hw:.4f} {hh}" '
+                         f'pos="{length - 0.004:.4f} 0 0" rgba="{obj.rgba_text}"/>')
         if obj.shape == "knob":
             geoms.append(f'<geom name="hub" class="world" type="cylinder" size="0.022 0.006" '
                          f'pos="0 0 {-hh + 0.002:.4f}" rgba="{obj.rgba_text}"/>')
@@ -83,8 +101,8 @@ class SpinTask(Task):
 
     def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
         x, y = SPINDLE_CENTER
-        return {"x": x + float(rng.uniform(-0.010, 0.010)),
-                "y": y + float(rng.uniform(-0.008, 0.008)),
+        return {"x": x + float(rng.uniform(-SPINDLE_RANGE[0], SPINDLE_RANGE[0])),
+                "y": y + float(rng.uniform(-SPINDLE_RANGE[1], SPINDLE_RANGE[1])),
                 "angle": float(rng.uniform(0, 2 * math.pi))}
 
     def reset(self, world, setup: EpisodeSetup) -> None:
@@ -105,6 +123,21 @@ class SpinTask(Task):
 
     def success(self, world) -> bool:
         return self.rotation(world) >= GOAL_RAD
+
+    def object_pose(self, world) -> dict[str, float]:
+        """Privileged: spindle position (m) and the handle's angle (rad, unwrapped)."""
+        return {"x": float(world.spin_center[0]), "y": float(world.spin_center[1]),
+                "angle": float(world.data.qpos[world.spin_qadr])}
+
+    @staticmethod
+    def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, float]:
+        """Spindle offset (mm) and handle angle difference (deg, modulo the object's symmetry)."""
+        n = min(SPOKES.get(getattr(o, "shape", "lever"), 1) for o in (obj_a, obj_b))
+        period = 2 * math.pi / n
+        d = (a["angle"] - b["angle"]) % period
+        deg = math.degrees(min(d, period - d))
+        mm = 1000.0 * math.hypot(a["x"] - b["x"], a["y"] - b["y"])
+        return {"position_mm": mm, "angle_deg": deg, "cost": mm + deg}
 
     def progress(self, world) -> float:
         return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))

@@ -1,0 +1,119 @@
+"""Why a VINN policy fails or works in closed loop: encoders x VINN rules on one dataset.
+
+Every encoder embeds the dataset's training episodes once; every rule is a variant of the same
+in-memory bundle (``VinnPolicy.variant``), so only the rule differs between rows. Each row is
+scored in the sim on the same seeded episodes and prints its success with the 95% Wilson
+interval, next to the retrieval diagnostic: at the first control tick, how far the retrieved
+demo's (privileged) object pose is from the episode's (``holodex_cli.sim.retrieval_quality``).
+
+    python bench/vinn_closed_loop.py DATASET --task spin --episodes 20 --seed 2000 \\
+        --encoder random:small:64 --encoder runs/enc_byol \\
+        --rule k=1,buffer=10 --rule k=5 --rule k=1,buffer=10,mode=relative
+
+``--encoder`` is an encoder directory or ``random:ARCH:SIZE`` (random init, the reference a
+trained encoder must beat). ``--rule`` takes VINN options as ``name=value`` pairs.
+Development seeds are < 9000 by convention here; report seeds are 9000 and above.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _parse_rule(text: str) -> dict:
+    out = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, _, value = part.partition("=")
+        for cast in (int, float):
+            try:
+                value = cast(value)
+                break
+            except ValueError:
+                continue
+        out[name] = value
+    return out
+
+
+def _encoder(spec_text: str, dataset, cameras, train_rows, seed: int):
+    from holodex_cli.ablation import adapters
+    from holodex_cli.models.bc import RowView, image_stats
+    from holodex_cli.models.encoder_store import load_encoder
+
+    if spec_text.startswith("random:"):
+        _, arch, size = spec_text.split(":")
+        mean, std = image_stats({c: RowView(dataset.images(c), train_rows) for c in cameras}, seed=seed)
+        backbone, spec = adapters.random_encoder(arch, int(size), list(cameras), dataset, seed, mean, std)
+        return backbone, spec
+    backbone, spec, _ = load_encoder(spec_text)
+    return backbone, spec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dataset")
+    ap.add_argument("--task", required=True)
+    ap.add_argument("--encoder", action="append", required=True)
+    ap.add_argument("--rule", action="append", default=None)
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=2000)
+    ap.add_argument("--objects", default="train")
+    ap.add_argument("--camera", action="append", default=None)
+    ap.add_argument("--train-episodes", default=None, help="e.g. 0-23 (default: all)")
+    ap.add_argument("--json", default=None, help="also write the rows to this file")
+    ap.add_argument("--video", default=None, help="an MP4 of the rollouts (first encoder and rule)")
+    args = ap.parse_args(argv)
+
+    from holodex_cli.ablation import adapters
+    from holodex_cli.io.dataset import Dataset
+    from holodex_cli.runtime import Policy
+    from holodex_cli.sim.evaluate import evaluate
+
+    ds = Dataset.open(args.dataset)
+    cameras = args.camera or list(ds.cameras[:1])
+    eps = [e.index for e in ds.episodes]
+    if args.train_episodes:
+        lo, hi = map(int, args.train_episodes.split("-"))
+        eps = [e for e in eps if lo <= e <= hi]
+    rows = ds.rows(eps)
+    rules = [_parse_rule(r) for r in (args.rule or ["k=1,buffer=10"])]
+    results = []
+    with tempfile.TemporaryDirectory(prefix="holodex-bench-") as tmp:
+        for n, enc in enumerate(args.encoder):
+            backbone, spec = _encoder(enc, ds, cameras, rows, seed=0)
+            emb = adapters.embed_rows(backbone, spec, ds, cameras)
+            path = Path(tmp) / f"enc{n}"
+            path.mkdir()
+            adapters.write_vinn_policy(path, backbone, spec, ds, cameras, rows, emb[rows], k=1,
+                                       weighting="nearest", temperature=1.0, mode="current",
+                                       source={"bench": enc})
+            base = Policy.load(path)
+            for rule in rules:
+                policy = base.variant(**rule)
+                t0 = time.perf_counter()
+                r = evaluate(policy, args.task, episodes=args.episodes, seed=args.seed,
+                             objects=args.objects, demos=args.dataset,
+                             video=args.video if not results else None)
+                row = {"encoder": enc, "rule": rule, "successes": r.successes,
+                       "episodes": r.episodes, "ci95": [round(v, 3) for v in r.ci95],
+                       "retrieval": getattr(r, "retrieval", None),
+                       "failed": [[o.episode, o.object, o.progress] for o in r.outcomes if not o.success],
+                       "success_times_s": sorted(o.time_to_success_s for o in r.outcomes if o.success),
+                       "wall_s": round(time.perf_counter() - t0, 1)}
+                results.append(row)
+                print(json.dumps(row), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
