@@ -61,10 +61,10 @@ PALM_DOWN = RigLayout("palm-down", HAND_POS, HAND_XYAXES, CAMERA_POSES)
 PALM_UP_HAND_POS = (0.0, 0.0, 0.10)
 PALM_UP = RigLayout(
     "palm-up", PALM_UP_HAND_POS, "0 0 1 1 0 0",
-    (  # above the palm: front-left over the fingers, right side, behind the wrist
-        CameraPose("cam_1", (-0.13, 0.17, 0.27), (0.0, -0.035, 0.115), 50.0),
-        CameraPose("cam_2", (0.21, -0.02, 0.26), (0.0, -0.035, 0.115), 50.0),
-        CameraPose("cam_3", (0.03, -0.22, 0.29), (0.0, -0.03, 0.115), 50.0),
+    (  # above the palm: front-left over the fingers, right side, overhead from the wrist
+        CameraPose("cam_1", (-0.13, 0.11, 0.29), (0.0, -0.035, 0.12), 40.0),
+        CameraPose("cam_2", (0.20, -0.06, 0.26), (0.0, -0.035, 0.12), 40.0),
+        CameraPose("cam_3", (0.02, -0.11, 0.33), (0.0, -0.03, 0.12), 46.0),
     ))
 
 

@@ -71,15 +71,15 @@ def footprint(obj: ObjectSpec) -> list[tuple[str, tuple[float, ...], tuple[float
     raise ValueError(f"unknown rotate shape {obj.shape!r}")
 
 
-def ray_hit(obj: ObjectSpec, theta: float) -> tuple[float, float]:
+def ray_hit(obj: ObjectSpec, theta: float) -> tuple[float, float, float]:
     """Where a ray from the object's centre at object-frame angle ``theta`` leaves its outline:
-    (distance, angle between the ray and the outline's outward normal there)."""
+    (distance, angle between the ray and the outline's outward normal there, normal angle)."""
     u = np.array([math.cos(theta), math.sin(theta)])
-    best, off = 0.0, 0.0
+    best, off, normal = 0.0, 0.0, theta
     for kind, half, centre in footprint(obj):
         if kind == "disc":
             if half[0] > best:
-                best, off = half[0], 0.0
+                best, off, normal = half[0], 0.0, theta
             continue
         c = np.array(centre)
         lo, hi = c - np.array(half), c + np.array(half)
@@ -93,7 +93,8 @@ def ray_hit(obj: ObjectSpec, theta: float) -> tuple[float, float]:
                     t, axis = tk, k
         if t > best:
             best, off = t, math.acos(min(1.0, abs(float(u[axis]))))
-    return best, off
+            normal = (0.0 if u[0] > 0 else math.pi) if axis == 0 else math.copysign(math.pi / 2, u[1])
+    return best, off, normal
 
 
 def ray_extent(obj: ObjectSpec, theta: float) -> float:
@@ -109,6 +110,54 @@ def pinch_angles(obj: ObjectSpec, max_off_deg: float = 32.0) -> list[float]:
         th = math.radians(a)
         if all(ray_hit(obj, t)[1] <= math.radians(max_off_deg) for t in (th, th + math.pi)):
             out.append(th)
+    return out
+
+
+Contact = tuple[np.ndarray, np.ndarray]  # a point on the outline and its outward normal (2-D)
+COUPLE_OFFSETS = (0.6, 0.3)  # couple contacts sit this fraction of the way out along their face
+
+
+def _unit(a: float) -> np.ndarray:
+    return np.array([math.cos(a), math.sin(a)])
+
+
+def couples(obj: ObjectSpec) -> list[tuple[Contact, Contact]]:
+    """Contact pairs on opposite faces, offset so that pushing both into the object (along
+    their normals) turns it counter-clockwise: a couple, as when twisting a key."""
+    out = []
+    if obj.shape == "box":
+        for k in (0, 1):
+            for off in COUPLE_OFFSETS:
+                pair = []
+                for side in (0, 2):
+                    n = _unit((k + side) * math.pi / 2)
+                    t = np.array([-n[1], n[0]])  # z x n: the counter-clockwise tangent
+                    h_n, h_t = (obj.size[0], obj.size[1]) if k == 0 else (obj.size[1], obj.size[0])
+                    pair.append((n * h_n + t * off * h_t, n))
+                out.append(tuple(pair))
+    elif obj.shape in ("cross", "tee"):
+        length, hw = obj.size[0], obj.size[1]
+        arms = (0, 1) if obj.shape == "cross" else (0,)
+        for k in arms:
+            for along in (0.65, 0.85):
+                pair = []
+                for side in (0, 2):
+                    d = _unit((k + side) * math.pi / 2)
+                    n = -np.array([-d[1], d[0]])  # the arm's side that a CCW turn pushes into
+                    pair.append((d * along * length + n * hw, n))
+                out.append(tuple(pair))
+    return out
+
+
+def pinches(obj: ObjectSpec) -> list[tuple[Contact, Contact]]:
+    """Contact pairs on a line through the centre (friction does the turning)."""
+    out = []
+    for th in pinch_angles(obj):
+        pair = []
+        for t in (th, th + math.pi):
+            r, _, normal = ray_hit(obj, t)
+            pair.append((_unit(t) * r, _unit(normal)))
+        out.append(tuple(pair))
     return out
 
 

@@ -13,11 +13,15 @@ import math
 
 import numpy as np
 
+from holodex_cli.sim import gl
 from holodex_cli.sim.hand_mjcf import FINGER_JOINTS, FINGERS, TIP_RADIUS
 from holodex_cli.sim.kinematics import FingerIK
-from holodex_cli.sim.tasks.rotate import GOAL_RAD, PALM_TOP, half_height, pinch_angles, ray_extent
+from holodex_cli.sim.tasks.rotate import (GOAL_RAD, PALM_TOP, couples, half_height, pinches,
+                                          ray_extent)
 from holodex_cli.sim.tasks.rotate_reach import GRID_STEP, GRID_X0, GRID_Y0, REACH_MAP
-from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams
+from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams, _min_jerk
+
+mujoco = gl.import_mujoco()
 
 # Starting guesses for the IK of a digit's first waypoint (a curled finger, a thumb over the palm).
 READY = {f: [np.array([0.0, 1.1, 1.0, 0.8]), np.array([0.0, 1.4, 0.8, 0.5])]
@@ -25,7 +29,7 @@ READY = {f: [np.array([0.0, 1.1, 1.0, 0.8]), np.array([0.0, 1.4, 0.8, 0.5])]
 READY["thumb"] = [np.array([1.2, 0.6, 0.8, 0.8]), np.array([0.8, 1.0, 0.5, 0.5])]
 PAIRS = [(a, b) for a in FINGERS for b in FINGERS if a != b]
 THUMB_SECTOR = (math.radians(-160), math.radians(70))  # thumb contacts: right of the object
-HOME = np.array([0.0, -0.036])  # where the strokes keep the object: the middle of the reach
+HOME = np.array([0.0, -0.044])  # where the strokes keep the object: the middle of the reach
 PINCH_HEIGHT = 0.022  # fingertip centres this far above the palm while pinching (m)
 
 
@@ -53,6 +57,7 @@ class RotateTeacher(TaskTeacher):
     REACH_TOL = 0.002  # contact waypoints (m)
     APPROACH_TOL = 0.007  # hover and clear waypoints: only need to be near
     STEPS = 4  # arc waypoints per stroke
+    CHOICES = 4  # strokes tried out in a physics rollout before one is chosen
     FAR = 0.6  # preferred pinches: both contacts at least this fraction of the circumradius out
     MAX_SHIFT = 0.008  # a stroke carries the object at most this far back towards HOME (m)
 
@@ -60,18 +65,19 @@ class RotateTeacher(TaskTeacher):
         super().__init__(world, params, rng)
         self.task = task
         self.ik = FingerIK(world)
+        self.scratch = mujoco.MjData(world.model)
         obj = world.object
         self.hz = half_height(obj)
         self.z_pinch = PALM_TOP + min(PINCH_HEIGHT, 2 * self.hz - 0.006)
         self.z_hover = PALM_TOP + 2 * self.hz + TIP_RADIUS + self.LIFT
-        angles = pinch_angles(obj)
-        self.extent = {round(a, 6): ray_extent(obj, a) for a in angles}
+        circ = max(ray_extent(obj, math.radians(d)) for d in range(0, 360, 5))
+        pinch = pinches(obj)
         # pinch near the object's far ends: pinched across a narrow side, a long object's ends
         # swing into the (wide) finger links beside the tips
-        circ = max(ray_extent(obj, math.radians(d)) for d in range(0, 360, 5))
-        wide = [a for a in angles
-                if min(self.extent[round(a, 6)], ray_extent(obj, a + math.pi)) >= self.FAR * circ]
-        self.angle_sets = [wide, angles] if len(wide) < len(angles) else [angles]
+        far = [g for g in pinch if min(np.linalg.norm(g[0][0]), np.linalg.norm(g[1][0]))
+               >= self.FAR * circ]
+        self.couple_list = couples(obj)
+        self.grip_sets = [self.couple_list + far, self.couple_list + pinch]
         self.strokes = 0
         self.failed_plans = 0
         self.active: tuple[str, ...] = ()
@@ -115,42 +121,46 @@ class RotateTeacher(TaskTeacher):
                     break
         return best
 
-    def _digit_points(self, centre, psi, sweep, radius, shift):
-        """Hover, clear, contact, arc..., release, lift: the object turns by ``sweep`` about
-        its centre while the centre moves by ``shift`` (back towards HOME)."""
-        r_touch = radius + TIP_RADIUS - self.PRESS
-        r_clear = radius + TIP_RADIUS + self.CLEAR
-        z, zh = self.z_pinch, self.z_hover
-        steps = np.linspace(0.0, 1.0, self.STEPS + 1)
-        arc = [self._contact(centre + s * shift, psi + sweep * s, r_touch, z) for s in steps]
-        end, last = centre + shift, psi + sweep
-        return ([self._contact(centre, psi, r_clear, zh), self._contact(centre, psi, r_clear, z)]
-                + arc + [self._contact(end, last, r_clear, z), self._contact(end, last, r_clear, zh)])
+    def _tip(self, centre, yaw: float, contact, s: float, sweep: float, shift, gap: float,
+             z: float) -> np.ndarray:
+        """Tip centre ``gap`` outside ``contact`` (object frame) once the object has turned by
+        ``s * sweep`` and moved by ``s * shift`` from (centre, yaw)."""
+        point, normal = contact
+        a = yaw + s * sweep
+        c, sn = math.cos(a), math.sin(a)
+        local = point + normal * (TIP_RADIUS + gap)
+        xy = centre + s * shift + np.array([c * local[0] - sn * local[1], sn * local[0] + c * local[1]])
+        return np.array([xy[0], xy[1], z])
 
-    def _candidates(self, centre, yaw: float, sweep: float, shift, angles):
-        """(margin, theta, pair) of every pinch whose arcs lie inside both digits' reach."""
+    def _digit_points(self, centre, yaw, contact, sweep, shift):
+        """Hover, clear, contact, arc..., release, lift for one digit."""
+        z, zh = self.z_pinch, self.z_hover
+        tip = lambda s, gap, zz: self._tip(centre, yaw, contact, s, sweep, shift, gap, zz)  # noqa: E731
+        arc = [tip(s, -self.PRESS, z) for s in np.linspace(0.0, 1.0, self.STEPS + 1)]
+        return ([tip(0, self.CLEAR, zh), tip(0, self.CLEAR, z)] + arc
+                + [tip(1, self.CLEAR, z), tip(1, self.CLEAR, zh)])
+
+    def _candidates(self, centre, yaw: float, sweep: float, shift, grips):
+        """(margin, grip, pair) of every grip whose contacts stay inside both digits' reach."""
         out = []
-        for theta in angles:
-            psi = yaw + theta
-            ra = self.extent[round(theta, 6)] + TIP_RADIUS
-            rb = ray_extent(self.world.object, theta + math.pi) + TIP_RADIUS
+        for g, grip in enumerate(grips):
             for i, (a, b) in enumerate(PAIRS):
                 worst = 99
-                for digit, start, r in ((a, psi, ra), (b, psi + math.pi, rb)):
+                for digit, contact in ((a, grip[0]), (b, grip[1])):
                     for s in (0.0, 0.5, 1.0):
-                        ang = start + sweep * s
+                        p = self._tip(centre, yaw, contact, s, sweep, shift, 0.0, 0.0)
                         if digit == "thumb":
-                            w = math.atan2(math.sin(ang), math.cos(ang))
+                            w = math.atan2(p[1] - centre[1], p[0] - centre[0])
                             if not THUMB_SECTOR[0] <= w <= THUMB_SECTOR[1]:
                                 worst = 0
-                        p = self._contact(centre + s * shift, ang, r, 0)
+                                break
                         worst = min(worst, self._margin(digit, p))
                         if worst == 0:
                             break
                     if worst == 0:
                         break
                 if worst > 0:
-                    out.append((worst, theta, i))
+                    out.append((worst, g, i))
         out.sort(key=lambda c: (-c[0], c[1], c[2]))
         return out
 
@@ -162,12 +172,49 @@ class RotateTeacher(TaskTeacher):
         norm = float(np.linalg.norm(shift))
         if norm > self.MAX_SHIFT:
             shift *= self.MAX_SHIFT / norm
-        passes = [(angles, need, fraction) for angles in self.angle_sets
-                  for need, fraction in [(2, f) for f in (1.0, 0.7, 0.45, 0.3)] + [(1, 0.45), (1, 0.3)]]
-        for angles, need, fraction in passes:
+        plans = []
+        for grips in self.grip_sets:
+            plans += self._plan_grip(q_from, centre, yaw, shift, grips, self.CHOICES - len(plans))
+            if grips is self.grip_sets[0] and len(plans) < self.CHOICES:
+                push = self._plan_push(q_from, centre, yaw)  # before any narrow pinch
+                if push is not None:
+                    plans.append(push)
+            if len(plans) >= self.CHOICES:
+                break
+        if len(plans) <= 1:
+            return plans[0] if plans else None
+        # try each on a scratch copy of the physics (the teacher's privileged model of the
+        # world) and keep the one that turns the object furthest, still upright in the hand
+        gains = [self._rollout(q_from, wp) for _, wp, _ in plans]
+        return plans[int(np.argmax(gains))]
+
+    def _rollout(self, q_from: np.ndarray, waypoints) -> float:
+        m, d = self.world.model, self.scratch
+        mujoco.mj_copyData(d, m, self.world.data)
+        body, adr = self.world.rot_body, self.world.actuator_ids
+        yaw0 = _yaw(d, body)
+        q_prev = np.array(q_from, float)
+        dt = m.opt.timestep
+        for q_goal, dur in zip(waypoints, _durations(len(waypoints))):
+            n = max(1, int(round(dur / self.params.speed / dt / 10)))
+            for k in range(n):
+                s = _min_jerk((k + 1) / n)
+                d.ctrl[adr] = q_prev + (q_goal - q_prev) * s
+                mujoco.mj_step(m, d, nstep=10)
+            q_prev = q_goal
+        mujoco.mj_step(m, d, nstep=100)
+        delta = _yaw(d, body) - yaw0
+        gain = math.atan2(math.sin(delta), math.cos(delta))
+        r = d.xmat[body].reshape(3, 3)
+        held = d.xpos[body, 2] > self.world.rot_rest_z - 0.004 and r[2, 2] > math.cos(0.3)
+        return gain if held else gain - 10.0
+
+    def _plan_grip(self, q_from, centre, yaw, shift, grips, limit: int) -> list:
+        out = []
+        for need, fraction in [(2, f) for f in (1.0, 0.7, 0.45, 0.3)] + [(1, 0.45), (1, 0.3)]:
             sweep = math.radians(self.params.stroke_deg) * fraction
             tried = 0
-            for score, theta, i in self._candidates(centre, yaw, sweep, shift, angles):
+            for score, g, i in self._candidates(centre, yaw, sweep, shift, grips):
                 if score < need:
                     break  # at the edge of reach: a shorter stroke deeper inside first
                 a, b = PAIRS[i]
@@ -176,17 +223,14 @@ class RotateTeacher(TaskTeacher):
                 if tried >= 6:
                     break
                 tried += 1
-                psi = yaw + theta
-                ra = self.extent[round(theta, 6)]
-                rb = ray_extent(self.world.object, theta + math.pi)
                 q0 = q_from.copy()
                 for f in FINGERS:
                     if f not in (a, b):
                         q0[FINGER_JOINTS[f]] = REST_POSE[FINGER_JOINTS[f]]
-                ca = self._chain(a, self._digit_points(centre, psi, sweep, ra, shift), q0)
+                ca = self._chain(a, self._digit_points(centre, yaw, grips[g][0], sweep, shift), q0)
                 if ca is None:
                     continue
-                cb = self._chain(b, self._digit_points(centre, psi + math.pi, sweep, rb, shift), q0)
+                cb = self._chain(b, self._digit_points(centre, yaw, grips[g][1], sweep, shift), q0)
                 if cb is None:
                     continue
                 waypoints = []
@@ -195,7 +239,47 @@ class RotateTeacher(TaskTeacher):
                     q[FINGER_JOINTS[a]] = ja
                     q[FINGER_JOINTS[b]] = jb
                     waypoints.append(q)
-                return (a, b), waypoints, sweep
+                out.append(((a, b), waypoints, sweep))
+                if len(out) >= limit:
+                    return out
+            if out:
+                return out  # the longest stroke that works (shorter ones only if none)
+        return out
+
+    def _plan_push(self, q_from: np.ndarray, centre, yaw: float):
+        """One digit pushing one couple contact along its arc: turns the object (and moves it
+        a little) where no two-digit grip is in reach."""
+        shift = np.zeros(2)
+        for fraction in (0.7, 0.45, 0.3):
+            sweep = math.radians(self.params.stroke_deg) * fraction
+            found = []
+            for g, grip in enumerate(self.grip_sets[0][:len(self.couple_list)]):
+                for side, contact in enumerate(grip):
+                    for k, digit in enumerate(FINGERS):
+                        if (digit,) in self.blocked:
+                            continue
+                        worst = min(self._margin(digit, self._tip(centre, yaw, contact, s, sweep,
+                                                                  shift, 0.0, 0.0))
+                                    for s in (0.0, 0.5, 1.0))
+                        if worst > 0:
+                            found.append((worst, g, side, k))
+            found.sort(key=lambda c: (-c[0], c[1], c[2], c[3]))
+            for worst, g, side, k in found[:6]:
+                digit = FINGERS[k]
+                q0 = q_from.copy()
+                for f in FINGERS:
+                    if f != digit:
+                        q0[FINGER_JOINTS[f]] = REST_POSE[FINGER_JOINTS[f]]
+                chain = self._chain(digit, self._digit_points(
+                    centre, yaw, self.couple_list[g][side], sweep, shift), q0)
+                if chain is None:
+                    continue
+                waypoints = []
+                for j in chain[1]:
+                    q = q0.copy()
+                    q[FINGER_JOINTS[digit]] = j
+                    waypoints.append(q)
+                return (digit,), waypoints, sweep
         return None
 
     def plan(self, t: float) -> None:
@@ -213,9 +297,9 @@ class RotateTeacher(TaskTeacher):
         turned = self.task.rotation(self.world)
         if self.active:
             gained = turned - self.last_rotation
-            if gained < 0.3 * self.last_sweep:  # that pinch slipped: try other digits next
-                self.blocked = {self.active}
-            elif gained > 0:
+            if gained < 0.3 * self.last_sweep:  # that grip slipped: try other digits next
+                self.blocked.add(self.active)
+            else:
                 self.blocked = set()
         self.last_rotation = turned
         plan = self._plan_stroke(m.end_pose)
@@ -230,15 +314,19 @@ class RotateTeacher(TaskTeacher):
         pair, wp, self.last_sweep = plan
         self.strokes += 1
         self.active = pair
-        hover, below, *arc, release, lift = wp
-        m.move(hover, 0.55)
-        m.move(below, 0.3, hesitate=False)
-        m.move(arc[0], 0.3)
-        for q in arc[1:]:
-            m.move(q, 0.25, hesitate=False)
-        m.move(release, 0.25, hesitate=False)
-        m.move(lift, 0.25, hesitate=False)
-        self.lift_pose = lift
+        for i, (q, dur) in enumerate(zip(wp, _durations(len(wp)))):
+            m.move(q, dur, hesitate=i in (0, 2))  # people pause before reaching and touching
+        self.lift_pose = wp[-1]
+
+
+def _durations(n: int) -> list[float]:
+    """Seconds per waypoint (at speed 1): hover, clear, touch, arc..., release, lift."""
+    return [0.55, 0.3, 0.3] + [0.25] * (n - 5) + [0.25, 0.25]
+
+
+def _yaw(data, body: int) -> float:
+    r = data.xmat[body].reshape(3, 3)
+    return math.atan2(r[1, 0], r[0, 0])
 
 
 def _park(q: np.ndarray) -> np.ndarray:
