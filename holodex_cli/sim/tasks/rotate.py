@@ -251,6 +251,19 @@ class RotateTask(Task):
             return 0.0
         return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))
 
+    def object_pose(self, world) -> dict[str, float]:
+        """Privileged: object centre (m), yaw (rad) and the turn since the start (rad)."""
+        x, y, z = (float(v) for v in self.object_position(world))
+        return {"x": x, "y": y, "z": z, "yaw": self.object_yaw(world),
+                "turned": self.rotation(world)}
+
+    @staticmethod
+    def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, float]:
+        """Centre offset on the palm (mm) and difference in how far each has turned (deg)."""
+        mm = 1000.0 * math.hypot(a["x"] - b["x"], a["y"] - b["y"])
+        deg = abs(math.degrees(a["turned"] - b["turned"]))
+        return {"position_mm": mm, "turned_deg": deg, "cost": mm + deg}
+
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
         from holodex_cli.sim.tasks.rotate_teacher import RotateTeacher
 
