@@ -29,8 +29,8 @@ PALM_X = (-0.0565, 0.0565)  # the palm's extent in world x and y
 PALM_Y = (-0.095, 0.0)
 DROP_MARGIN = 0.012  # an object whose centre sinks this far below its resting height fell off
 MAX_TILT_RAD = math.radians(25)  # "planar": the object must stay upright to count
-START_X = (-0.012, 0.012)  # object centre at the start (world, m): the front half of the palm,
-START_Y = (-0.040, -0.028)  # behind the curled fingers' knuckles, where the fingertips reach
+START_X = (-0.018, 0.018)  # object centre at the start (world, m): the front half of the palm,
+START_Y = (-0.048, -0.028)  # behind the curled fingers' knuckles, where the fingertips reach
 OBJECT_DENSITY = 600.0
 MARK_RGBA = "0.97 0.97 0.95 1"
 
