@@ -1,11 +1,17 @@
 """In-hand task (the paper's planar rotation): turn a free object on the upturned palm by 90°.
 
 The hand lies palm up (``scene.PALM_UP``), the wrist fixed. A free object (a bar, a can, a
-cross, a block, a tee; each with a pale mark on top so that its yaw shows in
-the images) rests on the palm at a random position and yaw. Success: it has turned >= 90
-degrees counter-clockwise about the palm normal (seen from above) from its starting yaw within
-30 s and is still in the hand (resting on the palm or the fingers, upright). An object that
-falls off the hand is a failure (``failed``), and the teacher stops.
+cross, a block, a tee; each with a pale mark on top so that its yaw shows in the images)
+rests on the palm at a random position (a 3.6 x 2 cm patch of the palm's front half) and a
+random yaw. Success: it has turned >= 90 degrees counter-clockwise about the palm normal (seen
+from above) from its starting yaw within 30 s and is still in the hand (at palm height and
+upright). An object that falls off the hand is a failure (``failed``), and the teacher stops.
+The teacher (``rotate_teacher``) twists the object between two fingertips.
+
+Measured when the task was added (``evaluate``, 50-60 episodes): teacher 50/50 (seed 0, all
+objects), 59/60 (seed 1, all), 56/60 (seed 2, train), 48/50 (seed 7000, train), 50/50 (seed
+7000, unseen); random 0/50 (seed 0); with 30 demos recorded on seed 5150, blind replay 14/50
+and state-nn 2/50 (seed 7000, train). The long bar is the hardest object (most failures).
 """
 
 from __future__ import annotations
