@@ -36,17 +36,17 @@ class QuickstartConfig:
 
     data: str | None = None  # recordings (default: the repository's data_samples/)
     algo: str = "byol"
-    backbone: str = "small"
+    backbone: str = "small-spatial"  # train-encoder's CPU default
     image_size: int = 64
-    camera: str | None = None  # default: the dataset's first camera
-    encoder_steps: int = 150
+    camera: str | None = None  # default: every camera of the dataset (as train-encoder)
+    encoder_steps: int = 300
     encoder_batch_size: int = 32
     head_dim: int | None = 512  # SSL projector/predictor width (None: the paper's 4096+)
     policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep", "bc"])
     demos: list[int | str] = field(default_factory=lambda: [5, "all"])
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
     bc_steps: int = 150
-    sim_episodes: int = 10  # per policy and object set (0: no closed-loop scores)
+    sim_episodes: int = 20  # per policy and object set (0: no closed-loop scores)
     seed: int = 0
     device: str = "cpu"
 
@@ -97,7 +97,7 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True)
 
 
-def _sweep_config(cfg: QuickstartConfig, camera: str | None) -> Any:
+def _sweep_config(cfg: QuickstartConfig, cameras: list[str]) -> Any:
     from holodex_cli.ablation import SweepConfig
     from holodex_cli.ablation.config import head_options
 
@@ -106,7 +106,7 @@ def _sweep_config(cfg: QuickstartConfig, camera: str | None) -> Any:
                        seeds=1, seed=cfg.seed, k=list(cfg.k), backbone=cfg.backbone,
                        image_size=cfg.image_size, encoder_steps=cfg.encoder_steps,
                        encoder_batch_size=cfg.encoder_batch_size, bc_steps=cfg.bc_steps,
-                       sim_episodes=cfg.sim_episodes, cameras=[camera] if camera else None,
+                       sim_episodes=cfg.sim_episodes, cameras=list(cameras),
                        device=cfg.device)
 
 
@@ -119,7 +119,8 @@ def _headline(cells: list[dict[str, Any]], algo: str, largest: int) -> dict[str,
     for key, (policy, a) in {"vinn": ("vinn", algo), "bc_rep": ("bc-rep", algo),
                              "bc": ("bc", "scratch"), "random_init": ("vinn", "random"),
                              "mean_action": ("mean", "none"), "teacher": ("teacher", "none"),
-                             "random_actions": ("random-policy", "none")}.items():
+                             "random_actions": ("random-policy", "none"),
+                             "replay": ("replay", "none"), "state_nn": ("state-nn", "none")}.items():
         c = get(policy, a)
         if c is None:
             continue
@@ -160,17 +161,17 @@ def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
 
     ingest([data], out / "dataset", IngestConfig(), progress=progress)
     dataset = Dataset.open(out / "dataset")
-    camera = cfg.camera or dataset.cameras[0]
+    cameras = [cfg.camera] if cfg.camera else list(dataset.cameras)
     lap("ingest")
 
-    sweep = run_sweep(out / "dataset", out / "sweep", _sweep_config(cfg, camera), progress=progress)
+    sweep = run_sweep(out / "dataset", out / "sweep", _sweep_config(cfg, cameras), progress=progress)
     lap("train_and_evaluate")
 
     results = load_sweep([out / "sweep"])
     split = results.manifest["splits"][str(cfg.seed)]
     encoder = out / "sweep" / "encoders" / f"{cfg.algo}-s{cfg.seed}"
     build_index(out / "dataset", encoder, out / "index",
-                IndexConfig(cameras=[camera], episodes=sorted(split["train"])), progress=progress)
+                IndexConfig(cameras=cameras, episodes=sorted(split["train"])), progress=progress)
     k = results.manifest["protocol"]["policy_k"]
     export_policy(out / "index", out / "policy", {"k": k}, progress=progress)
     lap("index_and_export")
@@ -178,7 +179,7 @@ def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
     # the exported bundle answers like the sweep's VINN policy: act on one held-out frame
     policy = Policy.load(out / "policy")
     row = int(dataset.rows(split["val"][:1])[0])
-    action = policy.act({camera: np.asarray(dataset.images(camera)[row])}, dataset.states[row])
+    action = policy.act({c: np.asarray(dataset.images(c)[row]) for c in cameras}, dataset.states[row])
     check = {"held_out_row": row, "action_norm": float(np.linalg.norm(action)),
              "nearest": policy.explain()[0] if policy.explain() else None}
 

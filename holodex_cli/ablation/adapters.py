@@ -114,7 +114,8 @@ def embed_rows(backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any, camer
 # -- policy bundles (what the sim scores: the artefact a robot would load) -------------------------
 def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any,
                       cameras: list[str], rows: np.ndarray, embeddings: np.ndarray, *, k: int,
-                      weighting: str, temperature: float, mode: str, source: dict[str, Any]) -> None:
+                      weighting: str, temperature: float, mode: str, source: dict[str, Any],
+                      buffer: int = 20) -> None:
     """A VINN bundle over ``rows`` (whole episodes) into ``directory`` (made atomic by the caller)."""
     from holodex_cli.knn.export import write_vinn_bundle
     from holodex_cli.knn.faiss_index import make_faiss_index
@@ -134,6 +135,7 @@ def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderS
         "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
     }
     options = VinnOptions(k=int(k), weighting=weighting, temperature=float(temperature), mode=mode,
+                          buffer=int(buffer),
                           k_ahead=int(dataset.skip)).validate()
     write_vinn_bundle(directory, backbone=backbone, spec=spec, cameras=list(cameras),
                       camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)),
@@ -201,6 +203,16 @@ def check_sim_task(task: str, cameras: Sequence[str], joint_names: Sequence[str]
                          f"use --sim-episodes 0")
 
 
+def sim_reference(cell_policy: str, dataset_path: Any) -> Any:
+    """The sim reference of a reference cell: teacher, random actions, or (from the dataset's
+    demos) blind replay and state-only nearest neighbour."""
+    from holodex_cli.sim.references import reference_policy
+
+    if cell_policy in ("teacher", "random-policy"):
+        return reference_policy("teacher" if cell_policy == "teacher" else "random")
+    return reference_policy(cell_policy, demos=str(dataset_path))
+
+
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
                  progress: ProgressFactory = null_progress) -> dict[str, Any]:
     """Closed-loop success of ``policy`` (a PolicyLike, or the sim's "teacher" / "random") on
@@ -209,6 +221,7 @@ def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
 
     r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress)
     return {"objects": objects, "episodes": int(r.episodes), "successes": int(r.successes),
+            "retrieval": r.retrieval,
             "rate": float(r.success_rate), "ci95": [float(v) for v in r.ci95],
             "time_to_success_s": r.time_to_success_s,
             "outcomes": [{"episode": o.episode, "object": o.object, "success": bool(o.success),

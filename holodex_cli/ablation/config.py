@@ -29,7 +29,9 @@ NO_ENCODER = "none"  # the mean predictor uses no encoder
 SCRATCH = "scratch"  # end-to-end BC trains its own encoder
 TEACHER = "teacher"  # the sim's scripted teacher (privileged state): the ceiling
 RANDOM_POLICY = "random-policy"  # random actions: the floor
-SIM_REFERENCES = (TEACHER, RANDOM_POLICY)  # sim-only reference cells (no dataset size: demos 0)
+REPLAY = "replay"  # a random training demo played back open loop: does the task need to look?
+STATE_NN = "state-nn"  # VINN on the joint state only: do the images add anything?
+SIM_REFERENCES = (TEACHER, RANDOM_POLICY, REPLAY, STATE_NN)  # sim-only cells (demos 0)
 
 
 @dataclass
@@ -42,18 +44,19 @@ class SweepConfig:
     seeds: int = 3  # seed values seed, seed+1, ...
     seed: int = 0
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10, 20])
-    policy_k: int | None = None  # k of the VINN policy in tables and the sim (default: 5 or nearest)
-    weighting: str = "softmax"
+    policy_k: int | None = None  # k of the VINN policy in tables and the sim (default: 1 or nearest)
+    weighting: str = "nearest"  # the deployed rule's (VinnOptions' defaults)
+    buffer: int = 20  # recency buffer of the VINN policy scored in the sim
     temperature: float = 1.0
     # offline VINN prediction: "relative" = weighted neighbours' own actions s_{t*+k} - s_{t*}
     # (VINN's offline protocol); "current" = sum w s_{t*+k} - s_t (the deployed rule)
     offline_mode: str = "relative"
     sim_mode: str = "current"  # action rule of the VINN policy scored in the sim
     val_episodes: int | None = None  # held out per seed (default: 20% of episodes, >= 1)
-    cameras: list[str] | None = None  # default: the dataset's first camera
-    backbone: str = "resnet18"
-    image_size: int = 96
-    encoder_steps: int | None = 200
+    cameras: list[str] | None = None  # default: every camera of the dataset (as train-encoder)
+    backbone: str = "small-spatial"  # train-encoder's CPU defaults
+    image_size: int = 64
+    encoder_steps: int | None = 300
     encoder_epochs: float | None = None
     encoder_batch_size: int = 32
     encoder_options: dict[str, Any] = field(default_factory=dict)  # passed to train-encoder
@@ -73,7 +76,7 @@ class SweepConfig:
     def resolved_policy_k(self) -> int:
         if self.policy_k is not None:
             return int(self.policy_k)
-        return 5 if 5 in self.k else min(self.k, key=lambda v: abs(v - 5))
+        return 1 if 1 in self.k else min(self.k)
 
     def protocol(self) -> dict[str, Any]:
         """The fields that determine cell values (not the grid axes, not execution details)."""
@@ -191,4 +194,6 @@ def validate(config: SweepConfig) -> SweepConfig:
             raise UsageError(f"{name} must be 'current' or 'relative', got {getattr(config, name)!r}")
     if config.weighting not in ("softmax", "uniform", "nearest"):
         raise UsageError(f"unknown weighting {config.weighting!r}; choose softmax, uniform or nearest")
+    if config.buffer < 0:
+        raise UsageError(f"--buffer must be >= 0, got {config.buffer}")
     return config

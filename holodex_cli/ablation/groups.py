@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from holodex_cli.ablation import adapters, metrics
-from holodex_cli.ablation.config import MEAN_POLICY, RANDOM_ENCODER, SIM_REFERENCES
+from holodex_cli.ablation.config import MEAN_POLICY, SIM_REFERENCES
 from holodex_cli.ablation.context import SweepContext
 from holodex_cli.ablation.grid import Cell, Group
 from holodex_cli.ablation.protocol import action_targets, derived_seed
@@ -112,7 +112,8 @@ def _vinn_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, sp
         rec["neighbours"] = _save_strip(ctx, cell, ev)
     _policy_and_sim(ctx, cell, rec, lambda d, src: adapters.write_vinn_policy(
         d, backbone, spec, ctx.dataset, ctx.cameras, db_rows, emb[db_rows], k=k,
-        weighting=cfg.weighting, temperature=cfg.temperature, mode=cfg.sim_mode, source=src))
+        weighting=cfg.weighting, temperature=cfg.temperature, mode=cfg.sim_mode,
+        buffer=cfg.buffer, source=src))
     return rec
 
 
@@ -178,10 +179,10 @@ def _sim_reference_cell(ctx: SweepContext, cell: Cell) -> dict:
            "protocol": ctx.store.manifest.get("protocol_fingerprint")}
     seed = derived_seed(cell.seed, "sim")
     out: dict[str, Any] = {"task": ctx.sim_task}
-    name = "teacher" if cell.policy == "teacher" else "random"
+    policy = adapters.sim_reference(cell.policy, ctx.dataset_path)
     with ctx.timed("sim"):
         for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
-            out[objects] = adapters.sim_evaluate(name, ctx.sim_task, cfg.sim_episodes, seed, objects)
+            out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects)
             ctx.counters["sim_reference_evaluations"] += 1
     rec["sim"] = out
     return rec
@@ -214,8 +215,6 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
     """
     cfg = ctx.config
     rec["sim"] = None
-    if cell.algo == RANDOM_ENCODER:
-        return
     score = ctx.sim_task is not None and cfg.sim_episodes > 0
     if not (score or cfg.keep_policies):
         return

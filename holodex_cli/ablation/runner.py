@@ -47,7 +47,7 @@ def prepare(dataset_path: str | Path, config: SweepConfig) -> tuple[Dataset, Swe
     """Open the dataset and resolve every default of ``config`` against it (validated)."""
     config = validate(dataclasses.replace(config))
     dataset = Dataset.open(dataset_path)
-    config.cameras = list(dict.fromkeys(config.cameras or [dataset.cameras[0]]))
+    config.cameras = list(dict.fromkeys(config.cameras or dataset.cameras))
     for cam in config.cameras:
         dataset.camera(cam)  # UsageError naming the dataset's cameras
     n_eps = len(dataset.episodes)

@@ -26,6 +26,9 @@ def register(app: typer.Typer) -> None:
         cameras: str = typer.Option("cam_1,cam_2,cam_3", "--cameras", help="Cameras to record."),
         depth: bool = typer.Option(True, "--depth/--no-depth", help="Record cam_1's aligned depth."),
         jpeg_quality: int = typer.Option(90, "--jpeg-quality", help="JPEG quality of colour images."),
+        camera_hz: float = typer.Option(30.0, "--camera-hz", help="Frame rate of every camera (must divide the 500 Hz physics)."),
+        joint_state_hz: float = typer.Option(100.0, "--joint-state-hz", help="Rate of /allegro_hand/joint_states (must divide 500 Hz)."),
+        command_hz: float = typer.Option(50.0, "--command-hz", help="Rate of the teacher's commanded targets (must divide 500 Hz)."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing DIR."),
         json_out: bool = typer.Option(False, "--json", help="Print the manifest as one JSON document."),
     ) -> None:
@@ -36,7 +39,8 @@ def register(app: typer.Typer) -> None:
         cfg = RecordConfig(task=task, episodes=episodes, seed=seed, objects=objects,
                            image_size=size, cameras=cams,
                            depth_cameras=("cam_1",) if depth and "cam_1" in cams else (),
-                           jpeg_quality=jpeg_quality)
+                           jpeg_quality=jpeg_quality, camera_hz=camera_hz,
+                           joint_state_hz=joint_state_hz, command_hz=command_hz)
         manifest = record(cfg, out, overwrite=overwrite, progress=_ui.rich_progress)
         if json_out:
             _ui.print_json(manifest)

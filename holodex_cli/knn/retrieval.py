@@ -33,14 +33,20 @@ from holodex_cli.knn.vinn import ACTION_MODES, WEIGHTINGS, true_l2
 
 @dataclass
 class VinnOptions:
-    """The VINN policy's options; set at export, overridable at load."""
+    """The VINN policy's options; set at export, overridable at load.
 
-    k: int = 5
-    weighting: str = "softmax"  # softmax (VINN) | uniform | nearest
+    The defaults are Holo-Dex's deployed rule: the single nearest frame that is not among the
+    last picks (Holo-Dex skipped 10; 20 did better in the rig's spin task at 5 Hz). Measured in the rig (``bench/vinn_closed_loop.py``, README "Results"), VINN's own
+    k = 5 softmax average stalls: neighbours from different phases of the demos average to a
+    small action, the hand barely moves, the image stays the same and so do the neighbours.
+    """
+
+    k: int = 1
+    weighting: str = "nearest"  # softmax (VINN) | uniform | nearest
     temperature: float = 1.0  # softmax temperature T, in embedding-distance units
     mode: str = "current"  # current: sum w s_{t*+k} - s_t; relative: sum w (s_{t*+k} - s_{t*})
     k_ahead: int | None = None  # steps ahead in the neighbour's episode; None = dataset skip
-    buffer: int = 0  # recency buffer size B (Holo-Dex used 10 with k = 1); 0 = off
+    buffer: int = 20  # recency buffer size B (Holo-Dex used 10; 20 measured better); 0 = off
     state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
     # dynamic k: move on in the neighbour's demo until the target is at least this far (L2 in

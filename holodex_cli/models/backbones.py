@@ -19,7 +19,7 @@ from holodex_cli.errors import InputError, UsageError
 class SmallCNN(nn.Module):
     """Four stride-2 conv blocks and global average pooling: fast enough for CPU tests."""
 
-    def __init__(self, width: int = 32, feature_dim: int = 128):
+    def __init__(self, width: int = 32, feature_dim: int = 128, grid: int = 1):
         super().__init__()
         chans = [3, width, width * 2, width * 4, feature_dim]
         layers: list[nn.Module] = []
@@ -27,8 +27,8 @@ class SmallCNN(nn.Module):
             layers += [nn.Conv2d(cin, cout, 3, stride=2, padding=1, bias=False),
                        nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
         self.features = nn.Sequential(*layers)
-        self.pool = nn.AdaptiveAvgPool2d(1)
-        self.feature_dim = feature_dim
+        self.pool = nn.AdaptiveAvgPool2d(grid)
+        self.feature_dim = feature_dim * grid * grid
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.flatten(self.pool(self.features(x)), 1)
@@ -52,6 +52,9 @@ BACKBONES: dict[str, Callable[[], nn.Module]] = {
     "resnet34": _resnet("resnet34"),
     "resnet50": _resnet("resnet50"),
     "small": SmallCNN,
+    # pooled to a 2 x 2 grid instead of one vector: keeps where things are in the image (which
+    # way the object points), which global pooling averages away
+    "small-spatial": lambda: SmallCNN(grid=2),
 }
 
 

@@ -38,18 +38,22 @@ class TrainConfig:
     out: str
     algo: str = "byol"
     cameras: list[str] = field(default_factory=list)  # empty: every camera of the dataset
-    backbone: str = "resnet18"
+    # Defaults sized for a CPU (README "Results": 30 demos, 3 cameras, about 5 min on 2 cores):
+    # the small CNN pooled to a 2 x 2 grid at 64 px retrieves the object's pose better than a
+    # globally pooled one, and ResNet-18 trains ~10x slower here. Pass --backbone resnet18
+    # --image-size 96 --epochs 100 for the paper's setting on a GPU.
+    backbone: str = "small-spatial"
     pretrained: str | None = None
-    image_size: int = 96
-    epochs: int | None = None  # exactly one of epochs / steps; neither: 100 epochs
+    image_size: int = 64
+    epochs: int | None = None  # exactly one of epochs / steps; neither: DEFAULT_EPOCHS (3)
     steps: int | None = None
-    batch_size: int = 64  # per process
+    batch_size: int = 32  # per process
     lr: float | None = None
     optimizer: str = "adam"
     weight_decay: float | None = None
     lr_schedule: str = "cosine"
     warmup_steps: int | None = None  # None: 5% of the steps
-    augment: str = "holodex"
+    augment: str = "vinn"  # random resized crop on top of holodex's jitter (measured: better)
     device: str = "auto"
     precision: str = "auto"  # auto: bf16 where the hardware has it (CUDA, AVX512-BF16/AMX CPUs)
     channels_last: bool | None = None  # None: on

@@ -28,7 +28,7 @@ from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
 
-DEFAULT_EPOCHS = 100
+DEFAULT_EPOCHS = 3  # passes over the training frames when neither epochs nor steps is given
 
 
 @dataclass

@@ -110,7 +110,8 @@ def success_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
                 ax.errorbar(np.array(xs) * dodge, rate, yerr=yerr, marker="o" if objects == "train"
                             else "s", capsize=3, color=color, ls=ls,
                             label=f"{method_label(policy, algo)}, {objects} objects")
-        for ref, color in (("teacher", "0.3"), ("random-policy", "0.65")):
+        for ref, color in (("teacher", "0.3"), ("random-policy", "0.65"), ("replay", "tab:brown"),
+                           ("state-nn", "tab:olive")):
             got = [c["sim"]["train"] for c in cells if c["policy"] == ref and c.get("sim")
                    and c["sim"].get("train")]
             if got:

@@ -24,13 +24,15 @@ from holodex_cli.errors import InputError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.reporting import plots
 from holodex_cli.reporting.render import Section, to_html, to_markdown
+from holodex_cli.reporting.retrieval_table import retrieval_table
 from holodex_cli.reporting.tables import (ALGO_NAMES, Table, mse_table, mse_vs_k_table,
                                           success_table)
 
 log = logging.getLogger(__name__)
 KIND = "report"
 FORMAT_VERSION = 1
-TABLE_FILES = {"success": "success.csv", "mse": "mse.csv", "mse_vs_k": "mse_vs_k.csv"}
+TABLE_FILES = {"success": "success.csv", "mse": "mse.csv", "mse_vs_k": "mse_vs_k.csv",
+               "retrieval": "retrieval.csv"}
 
 
 def build_tables(results: SweepResults) -> dict[str, Table]:
@@ -43,6 +45,9 @@ def build_tables(results: SweepResults) -> dict[str, Table]:
     by_k = mse_vs_k_table(cells)
     if by_k is not None:
         tables["mse_vs_k"] = by_k
+    retrieval = retrieval_table(cells)
+    if retrieval is not None:
+        tables["retrieval"] = retrieval
     return tables
 
 

@@ -19,8 +19,10 @@ from holodex_cli.stats import wilson_interval as wilson
 
 ALGO_NAMES = {"byol": "BYOL", "simclr": "SimCLR", "vicreg": "VICReg", "mocov3": "MoCo v3",
               "random": "random-init encoder"}
-POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11}
-SIM_REFERENCES = ("teacher", "random-policy")  # sim-only references, no dataset size (demos 0)
+POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11,
+                "replay": 12, "state-nn": 13}
+# sim-only references, no dataset size (demos 0)
+SIM_REFERENCES = ("teacher", "random-policy", "replay", "state-nn")
 ALGO_ORDER = {"byol": 0, "simclr": 1, "vicreg": 2, "mocov3": 3, "scratch": 4, "random": 5, "none": 6}
 
 
@@ -29,6 +31,10 @@ def method_label(policy: str, algo: str) -> str:
         return "Scripted teacher (privileged, ref.)"
     if policy == "random-policy":
         return "Random actions (ref.)"
+    if policy == "replay":
+        return "Blind replay of a demo (ref.)"
+    if policy == "state-nn":
+        return "Joint-state nearest neighbour (ref.)"
     if policy == "mean":
         return "Mean action (ref.)"
     if policy == "bc":

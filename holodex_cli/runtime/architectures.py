@@ -64,22 +64,24 @@ class _ResNet(torch.nn.Module):
 
 
 class _SmallCNN(torch.nn.Module):
-    def __init__(self, width: int = 32, feature_dim: int = 128):
+    def __init__(self, width: int = 32, feature_dim: int = 128, grid: int = 1):
         super().__init__()
         chans = [3, width, width * 2, width * 4, feature_dim]
         layers: list[torch.nn.Module] = []
         for cin, cout in zip(chans[:-1], chans[1:]):
             layers += [*_conv_bn(cin, cout, 3, 2), torch.nn.ReLU()]
         self.features = torch.nn.Sequential(*layers)
-        self.feature_dim = feature_dim
+        self.grid = grid
+        self.feature_dim = feature_dim * grid * grid
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(self.features(x), 1), 1)
+        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(self.features(x), self.grid), 1)
 
 
 ARCHITECTURES = {"resnet18": lambda: _ResNet((2, 2, 2, 2), False),
                  "resnet34": lambda: _ResNet((3, 4, 6, 3), False),
-                 "resnet50": lambda: _ResNet((3, 4, 6, 3), True), "small": _SmallCNN}
+                 "resnet50": lambda: _ResNet((3, 4, 6, 3), True), "small": _SmallCNN,
+                 "small-spatial": lambda: _SmallCNN(grid=2)}
 
 
 def fold_batchnorm(net: torch.nn.Module) -> torch.nn.Module:

@@ -1,12 +1,12 @@
 """The ``state-nn`` reference: VINN with the image embedding replaced by the joint state.
 
-Exactly Holo-Dex's deployed rule with proprioception as the only input: the nearest dataset
+The image policy's default rule (Holo-Dex's) with proprioception as the only input: the nearest dataset
 frame t* to the current joint state ``s_t`` (Euclidean over the 16 joints, a FAISS
-``IndexFlatL2`` over the dataset's measured states), k = 1 with the recency buffer of 10 (the
-first of the 10 + 1 nearest that is not among the last 10 picks), and the action
+``IndexFlatL2`` over the dataset's measured states), k = 1 with the image policy's default
+recency buffer (the first of the B + 1 nearest that is not among the last B picks), and the action
 ``a_t = s_{t*+k} - s_t`` with k the dataset's default skip, ``t*+k`` clamped at the end of the
 neighbour's own demo (``Dataset.next_indices``). The search and the buffer are
-``holodex_cli.knn.retrieval.NeighbourSearch`` with ``VinnOptions(k=1, buffer=10)``; the action
+``holodex_cli.knn.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)``; the action
 is ``holodex_cli.knn.vinn.vinn_actions``: the same code as the image policy, with the state as
 its "embedding". It shows whether images add anything over proprioception.
 """
@@ -23,7 +23,7 @@ from holodex_cli.knn.retrieval import NeighbourSearch, VinnOptions
 from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
 from holodex_cli.sim.references import open_demos
 
-HOLODEX_BUFFER = 10  # Holo-Dex: do not re-pick the last 10 neighbours
+HOLODEX_BUFFER = VinnOptions.buffer  # the image policy's default recency buffer
 
 
 class StateNNPolicy:

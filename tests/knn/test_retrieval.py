@@ -90,10 +90,10 @@ def test_state_term_reranks_by_combined_distance():
 
 
 def test_fetch_counts():
-    assert VinnOptions(k=5).fetch_count() == 5
+    assert VinnOptions(k=5, buffer=0).fetch_count() == 5
     assert VinnOptions(k=1, buffer=10).fetch_count() == 11
     assert VinnOptions(k=5, buffer=10, state_weight=1.0).fetch_count() == 64
-    assert VinnOptions(k=5, state_weight=1.0, candidates=500).fetch_count() == 500
+    assert VinnOptions(k=5, buffer=0, state_weight=1.0, candidates=500).fetch_count() == 500
 
 
 @pytest.mark.parametrize("change, message", [

@@ -192,4 +192,4 @@ def test_search_knobs_of_approximate_indices(tmp_path):
     assert p.index.nprobe == 1 and p.bundle.manifest["vinn"]["index_params"]["nlist"] == 2
     assert Policy.load(path).index.nprobe == 2  # as built (8, capped at nlist)
     a = p.act(frame(ds, 33), ds.states[33])
-    assert np.isfinite(a).all() and len(p.explain()) == 5
+    assert np.isfinite(a).all() and len(p.explain()) == p.vinn_options.k

@@ -30,11 +30,12 @@ SPINDLE_CENTER = (0.0, 0.0525)
 SPINDLE_RANGE = (0.015, 0.01)
 GOAL_RAD = math.pi / 2
 
-# cam_1 as in every palm-down task; cam_2 and cam_3 look down on the spindle from between the
-# table and the fingers, where the handle's angle (the thing a policy must see) is large in view
-# and the hand's rest pose is mostly out of frame.
+# The three cameras look down on the spindle from between the table and the fingers (front-left,
+# right, front), where the handle's angle (what a policy must see) is large in view and the
+# hand's rest pose is out of frame; a pushing fingertip comes into view. Measured with the
+# palm-down rig's hand-dominated views, retrieval was no better than picking a random demo.
 RIG = scene.RigLayout("palm-down-spindle", scene.HAND_POS, scene.HAND_XYAXES, (
-    scene.CAMERA_POSES[0],
+    scene.CameraPose("cam_1", (-0.12, 0.11, 0.12), (0.0, 0.05, 0.058), 44.0),
     scene.CameraPose("cam_2", (0.13, 0.085, 0.12), (0.0, 0.05, 0.058), 44.0),
     scene.CameraPose("cam_3", (-0.05, 0.20, 0.125), (0.0, 0.05, 0.058), 44.0),
 ))

@@ -1,0 +1,48 @@
+"""The retrieval-quality table: how far the demo frame each VINN policy acted on was from the
+live episode, in the object's privileged pose, next to the best frame its database held.
+
+Figures come from each cell's ``sim[objects]["retrieval"]`` (``holodex_cli.sim.retrieval_quality``):
+medians over episodes, of the first control tick and of each episode's mean over ticks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from holodex_cli.reporting.tables import Table, method_key, method_label
+
+
+UNITS = {"position_mm": "{:.1f} mm", "angle_deg": "{:.1f}°"}
+
+
+def _fmt(errors: dict[str, float]) -> str:
+    return ", ".join(UNITS.get(k, k + " {:.2f}").format(v) for k, v in errors.items())
+
+
+def retrieval_table(cells: list[dict[str, Any]]) -> Table | None:
+    rows, records = [], []
+    found = [c for c in cells if c["policy"] == "vinn" and c.get("sim")]
+    if not found:
+        return None
+    largest = max(int(c["demos"]) for c in found)
+    for c in sorted((c for c in found if int(c["demos"]) == largest),
+                    key=lambda c: (method_key(c["policy"], c["algo"]), c["seed"])):
+        for objects in ("train", "unseen"):
+            r = (c["sim"].get(objects) or {}).get("retrieval")
+            if not r:
+                continue
+            rows.append([f"{method_label(c['policy'], c['algo'])}, seed {c['seed']}", objects,
+                         _fmt(r["policy"]["first_tick"]), _fmt(r["policy"]["mean"]),
+                         _fmt(r["best_demo"]["first_tick"]), _fmt(r["best_demo"]["mean"])])
+            records.append({"cell": c["id"], "algo": c["algo"], "seed": c["seed"],
+                            "objects": objects, "demos": largest, **{
+                                f"{who}_{when}_{k}": v for who in ("policy", "best_demo")
+                                for when, errs in r[who].items() for k, v in errs.items()}})
+    if not rows:
+        return None
+    return Table(title=f"Retrieval quality in closed loop ({largest} demos)",
+                 columns=["policy", "objects", "acted-on frame: first tick", "acted-on frame: mean",
+                          "best frame in database: first tick", "best frame: mean"],
+                 rows=rows, records=records,
+                 note="privileged object-pose error of the demo frame the policy acted on; medians "
+                      "over episodes")

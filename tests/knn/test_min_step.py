@@ -1,0 +1,43 @@
+"""Dynamic k (Holo-Dex's deploy-time ``min_action_distance``): move on past a demo's pauses."""
+
+import numpy as np
+import pytest
+
+from holodex_cli.knn.retrieval import VinnOptions, last_rows, next_rows
+from holodex_cli.knn.vinn import advance_rows, vinn_actions
+
+# two demos: rows 0-4 (a pause at rows 0-2, then moves), rows 5-7
+STATES = np.array([[0.0], [0.0], [0.0], [0.5], [1.0], [2.0], [2.0], [2.0]])
+EPISODE = np.array([0, 0, 0, 0, 0, 1, 1, 1])
+
+
+def test_last_rows_are_each_demos_final_frame():
+    assert last_rows(EPISODE).tolist() == [4, 4, 4, 4, 4, 7, 7, 7]
+
+
+def test_rows_move_on_until_far_enough_and_stop_at_the_demos_end():
+    rows = advance_rows(np.array([[1], [6]]), np.array([[0.0], [2.0]]), STATES, last_rows(EPISODE), 0.4)
+    assert rows.tolist() == [[3], [7]]  # demo 0: first row 0.4 away; demo 1 never moves: its end
+
+
+def test_vinn_action_skips_the_pause_only_with_min_step():
+    nxt = next_rows(EPISODE, 1)
+    ids, w = np.array([[0]]), np.array([[1.0]])
+    current = np.array([[0.0]])
+    plain = vinn_actions(ids, w, STATES, nxt, current)
+    dynamic = vinn_actions(ids, w, STATES, nxt, current, last_row=last_rows(EPISODE), min_step=0.75)
+    assert plain.tolist() == [[0.0]]  # the pause: a zero action, the hand would stall
+    assert dynamic.tolist() == [[1.0]]
+
+
+def test_min_step_needs_the_last_rows_and_is_validated():
+    with pytest.raises(ValueError, match="last_row"):
+        vinn_actions(np.array([[0]]), np.array([[1.0]]), STATES, next_rows(EPISODE, 1),
+                     np.array([[0.0]]), min_step=0.5)
+    with pytest.raises(ValueError, match="min_step must be >= 0"):
+        VinnOptions(min_step=-1.0).validate()
+
+
+def test_defaults_are_the_nearest_frame_with_a_recency_buffer():
+    o = VinnOptions()
+    assert (o.k, o.weighting, o.buffer, o.min_step) == (1, "nearest", 20, 0.0)
