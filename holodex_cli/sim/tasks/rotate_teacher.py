@@ -1,10 +1,15 @@
-"""The scripted teacher of ``rotate``: pinch the object between two fingertips and twist it.
+"""The scripted teacher of ``rotate``: twist the object between two fingertips.
 
-Each stroke picks two digits (a finger and the thumb, or two fingers) and a pinch line through
-the object's centre at one of the shape's pinch angles: the tips come down beside the object,
-press in from both sides, move along arcs about the object's centre (so the object turns with
-them, counter-clockwise), let go outwards and lift. The plan reads the object's true pose
-(privileged) before every stroke and is checked by fingertip IK; unused digits are parked.
+Each stroke takes two digits (a finger and the thumb, or two fingers) and a grip: a *couple*
+(two opposite faces, each pressed off-centre so that pushing both into the object turns it
+counter-clockwise, as when twisting a key) or a *pinch* (a line through the centre; friction
+turns it). The tips come down beside the object, press in, move along arcs about its centre
+(the object turns with them, and is carried back towards HOME by up to 8 mm), let go outwards
+and lift. Every stroke is planned from the object's true pose (privileged), checked by
+fingertip IK against a precomputed reach map, and the few best are tried out on a scratch copy
+of the physics; the one that turns the object furthest while it stays upright in the hand is
+played. Where no two-digit grip is in reach one digit pushes alone; a grip that slipped is not
+used again until a stroke works. Unused digits rest open.
 """
 
 from __future__ import annotations
@@ -28,7 +33,9 @@ READY = {f: [np.array([0.0, 1.1, 1.0, 0.8]), np.array([0.0, 1.4, 0.8, 0.5])]
          for f in ("index", "middle", "ring")}
 READY["thumb"] = [np.array([1.2, 0.6, 0.8, 0.8]), np.array([0.8, 1.0, 0.5, 0.5])]
 PAIRS = [(a, b) for a in FINGERS for b in FINGERS if a != b]
-THUMB_SECTOR = (math.radians(-160), math.radians(70))  # thumb contacts: right of the object
+# thumb contacts (angle about the object's centre): not front-left, where its links would
+# have to cross the object
+THUMB_SECTOR = (math.radians(-160), math.radians(70))
 HOME = np.array([0.0, -0.044])  # where the strokes keep the object: the middle of the reach
 PINCH_HEIGHT = 0.022  # fingertip centres this far above the palm while pinching (m)
 
@@ -87,9 +94,6 @@ class RotateTeacher(TaskTeacher):
         self.last_sweep = 0.0
 
     # -- planning ------------------------------------------------------------------------
-    def _contact(self, centre, psi: float, radius: float, z: float) -> np.ndarray:
-        return np.array([centre[0] + radius * math.cos(psi), centre[1] + radius * math.sin(psi), z])
-
     def _margin(self, digit: str, p) -> int:
         depth = MARGINS[digit]
         ix = int(round((p[0] - GRID_X0) / GRID_STEP))
@@ -289,7 +293,7 @@ class RotateTeacher(TaskTeacher):
             return
         if self.task.success(self.world):
             if self.lift_pose is not None:
-                m.move(_park(self.lift_pose), 0.6, hesitate=False)
+                m.move(REST_POSE, 0.6, hesitate=False)  # open the hand
                 self.lift_pose = None
             m.pause(self.rng.uniform(0.4, 0.8))
             self.finished = True
@@ -327,11 +331,6 @@ def _durations(n: int) -> list[float]:
 def _yaw(data, body: int) -> float:
     r = data.xmat[body].reshape(3, 3)
     return math.atan2(r[1, 0], r[0, 0])
-
-
-def _park(q: np.ndarray) -> np.ndarray:
-    """Every digit back at rest (open hand)."""
-    return REST_POSE.copy()
 
 
 __all__ = ["GOAL_RAD", "RotateTeacher"]
