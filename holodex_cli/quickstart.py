@@ -43,7 +43,7 @@ class QuickstartConfig:
     encoder_batch_size: int = 32
     head_dim: int | None = 512  # SSL projector/predictor width (None: the paper's 4096+)
     policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep", "bc"])
-    demos: list[int | str] = field(default_factory=lambda: [5, "all"])
+    demos: list[int | str] = field(default_factory=lambda: ["all"])
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
     bc_steps: int = 150
     sim_episodes: int = 20  # per policy and object set (0: no closed-loop scores)

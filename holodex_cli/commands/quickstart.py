@@ -14,9 +14,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("holodex-quickstart"), "--out", help="Directory for every artefact of the run."),
         data: Optional[Path] = typer.Option(None, "--data", help="Recordings to use instead of the bundled data_samples/."),
         algo: str = typer.Option("byol", "--algo", help="Self-supervised method: byol, simclr, vicreg, mocov3."),
-        backbone: str = typer.Option("small", "--backbone", help="small (quick) or resnet18/34/50."),
-        steps: int = typer.Option(150, "--steps", help="Encoder training steps."),
-        sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: none)."),
+        backbone: Optional[str] = typer.Option(None, "--backbone", help="small-spatial (default), small or resnet18/34/50."),
+        steps: Optional[int] = typer.Option(None, "--steps", help="Encoder training steps (default 300)."),
+        sim_episodes: Optional[int] = typer.Option(None, "--sim-episodes", help="Closed-loop episodes per policy and object set (default 20; 0: none)."),
         seed: int = typer.Option(0, "--seed", help="Seed for the split, the training and the sim."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out directory."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
@@ -26,9 +26,9 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.commands import _ui
         from holodex_cli.quickstart import QuickstartConfig, run_quickstart
 
+        given = {"backbone": backbone, "encoder_steps": steps, "sim_episodes": sim_episodes}
         cfg = QuickstartConfig(data=str(data) if data else None, algo=parse_algos(algo)[0],
-                               backbone=backbone, encoder_steps=steps, sim_episodes=sim_episodes,
-                               seed=seed)
+                               seed=seed, **{k: v for k, v in given.items() if v is not None})
         s = run_quickstart(out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
         if as_json:
             _ui.print_json(s)
@@ -42,7 +42,8 @@ def register(app: typer.Typer) -> None:
         pretty = ALGO_NAMES.get(cfg.algo, cfg.algo)
         names = {"vinn": f"VINN ({pretty})", "bc_rep": f"BC-Rep ({pretty})", "bc": "BC",
                  "random_init": "VINN, random-init encoder", "mean_action": "mean action",
-                 "teacher": "scripted teacher", "random_actions": "random actions"}
+                 "teacher": "scripted teacher", "random_actions": "random actions",
+                 "replay": "blind replay of a demo", "state_nn": "joint-state nearest neighbour"}
         for key, name in names.items():
             if key in h:
                 e = h[key]

@@ -17,7 +17,7 @@ def register(app: typer.Typer) -> None:
 
     @sim.command("record")
     def record_command(
-        task: str = typer.Option(..., "--task", help="Task name: spin | touch."),
+        task: str = typer.Option(..., "--task", help="Task name: rotate | spin | touch."),
         episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
         seed: int = typer.Option(0, "--seed", help="Base seed; episode i uses (seed, i)."),
         out: Path = typer.Option(..., "--out", "-o", help="Directory to create (one MCAP per episode)."),
@@ -56,7 +56,7 @@ def register(app: typer.Typer) -> None:
                                      "(privileged), 'random', 'replay' (a demo played back blind) "
                                      "or 'state-nn' (VINN on the joint state); the last two need "
                                      "--demos."),
-        task: str = typer.Option(..., "--task", help="Task name: spin | touch."),
+        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
@@ -85,19 +85,32 @@ def register(app: typer.Typer) -> None:
 
             loaded = Policy.load(policy)
             label = str(policy)
+        if task is None:
+            from holodex_cli.errors import UsageError
+            from holodex_cli.sim.evaluate import recorded_task
+
+            task = recorded_task(loaded, demos)
+            if task is None:
+                raise UsageError("give --task: the policy does not name a sim-recorded dataset")
         result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
-                          video=video, progress=_ui.rich_progress)
+                          video=video, progress=_ui.rich_progress, demos=demos)
         result.policy = label
         if json_out:
             _ui.print_json(result.to_dict())
             return
         lo, hi = result.ci95
         tts = result.time_to_success_s
-        _ui.info(f"{result.policy} on {result.task} ({', '.join(result.objects)}): "
-                 f"{result.successes}/{result.episodes} = {result.success_rate:.0%} "
-                 f"(95% CI {lo:.0%}-{hi:.0%})"
-                 + (f"; time to success mean {tts['mean']:.1f} s, median {tts['median']:.1f} s"
-                    if tts["mean"] is not None else ""))
+        _ui.result(f"{result.policy} on {result.task} ({', '.join(result.objects)}): "
+                   f"{result.successes}/{result.episodes} = {result.success_rate:.0%} "
+                   f"(95% CI {lo:.0%}-{hi:.0%})"
+                   + (f"; time to success mean {tts['mean']:.1f} s, median {tts['median']:.1f} s"
+                      if tts["mean"] is not None else ""))
+        if result.retrieval:
+            r = result.retrieval
+            _ui.result("retrieval (privileged object-pose error of the acted-on demo frame, median "
+                       f"over episodes): first tick {r['policy']['first_tick']}, mean "
+                       f"{r['policy']['mean']}; best frame in the index: first tick "
+                       f"{r['best_demo']['first_tick']}")
         for o in result.outcomes:
             status = f"success at {o.time_to_success_s:.1f} s" if o.success else \
                 f"failed (progress {o.progress:.0%})"

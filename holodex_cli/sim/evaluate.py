@@ -101,6 +101,24 @@ def check_policy(policy) -> tuple[np.ndarray, float]:
     return np.array([JOINT_NAMES.index(n) for n in names]), rate
 
 
+def recorded_task(policy, demos: str | Path | None = None) -> str | None:
+    """The sim task the demos (or the dataset a bundle was built from) were recorded on."""
+    from holodex_cli.sim.retrieval_quality import dataset_path_of
+
+    path = demos or dataset_path_of(policy)
+    if path is None or not Path(path).is_dir():
+        return None
+    from holodex_cli.io.dataset import Dataset
+
+    try:
+        dataset = Dataset.open(path)
+    except Exception:  # noqa: BLE001 - a moved or rewritten dataset: ask for --task instead
+        return None
+    tasks = {((e.metadata or {}).get("holodex.sim") or {}).get("task") for e in dataset.episodes}
+    tasks.discard(None)
+    return tasks.pop() if len(tasks) == 1 else None
+
+
 def _describe(policy) -> str:
     return getattr(policy, "name", None) or type(policy).__name__
 
@@ -117,13 +135,13 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
         dt = world.timestep
         per_tick = max(1, int(round(1.0 / (rate * dt))))
         frame_every = max(1, int(round(1.0 / (VIDEO_FPS * dt))))
-        success_time, steps, ticks = None, 0, 0
+        success_time, steps, ticks, failed = None, 0, 0, False
         limit_steps = int(round(task.time_limit_s / dt))
         if video is not None:
             video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
         if probe is not None:
             probe.start_episode()
-        while steps < limit_steps and success_time is None:
+        while steps < limit_steps and success_time is None and not failed:
             images = {c: world.render(c, *map(int, policy.camera_shapes[c]))[0]
                       for c in policy.cameras}
             state = world.joint_positions()[joint_index]
@@ -145,6 +163,9 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
                     video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
                 if steps % SUCCESS_CHECK_STEPS == 0 and task.success(world):
                     success_time = world.time
+                    break
+                if steps % SUCCESS_CHECK_STEPS == 0 and task.failed(world):
+                    failed = True  # e.g. the object was dropped: it cannot succeed any more
                     break
                 if steps >= limit_steps:
                     break

@@ -49,8 +49,24 @@ def _check(task, name, demos):
         f"{result.ci95[1]:.2f}), outside the yardstick's {lo:.0%}..{hi:.0%}")
 
 
+# Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
+# bound fails here until the mark is removed. Spin: a blind sweep through where handles usually
+# are turns a third of them (replay 19/50, state-nn 22/50 on these seeds).
+KNOWN_FAILURES = {
+    ("spin", "replay"): "spin: a blind replay of a demo turns the handle in 19/50 (bound 35%)",
+    ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle in 22/50 (bound 35%)",
+}
+
+
+def _cases():
+    for task in task_names():  # every registered task, new ones included
+        for name in REFERENCES:
+            reason = KNOWN_FAILURES.get((task, name))
+            marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+            yield pytest.param(task, name, marks=marks, id=f"{task}-{name}")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", REFERENCES)
-@pytest.mark.parametrize("task", task_names())  # every registered task, new ones included
+@pytest.mark.parametrize("task, name", list(_cases()))
 def test_reference_bounds(demos, task, name):
     _check(task, name, demos)

@@ -7,6 +7,7 @@ import pytest
 
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.dataset import DatasetWriter
+from holodex_cli.knn.retrieval import VinnOptions
 from holodex_cli.policy import PolicyLike
 from holodex_cli.sim.ref_replay import ReplayPolicy
 from holodex_cli.sim.ref_state_nn import StateNNPolicy
@@ -67,15 +68,15 @@ def test_state_nn_k_ahead_is_clamped_inside_the_neighbours_own_demo(line_demos):
     assert p.explain()[0]["next_row"] == 5  # not a row of another demo
 
 
-def test_state_nn_uses_holodex_recency_buffer(line_demos):
+def test_state_nn_uses_the_image_policys_recency_buffer(line_demos):
     p = StateNNPolicy(line_demos)
-    assert p.options.k == 1 and p.options.buffer == 10 and p.options.k_ahead == 1
+    assert p.options.k == 1 and p.options.buffer == VinnOptions().buffer and p.options.k_ahead == 1
     s = _state(0, 1.1)
     picks = []
     for _ in range(4):
         p.act({}, s)
         picks.append(p.explain()[0]["row"])
-    assert picks[:3] == [1, 2, 0]  # by distance, never re-picking one of the last 10 picks
+    assert picks[:3] == [1, 2, 0]  # by distance, never re-picking one of the last picks
     assert picks[3] == 3  # then the rest of the table, still the nearest fresh one
     p.reset()
     p.act({}, s)

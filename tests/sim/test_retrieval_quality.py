@@ -88,3 +88,10 @@ def test_recorded_spin_demo_carries_its_object_track(tmp_path):
     assert poses[0]["angle"] == pytest.approx(start["angle"], abs=1e-3)  # before any push
     turned = poses[-1]["angle"] - start["angle"]
     assert manifest["episodes"][0]["success"] and turned >= math.pi / 2 - 1e-3
+    # the task a policy is scored on defaults to the one its demos were recorded on
+    from holodex_cli.sim.evaluate import recorded_task
+
+    bundle_like = SimpleNamespace(bundle=SimpleNamespace(manifest={
+        "source": {"dataset": {"path": str(tmp_path / "ds")}}}))
+    assert recorded_task(bundle_like) == "spin" and recorded_task(object(), tmp_path / "ds") == "spin"
+    assert recorded_task(object()) is None and recorded_task(object(), tmp_path / "nope") is None
