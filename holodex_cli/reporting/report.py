@@ -147,6 +147,11 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         sections.append(Section("Offline action error", tables=[tables["mse"]], figures=figs(
             ("error_vs_demos", "Held-out action MSE vs number of demos, per algorithm "
                                "(mean ± std over seeds)"))))
+        if "retrieval" in tables:
+            sections.append(Section("Retrieval quality", tables=[tables["retrieval"]], text=[
+                "In closed loop, how far the demo frame each VINN policy acted on was from the "
+                "live episode in the object's privileged pose (never given to a policy), next to "
+                "the best frame its database held: the gap is the encoder's, not the data's."]))
         if "mse_vs_k" in tables:
             sections.append(Section("Number of neighbours", tables=[tables["mse_vs_k"]],
                                     figures=figs(("error_vs_k", "VINN error vs k"))))
