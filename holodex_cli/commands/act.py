@@ -51,15 +51,15 @@ def register(app: typer.Typer) -> None:
                     for i in range(len(result.frame))]
             _ui.print_json(summary)
         else:
-            _ui.info(f"{summary['frames']} frames of episodes {summary['episodes']}"
-                     + (f" -> {out}" if out else ""))
+            _ui.result(f"{summary['frames']} frames of episodes {summary['episodes']}"
+                       + (f" -> {out}" if out else ""))
             chk = summary["self_retrieval"]
             if chk is None:
                 for note in summary["notes"]:
                     _ui.info(note)
             else:
-                verdict = "[green]passed[/]" if chk["passed"] else "[red]FAILED[/]"
-                _ui.info(f"self-retrieval {verdict}: {chk['self_hits']} self hits, "
+                verdict = "passed" if chk["passed"] else "FAILED"
+                _ui.result(f"self-retrieval {verdict}: {chk['self_hits']} self hits, "
                          f"{chk['duplicate_ties']} duplicate ties, {chk['misses']} misses, "
                          f"{chk['action_mismatches']} action mismatches over {chk['frames_checked']} "
                          f"frames; max self distance {chk['max_self_distance']:.3g}")
@@ -67,9 +67,7 @@ def register(app: typer.Typer) -> None:
             if held is not None:
                 eps = held["episodes"]
                 shown = ", ".join(map(str, eps[:8])) + (", ..." if len(eps) > 8 else "")
-                from rich.markup import escape
-
-                _ui.info(escape(f"held-out action error on {held['frames']} frames of episode(s) {shown} "
+                _ui.result((f"held-out action error on {held['frames']} frames of episode(s) {shown} "
                          f"(MSE z-scored per joint; lower is better): "
                          f"{held['mse_report_protocol']:.3f} with the report's protocol s[t*+k]-s[t*], "
                          f"{held['mse_as_replayed']:.3f} as replayed (mode {held['replayed_mode']}); "

@@ -93,9 +93,9 @@ def register(app: typer.Typer) -> None:
         else:
             val = ""
             if last:
-                val = (f"; held-out action MSE@k={last['k']} {last['mse_at_k']:.3f} "
-                       f"(untrained {last['baseline_mse_at_k']:.3f}, mean action "
-                       f"{last['mean_action_mse']:.3f})")
+                val = (f"; held-out action MSE (z-scored, as in the report) at k={last['k']}: "
+                       f"{last['mse_at_k']:.3f}; untrained encoder {last['baseline_mse_at_k']:.3f}, "
+                       f"mean-action predictor {last['mean_action_mse']:.3f}")
             _ui.result(f"wrote {result.out}: {cfg.algo} {cfg.backbone}, {result.steps} steps, "
                      f"loss {result.final_loss:.4f}, {result.images_per_s:.0f} images/s on "
                      f"{result.config.device}/{result.config.precision}{val}")

@@ -47,7 +47,7 @@ def test_build_export_act(tmp_path, capsys):
     assert len(doc["frames_detail"]) == 8 and len(doc["frames_detail"][0]["action"]) == 16
     code, out, err = run(capsys, "act", tmp_path / "pol", ds.path, "--out", tmp_path / "a.npz",
                          quiet=False)
-    assert code == 0 and out == "" and "self-retrieval passed" in err
+    assert code == 0 and "self-retrieval passed" in out  # the result on stdout, logs on stderr
     assert np.load(tmp_path / "a.npz")["action"].shape == (16, 16)
 
 
