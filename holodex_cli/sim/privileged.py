@@ -6,14 +6,13 @@ scoring loop compares it with the live episode's pose to say how good a retrieva
 
 A task may define ``object_pose(world) -> dict[str, float]`` (its object's current pose) and
 ``pose_error(a, b, obj_a, obj_b) -> dict[str, float]`` (named errors, with a ``"cost"`` entry
-that ranks them). Without them the pose is the episode's sampled start pose (a fixed target),
+that ranks them; ``b`` may hold one array per key and ``obj_b`` a list, one per demo frame). Without them the pose is the episode's sampled start pose (a fixed target),
 and the error is the distance of the shared x/y/z entries in mm.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from typing import Any, Mapping
 
 import numpy as np
@@ -35,7 +34,7 @@ def pose_error(task, a: Mapping[str, float], b: Mapping[str, float], obj_a=None,
     if fn is not None:
         return fn(a, b, obj_a, obj_b)
     keys = [k for k in ("x", "y", "z") if k in a and k in b]
-    mm = 1000.0 * math.sqrt(sum((a[k] - b[k]) ** 2 for k in keys))
+    mm = 1000.0 * np.sqrt(sum(np.square(np.subtract(a[k], b[k])) for k in keys))
     return {"position_mm": mm, "cost": mm}
 
 
@@ -62,9 +61,12 @@ def dataset_poses(dataset) -> list[dict[str, float] | None]:
         if TRACK_KEY not in meta or "stamp_origin_ns" not in meta:
             continue
         track = json.loads(meta[TRACK_KEY])
-        origin = int(meta["stamp_origin_ns"])
-        for row in range(ep.start, ep.stop):
-            poses[row] = track_at(track, (int(stamps[row]) - origin) / 1e9)
+        times = np.asarray(track["t"], float)
+        values = np.asarray(track["values"], float).reshape(len(times), len(track["names"]))
+        at = (stamps[ep.start:ep.stop].astype(np.int64) - int(meta["stamp_origin_ns"])) / 1e9
+        cols = [np.interp(at, times, values[:, j]) for j in range(values.shape[1])]
+        for i, row in enumerate(range(ep.start, ep.stop)):
+            poses[row] = {n: float(c[i]) for n, c in zip(track["names"], cols)}
     return poses
 
 

@@ -38,6 +38,10 @@ class RetrievalProbe:
         self.objects = privileged.dataset_objects(dataset)
         rows = np.arange(dataset.num_frames) if rows is None else np.asarray(rows, np.int64)
         self.rows = np.array([r for r in rows if self.poses[r] is not None], dtype=np.int64)
+        # the database's poses as one array per key, for one vectorised comparison per tick
+        keys = self.poses[self.rows[0]].keys() if len(self.rows) else ()
+        self._table = {k: np.array([self.poses[r][k] for r in self.rows]) for k in keys}
+        self._table_objects = [self.objects[r] for r in self.rows]
         self._episodes: list[dict[str, Any]] = []
         self._ticks: list[tuple[dict[str, float], dict[str, float]]] = []
 
@@ -66,8 +70,10 @@ class RetrievalProbe:
         if row is None or self.poses[int(row)] is None:
             return
         err = self._error(live_pose, live_object, int(row))
-        best = min((self._error(live_pose, live_object, int(r)) for r in self.rows),
-                   key=lambda e: e["cost"])
+        table = privileged.pose_error(self.task, live_pose, self._table, live_object,
+                                      self._table_objects)
+        i = int(np.argmin(table["cost"]))
+        best = {k: float(np.asarray(v)[i]) for k, v in table.items()}
         self._ticks.append((err, best))
 
     def end_episode(self) -> None:
@@ -90,5 +96,6 @@ class RetrievalProbe:
         return out
 
     def _error(self, live_pose, live_object, row: int) -> dict[str, float]:
-        return privileged.pose_error(self.task, live_pose, self.poses[row], live_object,
-                                     self.objects[row])
+        e = privileged.pose_error(self.task, live_pose, self.poses[row], live_object,
+                                  self.objects[row])
+        return {k: float(v) for k, v in e.items()}

@@ -266,8 +266,8 @@ class RotateTask(Task):
     @staticmethod
     def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, float]:
         """Centre offset on the palm (mm) and difference in how far each has turned (deg)."""
-        mm = 1000.0 * math.hypot(a["x"] - b["x"], a["y"] - b["y"])
-        deg = abs(math.degrees(a["turned"] - b["turned"]))
+        mm = 1000.0 * np.hypot(np.subtract(a["x"], b["x"]), np.subtract(a["y"], b["y"]))
+        deg = np.abs(np.degrees(np.subtract(a["turned"], b["turned"])))
         return {"position_mm": mm, "turned_deg": deg, "cost": mm + deg}
 
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:

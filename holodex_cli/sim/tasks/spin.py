@@ -131,13 +131,20 @@ class SpinTask(Task):
                 "angle": float(world.data.qpos[world.spin_qadr])}
 
     @staticmethod
-    def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, float]:
-        """Spindle offset (mm) and handle angle difference (deg, modulo the object's symmetry)."""
-        n = min(SPOKES.get(getattr(o, "shape", "lever"), 1) for o in (obj_a, obj_b))
-        period = 2 * math.pi / n
-        d = (a["angle"] - b["angle"]) % period
-        deg = math.degrees(min(d, period - d))
-        mm = 1000.0 * math.hypot(a["x"] - b["x"], a["y"] - b["y"])
+    def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, Any]:
+        """Spindle offset (mm) and handle angle difference (deg, modulo the object's symmetry).
+
+        ``b`` may hold arrays (one entry per demo frame) with ``obj_b`` a list of objects.
+        """
+        def spokes(o):
+            return SPOKES.get(getattr(o, "shape", "lever"), 1)
+
+        n_b = (np.array([spokes(o) for o in obj_b]) if isinstance(obj_b, (list, tuple))
+               else spokes(obj_b))
+        period = 2 * np.pi / np.minimum(spokes(obj_a), n_b)
+        d = np.mod(np.subtract(a["angle"], b["angle"]), period)
+        deg = np.degrees(np.minimum(d, period - d))
+        mm = 1000.0 * np.hypot(np.subtract(a["x"], b["x"]), np.subtract(a["y"], b["y"]))
         return {"position_mm": mm, "angle_deg": deg, "cost": mm + deg}
 
     def progress(self, world) -> float:
