@@ -38,6 +38,36 @@ STALE_FRAME_PERIODS = 3  # default tolerance: a camera frame may be this many fr
 STATE_GAP_PERIODS = 5  # interpolating across a larger hole in the joint states drops the tick
 
 
+class EpisodeUnusable(InputError):
+    """One recording cannot join the dataset (the others can): ingest skips it and reports why
+    in the manifest's ``skipped_episodes``; only when every episode is unusable is it an error."""
+
+    def __init__(self, reason: str, *, path: object | None = None):
+        self.reason = reason  # without the path: the skipped-episode entry names the source
+        super().__init__(reason, path=path)
+
+
+def _fits(crop: Crop | None, hw: tuple[int, int]) -> bool:
+    return crop is None or (crop[0] + crop[2] <= hw[1] and crop[1] + crop[3] <= hw[0])
+
+
+@dataclass
+class _Slot(Slot):
+    """A slot whose frames may change size within the recording where they are resized anyway
+    (--size, or a crop that still fits); otherwise a size change makes the episode unusable."""
+
+    def process(self, pixels: np.ndarray) -> np.ndarray:
+        hw = (int(pixels.shape[0]), int(pixels.shape[1]))
+        if hw == self.source_hw:
+            return super().process(pixels)
+        if self.size is None or not _fits(self.crop, hw):
+            hint = ("pass --size S to store every frame at S x S" if self.size is None else
+                    f"the crop {','.join(map(str, self.crop or ()))} does not fit the new size")
+            raise EpisodeUnusable(f"{self.topic}: image size changed from {self.source_hw[1]}x"
+                                  f"{self.source_hw[0]} to {hw[1]}x{hw[0]} within the recording; {hint}")
+        return Slot.process(dataclasses.replace(self, source_hw=hw), pixels)
+
+
 @dataclass
 class IngestConfig:
     cameras: dict[str, str | None] = field(default_factory=dict)  # topic -> camera name (None: default)
@@ -102,14 +132,14 @@ def _slots(sel: Selection, specs: list[CameraSpec], rec: Recording) -> dict[str,
     for cam, spec in zip(sel.cameras, specs):
         size = (spec.height, spec.width)
         c = sel.probes[cam.topic]
-        out[cam.topic] = Slot(f"image:{cam.name}", cam.topic, kinds[cam.topic], False, (c.height, c.width),
-                              spec.crop, size if spec.crop or size != (c.height, c.width) else None)
+        out[cam.topic] = _Slot(f"image:{cam.name}", cam.topic, kinds[cam.topic], False, (c.height, c.width),
+                               spec.crop, size if spec.crop or size != (c.height, c.width) else None)
         if cam.depth_topic:
             d = sel.probes[cam.depth_topic]
             crop = _depth_crop(spec.crop, (c.height, c.width), (d.height, d.width))
-            out[cam.depth_topic] = Slot(f"depth:{cam.name}", cam.depth_topic, kinds[cam.depth_topic], True,
-                                        (d.height, d.width), crop,
-                                        size if crop or size != (d.height, d.width) else None)
+            out[cam.depth_topic] = _Slot(f"depth:{cam.name}", cam.depth_topic, kinds[cam.depth_topic], True,
+                                         (d.height, d.width), crop,
+                                         size if crop or size != (d.height, d.width) else None)
     return out
 
 
@@ -157,8 +187,13 @@ def _reorder(stream: Stream, joint_names: list[str], rec: Recording) -> np.ndarr
     if names == joint_names:
         return stream.values
     if sorted(names) != sorted(joint_names):
-        raise InputError(f"topic {stream.topic} has joints {names}, the dataset has {joint_names}; "
-                         f"all episodes (and the command topic) need the same joints", path=rec.path)
+        extra = [n for n in names if n not in joint_names]
+        missing = [n for n in joint_names if n not in names]
+        diff = "; ".join(f"{what}: {', '.join(ns)}" for what, ns in (("not in the dataset", extra),
+                                                                      ("missing", missing)) if ns)
+        raise EpisodeUnusable(f"topic {stream.topic} has {len(names)} joints, the dataset has "
+                              f"{len(joint_names)} ({diff or 'the same names, repeated'}); all "
+                              f"episodes (and the command topic) need the same joints", path=rec.path)
     return stream.values[:, [names.index(n) for n in joint_names]]
 
 
@@ -187,6 +222,21 @@ def _drop_nonfinite(al: Alignment, cfg: IngestConfig, rec: Recording) -> Alignme
         commands=None if al.commands is None else al.commands[keep],
         frame_index={s: i[keep] for s, i in al.frame_index.items()},
         frame_age_ns={s: a[keep] for s, a in al.frame_age_ns.items()})
+
+
+def _discard_episode(writer: DatasetWriter) -> None:
+    """Take back the rows the current episode has written (it turned out unusable half-way)."""
+    ep = writer._current  # noqa: SLF001 - the writer has no public way to abandon an episode
+    if ep is None:
+        return
+    for f in writer._files.values():  # noqa: SLF001
+        row_bytes = f.dtype.itemsize * int(np.prod(f.row_shape, dtype=np.int64))
+        f._f.flush()
+        f._f.truncate(ep.start * row_bytes)
+        f._f.seek(ep.start * row_bytes)
+        f.rows = ep.start
+    writer._rows = ep.start  # noqa: SLF001
+    writer._current = None  # noqa: SLF001
 
 
 def _needs(sel: Selection, streams: dict[str, Stream], al: Alignment) -> dict[str, dict[int, list[int]]]:
@@ -230,7 +280,7 @@ def ingest(sources: Sequence[str | Path], out: str | Path, config: IngestConfig 
         ctx = _Context(cfg, tmp, progress)
         for src in srcs:
             outcomes.append(ctx.episode(src))
-        if ctx.writer is None:
+        if ctx.writer is None or not ctx.writer.episodes:
             reasons = "; ".join(f"{o.source.path}: {o.skipped}" for o in outcomes)
             raise InputError(f"no episode produced frames ({reasons})")
         summary = summarise(outcomes, ctx.selection_topics, cfg)
@@ -272,9 +322,9 @@ class _Context:
         for cam, spec, stored in zip(sel.cameras, self.specs, _camera_specs(sel, cfg)):
             p = sel.probes[cam.topic]
             if (stored.height, stored.width) != (spec.height, spec.width):
-                raise InputError(f"camera {cam.name} is {p.width}x{p.height} here but "
-                                 f"{spec.source_width}x{spec.source_height} in the first recording; "
-                                 f"pass --size S to store every episode at S x S", path=rec.path)
+                raise EpisodeUnusable(f"camera {cam.name} is {p.width}x{p.height} here but "
+                                      f"{spec.source_width}x{spec.source_height} in the first recording; "
+                                      f"pass --size S to store every episode at S x S", path=rec.path)
         return sel
 
     def episode(self, src: Source) -> EpisodeOutcome:
@@ -282,7 +332,10 @@ class _Context:
         with src.open(salvage=cfg.salvage) as rec:
             hasher = _Hasher(rec.files)
             try:
-                outcome = self._episode(src, rec, hasher)
+                try:
+                    outcome = self._episode(src, rec, hasher)
+                except EpisodeUnusable as e:
+                    outcome = EpisodeOutcome(src, rec.truncation, {}).skip(e.reason)
             finally:
                 _, files = hasher.result()
             outcome.files = files
@@ -348,8 +401,18 @@ class _Context:
 
             assembler = RowAssembler(len(al.kept), [s.key for s in slots.values()], flush, self.tmp)
             workers = cfg.workers or min(4, os.cpu_count() or 1)
-            outcome.corrupt = decode_frames(rec, slots, _needs(sel, streams, al), assembler, workers=workers,
-                                            on_progress=advance(rec.size_bytes))
+            try:
+                outcome.corrupt = decode_frames(rec, slots, _needs(sel, streams, al), assembler,
+                                                workers=workers, on_progress=advance(rec.size_bytes))
+            except EpisodeUnusable as e:  # found in pass 2 (an image changed size): take it back
+                _discard_episode(writer)
+                spill = getattr(assembler, "_spill", None)
+                if spill is not None:
+                    os.close(spill)
+                    assembler._spill = None  # noqa: SLF001
+                outcome.rows_written = 0
+                task.advance(total - done[0])
+                return outcome.skip(e.reason)
             task.advance(total - done[0])
             info = writer.end_episode(stats=episode_stats(outcome, cfg))
             if info.length == 0:

@@ -174,9 +174,11 @@ def test_joints_reordered_by_name_and_must_not_change(tmp_path):
     assert ds.joint_names == JOINTS
     np.testing.assert_allclose(ds.states, expected_states(ds.timestamps), atol=1e-6)
     other = write_recording(tmp_path / "b.mcap", Spec(duration=1.0, joints=["x", "y", "z", "w"]))
-    with pytest.raises(InputError, match=r"b\.mcap: topic /joint_states has joints \['x', 'y', 'z', 'w'\], the "
-                                         r"dataset has \['joint_0'"):
-        ingest([path, other], tmp_path / "ds2", IngestConfig())
+    s = ingest([path, other], tmp_path / "ds2", IngestConfig())  # the other joints: skipped, not fatal
+    assert s["num_episodes"] == 1 and Dataset.open(tmp_path / "ds2").joint_names == JOINTS
+    assert s["skipped_episodes"] == [{"source": str(other), "reason": (
+        "topic /joint_states has 4 joints, the dataset has 4 (not in the dataset: x, y, z, w; missing: "
+        "joint_0, joint_1, joint_2, joint_3); all episodes (and the command topic) need the same joints")}]
 
 
 def test_stale_frames_dropped_and_reported(tmp_path):
@@ -229,13 +231,14 @@ def test_salvage_keeps_prefix_and_reports_lossy(tmp_path):
     assert [frame_number(im) for im in ds.images("cam_1")] == [2 * k for k in range(ds.num_frames)]
 
 
-def test_episodes_must_agree_on_image_size_unless_resized(tmp_path):
+def test_episodes_of_another_image_size_are_skipped_unless_resized(tmp_path):
     a = write_recording(tmp_path / "a.mcap", Spec(cams=[Cam(width=32, height=24)], duration=0.6))
     b = write_recording(tmp_path / "b.mcap", Spec(cams=[Cam(width=40, height=30)], duration=0.6))
-    with pytest.raises(InputError, match=r"b\.mcap: camera cam_1 is 40x30 here but 32x24 in the first recording; "
-                                         r"pass --size S"):
-        ingest([a, b], tmp_path / "ds", IngestConfig())
-    s = ingest([a, b], tmp_path / "ds", IngestConfig(size=16))
+    s = ingest([a, b], tmp_path / "ds", IngestConfig())  # the other size: skipped, not fatal
+    assert s["num_episodes"] == 1 and s["skipped_episodes"] == [
+        {"source": str(b), "reason": "camera cam_1 is 40x30 here but 32x24 in the first recording; "
+                                     "pass --size S to store every episode at S x S"}]
+    s = ingest([a, b], tmp_path / "ds", IngestConfig(size=16), overwrite=True)
     assert s["num_episodes"] == 2 and Dataset.open(tmp_path / "ds").images("cam_1").shape == (8, 16, 16, 3)
 
 
