@@ -26,6 +26,7 @@ from holodex_cli.io.dataset import CameraSpec, DatasetWriter
 from holodex_cli.io.frames import Crop, RowAssembler, Slot, decode_frames
 from holodex_cli.io.ingest_options import check_bounds, check_span
 from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats, summarise
+from holodex_cli.io.messages import to_joints
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream, scan
 from holodex_cli.io.sources import Source, resolve_sources
@@ -224,6 +225,38 @@ def _drop_nonfinite(al: Alignment, cfg: IngestConfig, rec: Recording) -> Alignme
         frame_age_ns={s: a[keep] for s, a in al.frame_age_ns.items()})
 
 
+def _no_states_reason(rec: Recording, state: Stream) -> str:
+    """Why a joint state topic yielded no usable sample: the real fault, not just "none"."""
+    parts = []
+    if state.malformed:
+        what = "an empty or mis-sized position"
+        it = rec.messages([state.topic])
+        try:
+            for n, m in enumerate(it):
+                try:
+                    j = to_joints(rec.decode(m))
+                except Exception:  # noqa: BLE001 - scan decoded these; describe generically
+                    break
+                if j.position.size == 0:
+                    what = "no positions"
+                    break
+                if j.names and len(j.names) != j.position.size:
+                    what = f"{len(j.names)} names for {j.position.size} positions"
+                    break
+                if n >= 1000:
+                    break
+        finally:
+            close = getattr(it, "close", None)
+            if close:
+                close()
+        parts.append(f"{state.malformed} of {state.count} messages have {what}")
+    if state.nonfinite:
+        parts.append(f"{state.nonfinite} of {state.count} messages have non-finite positions (NaN/inf)")
+    if not parts:
+        return "no valid joint states"
+    return f"{state.topic} has no usable joint state: " + "; ".join(parts)
+
+
 def _discard_episode(writer: DatasetWriter) -> None:
     """Take back the rows the current episode has written (it turned out unusable half-way)."""
     ep = writer._current  # noqa: SLF001 - the writer has no public way to abandon an episode
@@ -366,7 +399,7 @@ class _Context:
             state = streams[sel.state]
             outcome = EpisodeOutcome(src, rec.truncation, streams)
             if len(state.times) == 0:
-                return outcome.skip("no valid joint states")
+                return outcome.skip(_no_states_reason(rec, state))
             repeated = sorted({n for n in state.names or [] if (state.names or []).count(n) > 1})
             if repeated:
                 return outcome.skip(f"{sel.state} names the joint(s) {', '.join(repeated)} more than "

@@ -301,11 +301,12 @@ def test_episodes_without_usable_data_are_skipped_or_fail(tmp_path):
     nan = write_recording(tmp_path / "b.mcap", Spec(duration=1.0, nan_at=tuple(range(200))))
     apart = write_recording(tmp_path / "c.mcap", Spec(cams=[Cam(phase=2.0)], duration=3.0, state_duration=1.0))
     s = ingest([ok, nan, apart], tmp_path / "ds", IngestConfig())
-    assert [k["reason"] for k in s["skipped_episodes"]] == ["no valid joint states",
-                                                            "the streams do not overlap in time"]
+    all_nan = "/joint_states has no usable joint state: 101 of 101 messages have non-finite positions (NaN/inf)"
+    assert [k["reason"] for k in s["skipped_episodes"]] == [all_nan, "the streams do not overlap in time"]
     assert s["num_episodes"] == 1
-    assert [x["status"] for x in s["sources"]] == ["ingested", "skipped: no valid joint states",
+    assert [x["status"] for x in s["sources"]] == ["ingested", f"skipped: {all_nan}",
                                                    "skipped: the streams do not overlap in time"]
-    with pytest.raises(InputError, match=r"no episode produced frames \(.*b\.mcap: no valid joint states; "
+    with pytest.raises(InputError, match=r"no episode produced frames \(.*b\.mcap: /joint_states has no usable "
+                                         r"joint state: 101 of 101 messages have non-finite positions \(NaN/inf\); "
                                          r".*c\.mcap: the streams do not overlap in time\)"):
         ingest([nan, apart], tmp_path / "ds2", IngestConfig())
