@@ -36,13 +36,19 @@ COMMAND_MODULES = [
     "ablate", "report", "quickstart", "sim",
 ]
 
+# Help is click's plain formatter, not typer's rich panels: those swallow brackets as markup
+# ("s[t*+k]"), print "<bool>" beside every flag and cut option names to fit 80 columns. The
+# plain formatter wraps the help text instead (up to HELP_WIDTH columns on wider terminals).
+HELP_WIDTH = 120
+
 app = typer.Typer(
     name="holodex",
     help="Dexterous-hand demonstrations -> visual nearest-neighbour policies (Holo-Dex / VINN).",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": HELP_WIDTH},
 )
 
 
@@ -81,7 +87,30 @@ def _register_commands() -> None:
         module.register(app)
 
 
+def _plain_help(typer_app: typer.Typer) -> None:
+    """Help strings written for rich markup (``\\[`` escapes a bracket) read literally in the
+    plain formatter: drop the escapes, for every command and option (sub-apps included)."""
+    import inspect as _inspect
+
+    from typer.models import ParameterInfo
+
+    def plain(text: object) -> object:
+        return text.replace("\\[", "[") if isinstance(text, str) else text
+
+    for info in typer_app.registered_commands:
+        info.help = plain(info.help)
+        if info.callback is not None:
+            info.callback.__doc__ = plain(info.callback.__doc__)
+            for param in _inspect.signature(info.callback).parameters.values():
+                if isinstance(param.default, ParameterInfo):
+                    param.default.help = plain(param.default.help)
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            _plain_help(group.typer_instance)
+
+
 _register_commands()
+_plain_help(app)
 
 
 def _fail(message: str, code: int) -> None:
