@@ -80,7 +80,9 @@ class IngestConfig:
     state_sync: str = "linear"  # or "nearest"
     tolerance: float | None = None  # max camera frame age in seconds (None: 3 frame periods)
     min_motion: float = 0.0  # L2 joint motion (rad) needed since the last kept frame
-    skip: int = 1  # frame-skip k stored as the policies' default
+    # frame-skip k stored as the policies' default: at 5 Hz, 2 ticks (0.4 s) ahead did better in
+    # closed loop than 1 (spin, dev seeds 2000/3000: 74/90 -> 84/90; README "Results")
+    skip: int = 2
     crop: dict[str, Crop] = field(default_factory=dict)  # camera name (or "*") -> x, y, w, h
     size: int | None = None  # stored images are size x size
     time_source: str = "auto"  # "auto" | "header" | "log"
