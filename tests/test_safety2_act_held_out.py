@@ -66,9 +66,9 @@ def test_act_prints_and_returns_the_held_out_error(built, capsys):
     _, ds, path = built
     with pytest.raises(SystemExit) as e:
         main(["act", str(path), str(ds.path)])
-    err = capsys.readouterr().err
-    assert e.value.code == 0 and "self-retrieval passed" in err
-    line = " ".join(err.split())
+    out = capsys.readouterr().out  # the result goes to stdout, logs to stderr
+    assert e.value.code == 0 and "self-retrieval passed" in out
+    line = " ".join(out.split())
     assert "held-out action error on 10 frames of episode(s) 1 (MSE z-scored per joint" in line
     assert "with the report's protocol s[t*+k]-s[t*]" in line and "mean-action predictor" in line
     with pytest.raises(SystemExit) as e:
