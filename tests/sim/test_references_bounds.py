@@ -51,10 +51,10 @@ def _check(task, name, demos):
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
 # bound fails here until the mark is removed. Spin: a blind sweep through where handles usually
-# are turns a third of them (replay 19/50, state-nn 22/50 on these seeds).
+# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip 1).
 KNOWN_FAILURES = {
-    ("spin", "replay"): "spin: a blind replay of a demo turns the handle in 19/50 (bound 35%)",
-    ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle in 22/50 (bound 35%)",
+    ("spin", "replay"): "spin: a blind replay of a demo turns the handle too often (19/50; bound 35%)",
+    ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle too often (>= 22/50; bound 35%)",
 }
 
 
