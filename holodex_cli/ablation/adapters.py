@@ -178,8 +178,9 @@ def sim_unavailable_reason() -> str | None:
 
 def dataset_sim_task(dataset: Any) -> str | None:
     """The sim task a dataset was recorded from (episode metadata ``holodex.sim.task``)."""
-    tasks = {((ep.metadata or {}).get("holodex.sim") or {}).get("task") for ep in dataset.episodes}
-    tasks.discard(None)
+    from holodex_cli.sim.privileged import recorded_tasks  # numpy and json only: no mujoco
+
+    tasks = recorded_tasks(dataset)
     if len(tasks) > 1:
         log.warning("dataset mixes sim tasks %s; pass --sim-task", sorted(tasks))
         return None

@@ -114,8 +114,7 @@ def recorded_task(policy, demos: str | Path | None = None) -> str | None:
         dataset = Dataset.open(path)
     except Exception:  # noqa: BLE001 - a moved or rewritten dataset: ask for --task instead
         return None
-    tasks = {((e.metadata or {}).get("holodex.sim") or {}).get("task") for e in dataset.episodes}
-    tasks.discard(None)
+    tasks = privileged.recorded_tasks(dataset)
     return tasks.pop() if len(tasks) == 1 else None
 
 

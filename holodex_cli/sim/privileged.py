@@ -44,16 +44,16 @@ def encode_track(times: list[float], poses: list[dict[str, float]]) -> str:
                        "values": [[round(p[n], 6) for n in names] for p in poses]})
 
 
-def track_at(track: Mapping[str, Any], t: float) -> dict[str, float]:
-    """The pose at sim time ``t`` (s from the episode's start), linearly interpolated."""
-    times = np.asarray(track["t"], float)
-    values = np.asarray(track["values"], float)
-    out = [float(np.interp(t, times, values[:, j])) for j in range(values.shape[1])]
-    return dict(zip(track["names"], out))
+def recorded_tasks(dataset) -> set[str]:
+    """The sim tasks a dataset's episodes were recorded on (metadata ``holodex.sim.task``)."""
+    tasks = {((ep.metadata or {}).get("holodex.sim") or {}).get("task") for ep in dataset.episodes}
+    tasks.discard(None)
+    return tasks
 
 
 def dataset_poses(dataset) -> list[dict[str, float] | None]:
-    """The privileged pose of every dataset row, or None where its recording has no track."""
+    """The privileged pose of every dataset row (the episode's track linearly interpolated at
+    the row's time), or None where its recording has no track."""
     poses: list[dict[str, float] | None] = [None] * dataset.num_frames
     stamps = np.asarray(dataset.timestamps)
     for ep in dataset.episodes:

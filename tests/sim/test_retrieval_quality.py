@@ -35,8 +35,9 @@ def _dataset():
 def test_track_is_interpolated_at_each_rows_time():
     poses = privileged.dataset_poses(_dataset())
     assert [math.degrees(p["angle"]) for p in poses] == pytest.approx([0, 10, 90, 100], abs=1e-3)
-    track = json.loads(privileged.encode_track([0.0, 2.0], [{"a": 0.0}, {"a": 4.0}]))
-    assert privileged.track_at(track, 0.5) == {"a": 1.0}
+    half = _dataset()
+    half.timestamps = half.timestamps // 2 + ORIGIN // 2  # rows at 0 s and 0.5 s
+    assert math.degrees(privileged.dataset_poses(half)[1]["angle"]) == pytest.approx(5.0, abs=1e-3)
 
 
 def test_spin_pose_error_is_position_and_angle_modulo_symmetry():
