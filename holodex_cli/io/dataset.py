@@ -127,6 +127,14 @@ class _ArrayFile:
         self._f.write(values.reshape(-1).view(np.uint8).data)  # no intermediate bytes copy
         self.rows += values.shape[0]
 
+    def truncate(self, rows: int) -> None:
+        """Drop every row from ``rows`` on (appending continues there)."""
+        row_bytes = self.dtype.itemsize * int(np.prod(self.row_shape, dtype=np.int64))
+        self._f.flush()
+        self._f.truncate(rows * row_bytes)
+        self._f.seek(rows * row_bytes)
+        self.rows = rows
+
     def close(self) -> dict[str, Any]:
         self._f.close()
         return {"dtype": self.dtype.str, "shape": [self.rows, *self.row_shape]}
@@ -140,7 +148,7 @@ class DatasetWriter:
         w = DatasetWriter(tmp, cameras, joint_names, skip=1, hz=5.0, has_commands=False)
         w.begin_episode("ep0", source=..., sha256=..., metadata={...})
         w.append(images={"cam_1": (n,H,W,3) uint8}, states=(n,D), timestamps=(n,), tick_index=(n,))
-        w.end_episode(stats={...})
+        w.end_episode(stats={...})      # or w.discard_episode(): its rows are taken back
         manifest = w.close(extra={...})
     """
 
@@ -225,6 +233,17 @@ class DatasetWriter:
             return ep  # nothing was stored; not an episode
         self.episodes.append(ep)
         return ep
+
+    def discard_episode(self) -> None:
+        """Take back the current episode and every row it appended (it turned out unusable
+        half-way); the next episode starts where it started. No-op outside an episode."""
+        ep = self._current
+        if ep is None:
+            return
+        for f in self._files.values():
+            f.truncate(ep.start)
+        self._rows = ep.start
+        self._current = None
 
     def close(self, **extra: Any) -> dict[str, Any]:
         """Finish the arrays and write the manifest (``extra`` fields are added to it)."""

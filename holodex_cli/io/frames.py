@@ -139,6 +139,10 @@ class RowAssembler:
             missing = [s for s in self.slots if s not in self._frames[self._next]]
             raise InputError(f"frame for row {self._next} ({', '.join(missing)}) was not found on "
                              f"the second read; did the file change during ingest?")
+        self.close()
+
+    def close(self) -> None:
+        """Release the scratch file (also when decoding stopped half-way); idempotent."""
         if self._spill is not None:
             os.close(self._spill)
             self._spill = None

@@ -64,3 +64,46 @@ def test_unknown_camera_and_episode(tmp_path):
         ds.images("cam_9")
     with pytest.raises(UsageError, match="no episode"):
         ds.rows([7])
+
+
+def _write_episode(w, name, states, *, value, times=1):
+    n = len(states)
+    w.begin_episode(name, source=f"synthetic://{name}")
+    for _ in range(times):
+        _append(w, states, value=value)
+    return w
+
+
+def _append(w, states, *, value):
+    n = len(states)
+    w.append(images={"a": np.full((n, 4, 4, 3), value, np.uint8)}, states=states,
+             timestamps=np.arange(n) + 1000 * value, tick_index=np.arange(n), commands=states + 0.5,
+             depth={"a": np.full((n, 4, 4), value, np.uint16)})
+
+
+def test_a_discarded_episode_leaves_no_rows_and_the_dataset_stays_valid(tmp_path):
+    from holodex_cli.artifacts import atomic_directory
+    from holodex_cli.io.dataset import CameraSpec, DatasetWriter
+
+    cams = [CameraSpec(name="a", topic="/a", height=4, width=4, depth_topic="/a/depth")]
+    s = np.arange(12, dtype=np.float32).reshape(6, 2)
+    for name, discard in (("with", True), ("without", False)):
+        with atomic_directory(tmp_path / name) as tmp:
+            w = DatasetWriter(tmp, cams, ["j0", "j1"], skip=2, has_commands=True)
+            _write_episode(w, "first", s[:3], value=1).end_episode()
+            if discard:
+                _write_episode(w, "bad", s, value=9, times=2)  # 12 rows, taken back
+                w.discard_episode()
+                w.discard_episode()  # outside an episode: nothing happens
+            _write_episode(w, "second", s[3:], value=2).end_episode()
+            w.close()
+    got, want = Dataset.open(tmp_path / "with"), Dataset.open(tmp_path / "without")
+    assert [(e.index, e.name, e.start, e.stop) for e in got.episodes] == [(0, "first", 0, 3),
+                                                                        (1, "second", 3, 6)]
+    assert got.episode_index.tolist() == [0, 0, 0, 1, 1, 1]
+    assert got.next_indices().tolist() == [2, 2, 2, 5, 5, 5]
+    np.testing.assert_array_equal(got.states, s)
+    assert got.images("a")[:, 0, 0, 0].tolist() == [1, 1, 1, 2, 2, 2]
+    assert 9 not in got.depth("a") and got.commands.tolist() == (s + 0.5).tolist()
+    for spec in got.manifest["arrays"].values():  # byte for byte the dataset never given "bad"
+        assert (got.path / spec["file"]).read_bytes() == (want.path / spec["file"]).read_bytes()
