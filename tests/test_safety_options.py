@@ -60,7 +60,7 @@ def test_an_implausible_span_is_an_input_error():
 
 
 def test_a_time_beyond_int64_exits_2(tmp_path, capsys, recording, monkeypatch):
-    import holodex_cli.io.ingest as ingest_mod
+    import holodex_cli.io.ingest_episode as ingest_mod  # (pass 1 scans)
 
     def overflow(*a, **k):
         raise OverflowError("Python int too large to convert to C long")

@@ -15,7 +15,7 @@ from holodex_cli.io.sources import Source
 
 if TYPE_CHECKING:
     from holodex_cli.io.dataset import EpisodeInfo
-    from holodex_cli.io.ingest import IngestConfig
+    from holodex_cli.io.ingest_config import IngestConfig
 
 
 @dataclass

@@ -67,7 +67,6 @@ def test_unknown_camera_and_episode(tmp_path):
 
 
 def _write_episode(w, name, states, *, value, times=1):
-    n = len(states)
     w.begin_episode(name, source=f"synthetic://{name}")
     for _ in range(times):
         _append(w, states, value=value)

@@ -1,0 +1,198 @@
+"""One recording -> one episode of the dataset, in two passes.
+
+Pass 1 (``read_episode``) reads timing and joint states (no pixels) and aligns them: the kept
+ticks and, for each, the one camera/depth message it uses; an episode that cannot be used is
+returned skipped, with the reason. Pass 2 (``write_episode``) decodes exactly those messages and
+streams rows into the dataset; an episode found unusable there is taken back from the writer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from holodex_cli.errors import InputError
+from holodex_cli.io.align import AlignInput, Alignment, align, median_interval
+from holodex_cli.io.dataset import CameraSpec, DatasetWriter
+from holodex_cli.io.frames import RowAssembler, decode_frames
+from holodex_cli.io.ingest_config import STALE_FRAME_PERIODS, STATE_GAP_PERIODS, EpisodeUnusable, IngestConfig
+from holodex_cli.io.ingest_options import check_span
+from holodex_cli.io.ingest_slots import needs, slots
+from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats
+from holodex_cli.io.messages import to_joints
+from holodex_cli.io.recording import Recording
+from holodex_cli.io.scan import Stream, scan
+from holodex_cli.io.sources import Source
+from holodex_cli.io.topics import Selection
+
+OnProgress = Callable[[int], None]  # bytes read so far
+
+
+def _align_input(sel: Selection, streams: dict[str, Stream], cfg: IngestConfig,
+                 joint_names: list[str], rec: Recording) -> AlignInput:
+    period = int(round(1e9 / cfg.hz))
+    frames, tol = {}, {}
+    for cam in sel.cameras:
+        for key, topic in ((f"image:{cam.name}", cam.topic), (f"depth:{cam.name}", cam.depth_topic)):
+            if topic is None:
+                continue
+            times = streams[topic].times
+            frames[key] = times
+            step = median_interval(times) or period
+            tol[key] = int(cfg.tolerance * 1e9) if cfg.tolerance else STALE_FRAME_PERIODS * step
+    state = streams[sel.state]
+    values = _reorder(state, joint_names, rec)
+    gap = STATE_GAP_PERIODS * (median_interval(state.times) or period)
+    inp = AlignInput(frames, tol, state.times, values, gap)
+    if sel.command:
+        cmd = streams[sel.command]
+        inp.command_times, inp.commands = cmd.times, _reorder(cmd, joint_names, rec)
+    return inp
+
+
+def _reorder(stream: Stream, joint_names: list[str], rec: Recording) -> np.ndarray:
+    names = stream.names or []
+    if names == joint_names:
+        return stream.values
+    if sorted(names) != sorted(joint_names):
+        extra = [n for n in names if n not in joint_names]
+        missing = [n for n in joint_names if n not in names]
+        diff = "; ".join(f"{what}: {', '.join(ns)}" for what, ns in (("not in the dataset", extra),
+                                                                      ("missing", missing)) if ns)
+        raise EpisodeUnusable(f"topic {stream.topic} has {len(names)} joints, the dataset has "
+                              f"{len(joint_names)} ({diff or 'the same names, repeated'}); all "
+                              f"episodes (and the command topic) need the same joints", path=rec.path)
+    return stream.values[:, [names.index(n) for n in joint_names]]
+
+
+def _drop_nonfinite(al: Alignment, cfg: IngestConfig, rec: Recording) -> Alignment:
+    """Drop (and count) kept ticks whose state or command is not finite as stored (float32:
+    interpolating or storing huge values overflows); with --fail-on-nan refuse instead."""
+    bad = np.zeros(len(al.kept), bool)
+    for what, values in (("state", al.states), ("command", al.commands)):
+        if values is None or not len(values):
+            continue
+        with np.errstate(over="ignore", invalid="ignore"):
+            rows = ~np.isfinite(np.asarray(values, np.float64).astype(np.float32)).all(axis=1)
+        if rows.any() and cfg.fail_on_nan:
+            i = int(np.flatnonzero(rows)[0])
+            raise InputError(f"the {what} at tick {int(al.ticks[al.kept[i]])} ns is not finite as "
+                             f"float32 ({values[i].tolist()[:4]}...); without --fail-on-nan such "
+                             f"ticks are dropped", path=rec.path)
+        if (rows & ~bad).any():
+            al.dropped[f"non-finite {what}"] = int((rows & ~bad).sum())
+        bad |= rows
+    if not bad.any():
+        return al
+    keep = ~bad
+    return dataclasses.replace(
+        al, kept=al.kept[keep], states=al.states[keep],
+        commands=None if al.commands is None else al.commands[keep],
+        frame_index={s: i[keep] for s, i in al.frame_index.items()},
+        frame_age_ns={s: a[keep] for s, a in al.frame_age_ns.items()})
+
+
+def _no_states_reason(rec: Recording, state: Stream) -> str:
+    """Why a joint state topic yielded no usable sample: the real fault, not just "none"."""
+    parts = []
+    if state.malformed:
+        what = "an empty or mis-sized position"
+        it = rec.messages([state.topic])
+        try:
+            for n, m in enumerate(it):
+                try:
+                    j = to_joints(rec.decode(m))
+                except Exception:  # noqa: BLE001 - scan decoded these; describe generically
+                    break
+                if j.position.size == 0:
+                    what = "no positions"
+                    break
+                if j.names and len(j.names) != j.position.size:
+                    what = f"{len(j.names)} names for {j.position.size} positions"
+                    break
+                if n >= 1000:
+                    break
+        finally:
+            close = getattr(it, "close", None)
+            if close:
+                close()
+        parts.append(f"{state.malformed} of {state.count} messages have {what}")
+    if state.nonfinite:
+        parts.append(f"{state.nonfinite} of {state.count} messages have non-finite positions (NaN/inf)")
+    if not parts:
+        return "no valid joint states"
+    return f"{state.topic} has no usable joint state: " + "; ".join(parts)
+
+
+def read_episode(src: Source, rec: Recording, sel: Selection, cfg: IngestConfig,
+                 joint_names: list[str] | None, on_progress: OnProgress) -> tuple[EpisodeOutcome, list[str]]:
+    """Pass 1: the episode's streams and alignment (``outcome.skipped`` says why it is unusable),
+    and its joint names (``joint_names``, the dataset's, when given)."""
+    try:
+        streams = scan(rec, sel.topics, time_source=cfg.time_source,
+                       fail_on_nan=cfg.fail_on_nan, on_progress=on_progress)
+    except OverflowError as e:  # a stamp or log time beyond int64 nanoseconds
+        raise InputError(f"a message time does not fit in int64 nanoseconds ({e}); the "
+                         f"recording's clock is corrupt: try --time-source log or header",
+                         path=rec.path) from None
+    state = streams[sel.state]
+    outcome = EpisodeOutcome(src, rec.truncation, streams)
+    names = joint_names or list(state.names or [])
+    if len(state.times) == 0:
+        return outcome.skip(_no_states_reason(rec, state)), names
+    repeated = sorted({n for n in state.names or [] if (state.names or []).count(n) > 1})
+    if repeated:
+        return outcome.skip(f"{sel.state} names the joint(s) {', '.join(repeated)} more than "
+                            f"once; one of each would be lost (fix the publisher's names)"), names
+    check_span([streams[t].times for t in sel.topics if t != sel.command], cfg.hz, rec.path)
+    al = align(_align_input(sel, streams, cfg, names, rec), cfg.hz, state_sync=cfg.state_sync,
+               min_motion=cfg.min_motion)
+    al = _drop_nonfinite(al, cfg, rec)
+    outcome.alignment = al
+    if len(al.ticks) == 0:
+        return outcome.skip("the streams do not overlap in time"), names
+    if len(al.kept) < cfg.skip + 1:
+        return outcome.skip(f"too short for --skip {cfg.skip}: {len(al.kept)} frame(s) kept, "
+                            f"needs at least {cfg.skip + 1}"), names
+    return outcome, names
+
+
+def write_episode(outcome: EpisodeOutcome, rec: Recording, sel: Selection, specs: list[CameraSpec],
+                  writer: DatasetWriter, cfg: IngestConfig, *, sha256: str, scratch: Path,
+                  on_progress: OnProgress) -> EpisodeOutcome:
+    """Pass 2: decode the kept ticks' frames and stream the rows into ``writer`` (``scratch``:
+    where frames that arrive ahead of their row may spill)."""
+    al = outcome.alignment
+    assert al is not None, "write_episode needs read_episode's alignment"
+    src = outcome.source
+    episode_slots = slots(sel, specs, rec)
+    writer.begin_episode(src.name, source=str(src.path), sha256=sha256, metadata=rec.metadata())
+
+    def flush(rows: np.ndarray, stacks: dict[str, np.ndarray]) -> None:
+        writer.append(
+            images={k.split(":", 1)[1]: v for k, v in stacks.items() if k.startswith("image:")},
+            depth={k.split(":", 1)[1]: v for k, v in stacks.items() if k.startswith("depth:")} or None,
+            states=al.states[rows], timestamps=al.ticks[al.kept[rows]], tick_index=al.kept[rows],
+            commands=None if al.commands is None else al.commands[rows])
+        outcome.rows_written += len(rows)
+
+    assembler = RowAssembler(len(al.kept), [s.key for s in episode_slots.values()], flush, scratch)
+    workers = cfg.workers or min(4, os.cpu_count() or 1)
+    try:
+        outcome.corrupt = decode_frames(rec, episode_slots, needs(sel, outcome.streams, al), assembler,
+                                        workers=workers, on_progress=on_progress)
+    except EpisodeUnusable as e:  # found in pass 2 (an image changed size): take it back
+        writer.discard_episode()
+        outcome.rows_written = 0
+        return outcome.skip(e.reason)
+    finally:
+        assembler.close()
+    info = writer.end_episode(stats=episode_stats(outcome, cfg))
+    if info.length == 0:
+        return outcome.skip("no frame of the kept ticks could be decoded")
+    outcome.info = info
+    return outcome
