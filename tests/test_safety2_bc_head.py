@@ -118,14 +118,14 @@ def test_a_pickled_payload_as_head_weights_is_refused_and_runs_nothing(copy, tmp
     torch.save(state, copy / HEAD_STATE)
     _rehash(copy)
     with pytest.raises(BundleError, match="BC head weights"):
-        Policy.load(copy)
+        Policy.load(copy, backend="torch")  # the ONNX backend never reads the weights file
     assert not marker.exists()
 
 
 def test_head_weights_of_the_wrong_shape_are_a_bundle_error(copy):
     _rehash(copy, lambda m: m["bc"].update(hidden_dim=7))
     with pytest.raises(BundleError, match="BC head weights.*re-export"):
-        Policy.load(copy)
+        Policy.load(copy, backend="torch")
 
 
 def test_a_head_path_outside_the_bundle_or_unhashed_is_refused(copy, tmp_path):

@@ -149,7 +149,7 @@ def test_crafted_weights_file_runs_nothing(bundle, tmp_path):
     _evil_torch_file(path / "encoder" / "backbone.pt", marker)
     _edit_manifest(path, lambda m: None, rehash=("encoder/backbone.pt",))  # re-hashed: passes the check
     with pytest.raises(BundleError, match="cannot load the encoder weights .*only the small backbone's tensors"):
-        Policy.load(path)
+        Policy.load(path, backend="torch")  # the ONNX backend never reads the weights file
     assert not marker.exists()
 
 

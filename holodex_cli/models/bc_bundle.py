@@ -1,10 +1,12 @@
 """Export a trained BC / BC-Rep model as a policy bundle (``policy.type`` "bc").
 
-Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder's bare state dict
-(plus a ``torch.export`` program for other tools), the preprocessing, joint names and rate,
-sha256 of every file; the BC part is the head's bare state dict, which the runtime loads
-(tensors only) into the head it rebuilds from ``bc`` in the manifest, and the head as a
-``torch.export`` program for other tools (``holodex_cli.runtime.bc``). ``holodex act`` and
+Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder as ONNX and as its
+bare state dict (plus a ``torch.export`` program for other tools), the preprocessing, joint
+names and rate, sha256 of every file; the BC part is the head as ONNX (``bc/head.onnx``, what
+the ONNX backend runs) and as its bare state dict, which the torch backend loads (tensors
+only) into the head it rebuilds from ``bc`` in the manifest, and the head as a
+``torch.export`` program for other tools (``holodex_cli.runtime.bc``). Both ONNX graphs are
+checked against torch with ONNX Runtime at export. ``holodex act`` and
 ``holodex sim eval`` load it through ``holodex_cli.runtime.Policy`` like any other bundle.
 """
 
@@ -21,7 +23,7 @@ from holodex_cli.artifacts import (atomic_directory, hash_tree, provenance, seal
 from holodex_cli.models.bc import BCHead, BCModel
 from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
 from holodex_cli.runtime import bundle as fmt
-from holodex_cli.runtime.bc import HEAD_PROGRAM, HEAD_STATE
+from holodex_cli.runtime.bc import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 
 MAX_BATCH = 65536
 
@@ -46,18 +48,24 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
                     source: dict[str, Any] | None = None, command: str | None = None
                     ) -> dict[str, Any]:
     """Write a BC bundle into ``directory`` (which the caller makes atomic)."""
-    from holodex_cli.knn.export import export_encoder_program
+    from holodex_cli.knn.export import export_encoder_onnx, export_encoder_program, export_onnx
 
     directory = Path(directory)
     net = model.net.eval()
     (directory / "encoder").mkdir(parents=True, exist_ok=True)
     export_encoder_program(net.encoder, model.image_size, directory / fmt.ENCODER_PROGRAM)
+    enc_onnx = export_encoder_onnx(net.encoder, model.image_size, directory / fmt.ENCODER_ONNX)
     torch.save({k: v.detach().cpu().clone() for k, v in net.encoder.state_dict().items()},
                directory / fmt.ENCODER_STATE)
     (directory / "bc").mkdir(exist_ok=True)
     head = BCHead(net)
     input_dim = net.feature_dim * net.num_cameras
     export_head_program(head, input_dim, net.state_dim, directory / HEAD_PROGRAM)
+    gen = torch.Generator().manual_seed(1)
+    head_onnx = export_onnx(head, (torch.randn(4, input_dim, generator=gen),
+                                   torch.randn(4, net.state_dim, generator=gen)),
+                            directory / HEAD_ONNX, input_names=["features", "state"],
+                            output_name="action", what="BC head")
     torch.save({k: v.detach().cpu().clone() for k, v in head.state_dict().items()},
                directory / HEAD_STATE)
     variant = "bc-rep" if model.frozen_encoder else "bc"
@@ -65,16 +73,17 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
         encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
-                 "arch": model.arch, "feature_dim": net.feature_dim,
+                 "onnx": fmt.ENCODER_ONNX, "arch": model.arch, "feature_dim": net.feature_dim,
                  "image_size": model.image_size, "mean": list(model.mean), "std": list(model.std),
                  "channel_order": "RGB", "algo": model.encoder_algo,
                  "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",
-                 "torch_version": torch.__version__},
+                 "torch_version": torch.__version__, **enc_onnx},
         preprocess={"cameras": list(model.cameras), "camera_preprocess": camera_preprocess,
                     "channel_order": "RGB"},
         joint_names=list(joint_names),
         rate_hz=float(rate_hz),
-        bc={"head_state": HEAD_STATE, "program": HEAD_PROGRAM, "variant": variant,
+        bc={"head_state": HEAD_STATE, "program": HEAD_PROGRAM, "onnx": HEAD_ONNX,
+            "onnx_max_abs_error": head_onnx["onnx_max_abs_error"], "variant": variant,
             "input_dim": input_dim, "state_dim": net.state_dim, "use_state": net.use_state,
             "hidden_dim": int(model.config.hidden_dim), "num_layers": int(model.config.num_layers),
             "k_ahead": int(k_ahead), "frozen_encoder": model.frozen_encoder,

@@ -5,8 +5,10 @@
     action = policy.act({"cam_1": rgb_uint8}, state) # robot moves towards state + action
     policy.explain()                                 # neighbours behind that action
     policy.reset()                                   # before a new episode
+    Policy.load("policy/", backend="onnx")           # ONNX Runtime, no torch (default "auto")
 
-Imports numpy, torch and faiss only (no typer, rich, mcap, OpenCV or torchvision).
+Imports numpy, faiss and ONNX Runtime, or torch with ``backend="torch"`` (never typer, rich,
+mcap, OpenCV or torchvision). ``PolicyClient`` talks to ``holodex serve`` instead.
 """
 
 from holodex_cli.runtime.base import POLICY_TYPES, Policy, RuntimeOptions

@@ -6,16 +6,19 @@ class registered for its ``policy.type`` (``POLICY_TYPES``). A type subclass imp
 action); everything about images lives here, so every type sees its inputs prepared the same way.
 
 Image rule, per camera: an image of the *raw* camera size (``camera_shapes``) is cropped and
-resized exactly as ingest did (``imageops.crop_resize``); an image already at the dataset's
-*stored* size (``stored_shapes``) is taken as is, so replaying dataset frames reproduces the
-index. Any other shape is a ValueError. Then ``imageops.to_model_input`` resizes to the
-encoder's input size and normalises. Imports numpy and torch (and faiss in the VINN type) only.
+resized exactly as ingest did (``imageops.crop_resize``, or its numpy twin
+``runtime.preprocess.crop_resize`` with the ONNX backend: equal bit for bit); an image already
+at the dataset's *stored* size (``stored_shapes``) is taken as is, so replaying dataset frames
+reproduces the index. Any other shape is a ValueError. The encoder backend
+(``holodex_cli.runtime.encoders``: ONNX Runtime or torch) then resizes to the encoder's input
+size, normalises and embeds. Imports numpy (and faiss in the VINN type); torch only with the
+torch backend.
 
-Nothing in a bundle is executed: the encoder's architecture is rebuilt in code from
-``encoder.arch`` (``holodex_cli.runtime.architectures``) and its weights read with
-``torch.load(weights_only=True)``; every file read is
-on the manifest's sha256 list and inside the bundle (``Bundle.file``), and the manifest itself
-is checked against ``manifest.sha256``.
+Nothing in a bundle is executed: ONNX graphs are data run by ONNX Runtime; with the torch
+backend the encoder's architecture is rebuilt in code from ``encoder.arch``
+(``holodex_cli.runtime.architectures``) and its weights read with
+``torch.load(weights_only=True)``; every file read is on the manifest's sha256 list and inside
+the bundle (``Bundle.file``), and the manifest itself is checked against ``manifest.sha256``.
 """
 
 from __future__ import annotations
@@ -27,12 +30,9 @@ from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
 import numpy as np
-import torch
 
-from holodex_cli.imageops import crop_resize, to_model_input
-from holodex_cli.runtime.architectures import (ARCHITECTURES, build_architecture,  # noqa: F401
-                                               fold_batchnorm)
-from holodex_cli.runtime.bundle import ENCODER_STATE, Bundle, BundleError, read_bundle
+from holodex_cli.runtime.bundle import Bundle, BundleError, read_bundle
+from holodex_cli.runtime.encoders import BACKENDS, OnnxEncoder, TorchEncoder, choose_backend
 
 # policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.
 POLICY_TYPES: dict[str, str] = {"vinn": "holodex_cli.runtime.vinn:VinnPolicy",
@@ -44,7 +44,9 @@ CHANNEL_ORDERS = ("RGB", "BGR")
 class RuntimeOptions:
     """Options of the runtime itself (not of the policy); given to ``Policy.load``."""
 
-    threads: int = 1  # torch and FAISS intra-op threads (set process-wide at load)
+    threads: int = 1  # ONNX Runtime / torch and FAISS intra-op threads (torch's and FAISS'
+    # are set process-wide at load)
+    backend: str = "auto"  # onnx | torch | auto (onnx when ONNX Runtime and the bundle have it)
     encoder: str = "state_dict"  # the only one: weights (tensors only) into a rebuilt architecture
     channels_last: bool | None = None  # channels-last encoder input; None: as exported (yes)
 
@@ -57,6 +59,8 @@ class RuntimeOptions:
                              "the bare weights (encoder='state_dict') instead")
         if self.encoder != "state_dict":
             raise ValueError(f"encoder must be 'state_dict', got {self.encoder!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if self.channels_last not in (None, True, False):
             raise ValueError(f"channels_last must be True, False or None, got {self.channels_last!r}")
         return self
@@ -88,7 +92,7 @@ class Policy:
     @classmethod
     def load(cls, path: str | Path, *, verify: bool = True, **overrides: Any) -> "Policy":
         """Load a bundle; ``overrides`` replace export-time options (e.g. ``k=1``) or set
-        runtime options (``threads``, ``encoder``, ``channels_last``)."""
+        runtime options (``threads``, ``backend``, ``encoder``, ``channels_last``)."""
         bundle = read_bundle(path, verify=verify)
         impl = policy_class(bundle.policy_type)
         if not issubclass(impl, cls):
@@ -115,7 +119,6 @@ class Policy:
         self.bundle = bundle
         self.runtime = runtime
         m = bundle.manifest
-        torch.set_num_threads(int(runtime.threads))
         pre = m["preprocess"]
         self.cameras = list(pre["cameras"])
         cams = pre["camera_preprocess"]
@@ -132,8 +135,21 @@ class Policy:
         self.embedding_dim = int(enc["feature_dim"]) * len(self.cameras)
         if runtime.channels_last is None:
             runtime.channels_last = enc.get("memory_format") == "channels_last"
-        self._encoder = self._load_encoder(enc)
+        runtime.backend = choose_backend(runtime.backend, bundle, self._onnx_files(m))
+        if runtime.backend == "onnx":
+            from holodex_cli.runtime.preprocess import crop_resize
+
+            self._encoder: OnnxEncoder | TorchEncoder = OnnxEncoder(bundle, enc, runtime.threads)
+        else:
+            from holodex_cli.imageops import crop_resize  # type: ignore[assignment]
+
+            self._encoder = TorchEncoder(bundle, enc, runtime.threads, bool(runtime.channels_last))
+        self._crop_resize = crop_resize
         self._configure(m, overrides)
+
+    def _onnx_files(self, manifest: dict[str, Any]) -> list[str | None]:
+        """The ONNX files the ONNX backend needs (a type with more, e.g. BC's head, adds them)."""
+        return [manifest["encoder"].get("onnx")]
 
     # -- hooks for policy types ----------------------------------------------------------
     def _configure(self, manifest: dict[str, Any], overrides: dict[str, Any]) -> None:
@@ -168,13 +184,16 @@ class Policy:
 
     def embed(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB") -> np.ndarray:
         """The (E,) float32 embedding the policy searches with (cameras concatenated)."""
-        x = self.model_input(images, channel_order=channel_order)
-        with torch.inference_mode():
-            feats = self._encoder(x)
-        return feats.float().reshape(-1).numpy()
+        return self._encoder.embed(self.frames(images, channel_order=channel_order))
 
-    def model_input(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB") -> torch.Tensor:
-        """Validated, preprocessed (C, 3, S, S) float32 encoder input, one row per camera."""
+    def model_input(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB"):
+        """Validated, preprocessed (C, 3, S, S) float32 encoder input, one row per camera
+        (a numpy array with the ONNX backend, a torch tensor with the torch one)."""
+        return self._encoder.model_input(self.frames(images, channel_order=channel_order))
+
+    def frames(self, images: Mapping[str, np.ndarray], *, channel_order: str = "RGB"
+               ) -> list[np.ndarray]:
+        """Validated (H, W, 3) uint8 RGB frames at the stored size, one per camera in order."""
         if channel_order not in CHANNEL_ORDERS:
             raise ValueError(f"channel_order must be 'RGB' or 'BGR', got {channel_order!r}")
         if not isinstance(images, Mapping):
@@ -189,12 +208,8 @@ class Policy:
             if cam not in images:
                 raise ValueError(f"missing image for camera {cam!r}; this policy takes "
                                  f"{', '.join(self.cameras)}")
-            frame = self._prepare(cam, images[cam], channel_order)
-            parts.append(to_model_input(torch.from_numpy(frame), self.image_size, self.mean, self.std))
-        x = parts[0] if len(parts) == 1 else torch.cat(parts)
-        if self.runtime.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
-        return x
+            parts.append(self._prepare(cam, images[cam], channel_order)[0])
+        return parts
 
     def check_state(self, state: np.ndarray) -> np.ndarray:
         """(D,) float64 copy of a valid state; ValueError naming what is wrong otherwise."""
@@ -233,24 +248,15 @@ class Policy:
         if image.shape == (*stored, 3):
             return image[None]
         if image.shape == (*raw, 3):
-            return crop_resize(image[None], self._crops[cam], stored)
+            return self._crop_resize(image[None], self._crops[cam], stored)
         raise ValueError(f"camera {cam!r}: image shape {tuple(image.shape)} is neither the raw camera "
                          f"size {(*raw, 3)} nor the dataset's stored size {(*stored, 3)}")
 
-    def _load_encoder(self, enc: dict[str, Any]):
-        """The architecture named by ``encoder.arch``, rebuilt here in code, with the bundle's
-        bare weights loaded strictly through ``torch.load(weights_only=True)``: tensors only,
-        nothing in the bundle is executed (the torch.export program is not loaded)."""
-        net = build_architecture(enc.get("arch"), self.bundle.path)
-        path = self.bundle.file(enc.get("state_dict", ENCODER_STATE))
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            net.load_state_dict(state, strict=True)
-        except Exception as e:  # noqa: BLE001 - pickled objects, wrong keys or shapes: unusable
-            raise BundleError(f"cannot load the encoder weights ({e.__class__.__name__}: "
-                              f"{str(e).splitlines()[0][:200]}); the file must hold only the "
-                              f"{enc.get('arch')} backbone's tensors; re-export", path=path) from None
-        net = fold_batchnorm(net.eval())
-        if self.runtime.channels_last:
-            net = net.to(memory_format=torch.channels_last)
-        return net
+
+def __getattr__(name: str) -> Any:
+    """The torch-side names once exported from here, imported (with torch) only when asked for."""
+    if name in ("ARCHITECTURES", "build_architecture", "fold_batchnorm"):
+        from holodex_cli.runtime import architectures
+
+        return getattr(architectures, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

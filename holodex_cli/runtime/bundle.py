@@ -6,11 +6,18 @@ A bundle is a directory that needs neither the dataset nor training code's extra
                             joint_names, rate_hz, versions, sha256 of every other file
     manifest.sha256         sha256 of manifest.json but its files list (format 2): the
                             manifest's content is covered by the integrity check too
-    encoder/backbone.pt     the bare backbone state dict: what the runtime loads (tensors only,
-                            ``weights_only``) into the architecture it rebuilds from ``encoder.arch``
+    encoder/encoder.onnx    the encoder as an ONNX graph (format 3): float32 (N, 3, S, S) input
+                            "images" -> (N, F) "features", dynamic N, opset ``encoder.onnx_opset``;
+                            what the ONNX backend runs (checked against torch at export)
+    encoder/backbone.pt     the bare backbone state dict: what the torch backend loads (tensors
+                            only, ``weights_only``) into the architecture it rebuilds from
+                            ``encoder.arch``
     encoder/encoder.pt2     torch.export program (for other tools; the runtime does not load it:
                             ``torch.export.load`` unpickles, which can run code)
-    <type-specific files>   e.g. for "vinn": index/index.faiss and tables/*.npy
+    <type-specific files>   e.g. for "vinn": index/index.faiss and tables/*.npy; for "bc":
+                            bc/head.pt (+ bc/head.onnx from format 3)
+
+Format 1 and 2 bundles (no ONNX) still load, with the torch backend.
 
 Trust model: loading checks the manifest against ``manifest.sha256`` and every file against the
 manifest's sha256 list, reads only files that are on that list and inside the bundle, and
@@ -31,12 +38,14 @@ from holodex_cli.artifacts import artefact_file, check_manifest_seal, read_manif
 from holodex_cli.errors import InputError, IntegrityError
 
 KIND = "policy"
-FORMAT_VERSION = 2  # 2: manifest.sha256 beside the manifest
-SUPPORTED_VERSIONS = (1, 2)
+FORMAT_VERSION = 3  # 2: manifest.sha256 beside the manifest; 3: ONNX graphs
+SUPPORTED_VERSIONS = (1, 2, 3)
 FIX = "re-export the bundle"
 log = logging.getLogger(__name__)
 ENCODER_PROGRAM = "encoder/encoder.pt2"
 ENCODER_STATE = "encoder/backbone.pt"
+ENCODER_ONNX = "encoder/encoder.onnx"
+ONNX_OPSET = 17
 
 
 class BundleError(InputError, ValueError):

@@ -32,13 +32,16 @@ def test_bundle_layout_and_manifest(built):
     defaults = dataclasses.asdict(VinnOptions())
     assert m["policy"]["options"] == {**defaults, "k": 2, "weighting": "uniform", "k_ahead": 3, "buffer": 1}
     assert (defaults["temperature"], defaults["mode"], defaults["state_weight"]) == (1.0, "current", 0.0)
-    assert set(m["files"]) == {"encoder/encoder.pt2", "encoder/backbone.pt", "index/index.faiss",
+    assert set(m["files"]) == {"encoder/encoder.pt2", "encoder/backbone.pt", "encoder/encoder.onnx",
+                               "index/index.faiss",
                                *(f"tables/{t}.npy" for t in ("state", "next_row", "episode", "frame",
                                                              "dataset_row", "timestamp"))}
     assert m["files"] == hash_tree(path)
     enc = m["encoder"]
     assert enc["arch"] == "small" and enc["image_size"] == 32 and enc["channel_order"] == "RGB"
     assert enc["mean"] == [0.5, 0.45, 0.4] and enc["memory_format"] == "channels_last"
+    assert enc["onnx"] == "encoder/encoder.onnx" and enc["onnx_max_abs_error"] <= 1e-4
+    assert enc["onnx_checked_on"] >= 1 and m["format_version"] == 3
     assert m["preprocess"]["camera_preprocess"]["cam_1"]["height"] == 32
     assert m["joint_names"] == ds.joint_names and m["rate_hz"] == 5.0
     assert m["source"]["dataset"]["manifest_sha256"] == sha256_file(ds.path / "manifest.json")

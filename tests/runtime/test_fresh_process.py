@@ -1,4 +1,5 @@
-"""The bundle in a fresh process, with nothing but the bundle: round trip and import footprint."""
+"""The bundle in a fresh process, with nothing but the bundle: round trip and import footprint,
+per backend (the ONNX backend never imports torch)."""
 
 import json
 import shutil
@@ -19,26 +20,33 @@ FORBIDDEN = ("typer", "rich", "click", "mcap", "mcap_ros2", "cv2", "torchvision"
 
 SCRIPT = """
 import json, sys
-import numpy as np, torch, faiss
-bundle, frames = sys.argv[1], np.load(sys.argv[2])
-# what numpy, torch (loading an exported program) and faiss bring on their own
-torch.export.load(bundle + "/encoder/encoder.pt2").module()(torch.zeros(1, 3, 32, 32))
+import numpy as np, faiss
+bundle, frames, backend = sys.argv[1], np.load(sys.argv[2]), sys.argv[3]
+# what numpy, faiss and the backend's library bring on their own
 faiss.read_index(bundle + "/index/index.faiss")
+if backend == "torch":
+    import torch
+    torch.export.load(bundle + "/encoder/encoder.pt2").module()(torch.zeros(1, 3, 32, 32))
+else:
+    import onnxruntime
+    onnxruntime.InferenceSession(bundle + "/encoder/encoder.onnx", providers=["CPUExecutionProvider"])
 before = set(sys.modules)
 from holodex_cli.runtime import Policy
-p = Policy.load(bundle, k=1, weighting="nearest")
+p = Policy.load(bundle, k=1, weighting="nearest", backend=backend)
 actions, rows = [], []
 for img, state in zip(frames["images"], frames["states"]):
     actions.append(p.act({"cam_1": img}, state).tolist())
     rows.append(p.explain()[0]["row"])
 added = sorted(set(sys.modules) - before)
+threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
 print(json.dumps({"actions": actions, "rows": rows, "added": added, "all": sorted(sys.modules),
-                  "threads": torch.get_num_threads()}))
+                  "threads": threads, "backend": p.runtime.backend}))
 """
+LIBRARIES = {"torch": "torch", "onnx": "onnxruntime"}
 
 
-@pytest.fixture(scope="module")
-def moved_bundle(tmp_path_factory):
+@pytest.fixture(scope="module", params=["onnx", "torch"])
+def moved_bundle(tmp_path_factory, request):
     """A bundle copied away from its dataset, index and encoder, which are then deleted."""
     root = tmp_path_factory.mktemp("fresh")
     ds = make_dataset(root / "build" / "ds", episodes=2, frames=8)
@@ -46,15 +54,17 @@ def moved_bundle(tmp_path_factory):
     rows = np.array([0, 5, 9, 15])
     np.savez(root / "frames.npz", images=np.array(ds.images("cam_1")[rows]), states=np.array(ds.states[rows]))
     want = [(ds.states[ds.next_indices()[r]].astype(np.float64) - ds.states[r]).tolist() for r in rows]
-    in_process = Policy.load(path, k=1, weighting="nearest")
+    in_process = Policy.load(path, k=1, weighting="nearest", backend=request.param)
     local = [in_process.act({"cam_1": np.array(ds.images("cam_1")[r])}, ds.states[r]).tolist() for r in rows]
     shutil.copytree(path, root / "elsewhere" / "policy")
     shutil.rmtree(root / "build")
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(root / "elsewhere" / "policy"),
-                          str(root / "frames.npz")], capture_output=True, text=True, cwd=REPO,
+                          str(root / "frames.npz"), request.param], capture_output=True, text=True, cwd=REPO,
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    return json.loads(out.stdout.strip().splitlines()[-1]), want, local, rows
+    info = json.loads(out.stdout.strip().splitlines()[-1])
+    assert info["backend"] == request.param
+    return info, want, local, rows
 
 
 def test_round_trip_in_a_fresh_process(moved_bundle):
@@ -63,14 +73,17 @@ def test_round_trip_in_a_fresh_process(moved_bundle):
     for a, w, r, got in zip(info["actions"], want, rows, info["rows"]):
         if got == r:  # itself (not a duplicate image elsewhere): exactly s_{t+k} - s_t
             assert a == w
-    assert info["threads"] == 1  # set explicitly at load
+    if info["backend"] == "torch":
+        assert info["threads"] == 1  # set explicitly at load
 
 
-def test_runtime_imports_numpy_torch_faiss_only(moved_bundle):
+def test_runtime_imports_numpy_faiss_and_its_backend_only(moved_bundle):
     info = moved_bundle[0]
     loaded = set(info["all"])
-    for name in FORBIDDEN:
+    forbidden = FORBIDDEN + (("torch",) if info["backend"] == "onnx" else ())
+    for name in forbidden:
         assert not any(m == name or m.startswith(name + ".") for m in loaded), name
     stdlib = set(sys.stdlib_module_names)
-    foreign = sorted({m.split(".")[0] for m in info["added"]} - stdlib - {"holodex_cli", "numpy", "torch", "faiss"})
+    allowed = {"holodex_cli", "numpy", "faiss", LIBRARIES[info["backend"]]}
+    foreign = sorted({m.split(".")[0] for m in info["added"]} - stdlib - allowed)
     assert foreign == [], foreign

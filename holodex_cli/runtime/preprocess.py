@@ -1,0 +1,114 @@
+"""Crop, resize and normalise in numpy alone: the ONNX backend's image path (no torch).
+
+The same mapping as ``holodex_cli.imageops`` (what ingest and the torch backend use):
+
+* ``crop_resize`` (uint8, antialiased bilinear): torch's native uint8 path, which is Pillow's
+  separable fixed-point resampler. Per axis, output pixel i is centred at ``c = s (i + 0.5)``
+  (``s`` = in/out) and takes input pixels ``[int(c - r + 0.5), int(c + r + 0.5))`` with
+  ``r = max(s, 1)``, weighted by the triangle ``1 - |(j - c + 0.5) / max(s, 1)|``, normalised,
+  then scaled to int16 at the largest precision that fits. The horizontal pass runs first and is
+  rounded to uint8, then the vertical pass. Results equal torch's bit for bit on the tests'
+  images (and are within 1 grey level by construction otherwise).
+* ``to_model_input``: ``x / 255`` in float32, the same triangle filter in float when the stored
+  size is not the encoder's, then ``(x - mean) / std``: float32 (N, 3, S, S).
+
+Imports numpy only.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+
+Crop = tuple[int, int, int, int]  # x, y, w, h in source pixels
+
+
+@lru_cache(maxsize=32)
+def _taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(out, K) input indices (clamped) and (out, K) float64 weights (zero past each range)."""
+    scale = in_size / out_size
+    support = max(scale, 1.0)
+    inv = 1.0 / support
+    starts, weights = [], []
+    for i in range(out_size):
+        centre = scale * (i + 0.5)
+        lo = max(int(centre - support + 0.5), 0)
+        hi = min(int(centre + support + 0.5), in_size)
+        w = np.array([max(0.0, 1.0 - abs((j - centre + 0.5) * inv)) for j in range(lo, hi)])
+        total = w.sum()
+        starts.append(lo)
+        weights.append(w / total if total != 0 else w)
+    k = max(len(w) for w in weights)
+    idx = np.zeros((out_size, k), dtype=np.intp)
+    wts = np.zeros((out_size, k), dtype=np.float64)
+    for i, (lo, w) in enumerate(zip(starts, weights)):
+        idx[i] = np.minimum(lo + np.arange(k), in_size - 1)
+        wts[i, :len(w)] = w
+    return idx, wts
+
+
+@lru_cache(maxsize=32)
+def _int_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Pillow's int16 weights: the largest precision whose biggest weight still fits 15 bits."""
+    idx, wts = _taps(in_size, out_size)
+    top = float(wts.max())
+    precision = 0
+    while precision < 22 and int(0.5 + top * (1 << (precision + 1))) < (1 << 15):
+        precision += 1
+    v = wts * (1 << precision)
+    ints = np.where(v < 0, v - 0.5, v + 0.5).astype(np.int64)
+    return idx, ints, precision
+
+
+def _resize_axis_uint8(img: np.ndarray, axis: int, out_size: int) -> np.ndarray:
+    idx, w, precision = _int_taps(img.shape[axis], out_size)
+    shape = [1] * img.ndim
+    shape[axis] = out_size
+    acc = np.full(img.shape[:axis] + (out_size,) + img.shape[axis + 1:],
+                  1 << (precision - 1) if precision else 0, dtype=np.int64)
+    for k in range(idx.shape[1]):
+        acc += np.take(img, idx[:, k], axis=axis).astype(np.int64) * w[:, k].reshape(shape)
+    return np.clip(acc >> precision, 0, 255).astype(np.uint8)
+
+
+def _resize_axis_float(x: np.ndarray, axis: int, out_size: int) -> np.ndarray:
+    idx, w = _taps(x.shape[axis], out_size)
+    shape = [1] * x.ndim
+    shape[axis] = out_size
+    w32 = w.astype(np.float32)
+    acc = np.zeros(x.shape[:axis] + (out_size,) + x.shape[axis + 1:], dtype=np.float32)
+    for k in range(idx.shape[1]):
+        acc += np.take(x, idx[:, k], axis=axis) * w32[:, k].reshape(shape)
+    return acc
+
+
+def crop_resize(images: np.ndarray, crop: Crop | None, size: Sequence[int]) -> np.ndarray:
+    """(N, H, W, 3) uint8 -> cropped, resized (N, h, w, 3) uint8, as ``imageops.crop_resize``."""
+    arr = images
+    if crop is not None:
+        x, y, w, h = crop
+        if x + w > arr.shape[2] or y + h > arr.shape[1]:
+            raise ValueError(f"crop {x},{y},{w},{h} exceeds the image ({arr.shape[2]}x{arr.shape[1]})")
+        arr = arr[:, y:y + h, x:x + w]
+    out_h, out_w = int(size[0]), int(size[1])
+    if arr.shape[2] != out_w:
+        arr = _resize_axis_uint8(arr, 2, out_w)
+    if arr.shape[1] != out_h:
+        arr = _resize_axis_uint8(arr, 1, out_h)
+    return np.ascontiguousarray(arr)
+
+
+def to_model_input(images: np.ndarray, image_size: int | None, mean: Sequence[float],
+                   std: Sequence[float]) -> np.ndarray:
+    """uint8 (N, H, W, 3) RGB -> normalised float32 (N, 3, S, S), as ``imageops.to_model_input``."""
+    x = images.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255.0)
+    if image_size is not None:
+        if x.shape[3] != image_size:
+            x = _resize_axis_float(x, 3, int(image_size))
+        if x.shape[2] != image_size:
+            x = _resize_axis_float(x, 2, int(image_size))
+    m = np.asarray(mean, dtype=np.float32).reshape(1, -1, 1, 1)
+    s = np.asarray(std, dtype=np.float32).reshape(1, -1, 1, 1)
+    return np.ascontiguousarray((x - m) / s, dtype=np.float32)
