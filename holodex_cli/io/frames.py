@@ -176,6 +176,9 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
             return
         assembler.put(slot.key, rows, frame)
 
+    prepare = getattr(rec, "prepare_decode", None)  # video: decode just these, in stream order
+    if prepare is not None:
+        prepare(needs)
     torch_threads = None
     if any(s.transforms for s in slots.values()):
         import torch

@@ -11,10 +11,13 @@ import logging
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 from holodex_cli.errors import InputError
 from holodex_cli.io.recording import ConcatRecording, Recording
+
+if TYPE_CHECKING:
+    from holodex_cli.io.video_config import VideoConfig
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +32,14 @@ class Source:
     name: str = ""
     compressed: bool = False  # rosbag2 per-file/per-message compression
 
-    def open(self, *, salvage: bool = False) -> Recording:
+    def open(self, *, salvage: bool = False, video: "VideoConfig | None" = None) -> Recording:
+        """The recording, with its video streams (CompressedVideo in it, files beside it) read as
+        image topics (see holodex_cli.io.video_recording)."""
+        from holodex_cli.io.video_recording import with_video
+
+        return with_video(self._open(salvage), video)
+
+    def _open(self, salvage: bool) -> Recording:
         from holodex_cli.io.mcap_source import McapRecording
 
         if self.kind == "mcap":
