@@ -31,7 +31,7 @@ def onnxruntime_available() -> bool:
 
 def choose_backend(requested: str, bundle: Bundle, onnx_files: Sequence[str | None]) -> str:
     """The backend to use: ``requested`` unless "auto"; BundleError when "onnx" cannot be had."""
-    has_onnx = all(f and f in bundle.manifest["files"] for f in onnx_files)
+    has_onnx = all(onnx_files)  # named; Bundle.file checks each is a hashed file inside
     if requested == "auto":
         return "onnx" if has_onnx and onnxruntime_available() else "torch"
     if requested == "onnx":
