@@ -38,6 +38,14 @@ def register(app: typer.Typer) -> None:
                                      "(exit code 5)."),
         fail_on_nan: bool = typer.Option(False, "--fail-on-nan", help="Fail on NaN/inf joint states "
                                          "instead of dropping them."),
+        video: List[str] = typer.Option([], "--video", help="A camera's video file, CAMERA=FILE (one "
+                                        "recording only); repeatable. Default: <recording>/<topic with dots>.mp4."),
+        video_offset: Optional[str] = typer.Option(None, "--video-offset", help="Frame time = this + pts: "
+                                                   "seconds on the recording clock, or +S/-S from the "
+                                                   "recording's start. Default: the file's base-stamp tag, "
+                                                   "else the recording's start."),
+        video_tolerance: float = typer.Option(1.0, "--video-tolerance", help="Report a video whose duration "
+                                              "differs from the recording's by more seconds."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataset."),
         json_out: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
     ) -> None:
@@ -45,11 +53,19 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.errors import LossyResult
         from holodex_cli.io.ingest import IngestConfig, ingest
         from holodex_cli.io.ingest_options import parse_cameras, parse_crops, parse_depth
+        from holodex_cli.io.video_config import VideoConfig, parse_videos
 
         cfg = IngestConfig(cameras=parse_cameras(camera), depth=parse_depth(depth), no_depth=no_depth,
                            state=state, command=command, hz=hz, state_sync=state_sync, tolerance=tolerance,
                            min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size,
-                           time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan)
+                           time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan,
+                           video=VideoConfig(files=parse_videos(video), offset=video_offset,
+                                             tolerance_s=video_tolerance))
+        if cfg.video.files:
+            from holodex_cli.io.sources import resolve_sources
+            from holodex_cli.io.video_config import check_single_recording
+
+            check_single_recording(cfg.video, len(resolve_sources(sources)))
         try:
             summary = ingest(sources, out, cfg, overwrite=overwrite, progress=_ui.rich_progress)
         except LossyResult as e:

@@ -70,6 +70,21 @@ def _print_recording(r: dict[str, Any]) -> None:
         con.print(f"[red]undecodable[/] {topic}: {reason}", highlight=False)
     if r["metadata"]:
         con.print("metadata: " + ", ".join(r["metadata"]), highlight=False)
+    _print_video(r.get("video") or {})
+
+
+def _print_video(video: dict[str, Any], indent: str = "") -> None:
+    con = _ui.out_console
+    for topic, v in video.items():
+        if v.get("source") == "file":
+            line = (f"{indent}video {topic}: {v.get('file')} ({v.get('codec')}, {v.get('frames')} frames, "
+                    f"{v.get('duration_s')} s), frame time = pts + offset from {v.get('offset_rule')}")
+        else:
+            line = f"{indent}video {topic}: {v.get('codec', '?')} CompressedVideo, frame time = message timestamp"
+        con.print(line, highlight=False)
+        for key in ("duration_mismatch", "truncated"):
+            if v.get(key):
+                con.print(f"{indent}  [yellow]{key.replace('_', ' ')}[/]: {v[key]}", highlight=False)
 
 
 def _print_dataset(d: dict[str, Any]) -> None:
@@ -83,6 +98,10 @@ def _print_dataset(d: dict[str, Any]) -> None:
                   f"{', crop ' + str(tuple(c['crop'])) if c['crop'] else ''})"
                   f"{', depth from ' + c['depth_topic'] if c['depth'] else ''}", highlight=False)
     con.print(f"state: {d['state_dim']} joints: {', '.join(d['joint_names'])}", highlight=False)
+    for e in d["episode_list"]:
+        if e.get("video"):
+            con.print(f"episode {e['name']}:", highlight=False)
+            _print_video(e["video"], indent="  ")
     prov = d.get("provenance") or {}
     if prov:
         con.print(f"made by: {prov.get('command', '?')} at {prov.get('created', '?')}", highlight=False)

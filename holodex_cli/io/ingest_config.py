@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from holodex_cli.errors import InputError
 from holodex_cli.io.frames import Crop
 from holodex_cli.io.ingest_options import check_bounds
+from holodex_cli.io.video_config import VideoConfig
 
 STALE_FRAME_PERIODS = 3  # default tolerance: a camera frame may be this many frame periods old
 STATE_GAP_PERIODS = 5  # interpolating across a larger hole in the joint states drops the tick
@@ -42,6 +43,7 @@ class IngestConfig:
     salvage: bool = False
     fail_on_nan: bool = False
     workers: int = 0  # image decoding threads (0: min(4, CPU count))
+    video: VideoConfig = field(default_factory=VideoConfig)  # video files beside recordings
 
     def validate(self) -> None:
         check_bounds(self)

@@ -92,7 +92,22 @@ def inspect_recording(rec: Recording, progress: ProgressFactory = null_progress)
         "start_ns": start, "end_ns": end,
         "duration_s": round((end - start) / 1e9, 3) if start is not None else None,
         "topics": rows, "undecodable": undecodable, "metadata": rec.metadata(),
+        "video": video_report(rec.metadata()),
     }
+
+
+def video_report(metadata: dict[str, Any]) -> dict[str, Any]:
+    """topic -> how its video frames were read and timed (offset rule, checks), from the
+    ``holodex.video`` metadata record that ingest keeps with each episode."""
+    from holodex_cli.io.video_config import METADATA_RECORD
+
+    out: dict[str, Any] = {}
+    for topic, text in (metadata.get(METADATA_RECORD) or {}).items():
+        try:
+            out[topic] = json.loads(text) if isinstance(text, str) else text
+        except ValueError:
+            out[topic] = {"report": text}
+    return out
 
 
 def inspect_artifact(path: Path) -> dict[str, Any]:
@@ -117,7 +132,8 @@ def inspect_artifact(path: Path) -> dict[str, Any]:
         "image_size": [cams[0]["height"], cams[0]["width"]] if cams else None,
         "state_dim": ds.state_dim, "joint_names": ds.joint_names, "k": ds.skip, "hz": ds.hz,
         "has_commands": ds.commands is not None, "size_on_disk": ds.size_on_disk(),
-        "episode_list": [{"index": e.index, "name": e.name, "frames": e.length, "source": e.source}
+        "episode_list": [{"index": e.index, "name": e.name, "frames": e.length, "source": e.source,
+                          **({"video": video_report(e.metadata)} if video_report(e.metadata) else {})}
                          for e in ds.episodes],
         "dropped_ticks": m.get("dropped_ticks"), "skipped_episodes": m.get("skipped_episodes"),
         "provenance": m.get("provenance"),

@@ -117,6 +117,33 @@ def frame_flags(data: bytes, codec: str) -> tuple[bool, bool]:
     return False, False
 
 
+def _ue(data: bytes, bit: int) -> tuple[int, int]:
+    """One unsigned Exp-Golomb value at ``bit`` -> (value, next bit)."""
+    zeros = 0
+    while bit < 8 * len(data) and not (data[bit >> 3] >> (7 - (bit & 7))) & 1:
+        zeros += 1
+        bit += 1
+    bit += 1
+    value = 0
+    for _ in range(zeros):
+        if bit >= 8 * len(data):
+            return -1, bit
+        value = value << 1 | (data[bit >> 3] >> (7 - (bit & 7))) & 1
+        bit += 1
+    return (1 << zeros) - 1 + value, bit
+
+
+def h264_has_b_slice(data: bytes) -> bool:
+    """Whether an H.264 access unit holds a B slice (``slice_type`` 1 or 6)."""
+    for k in _annexb_nals(data):
+        if data[k] & 0x1F in (1, 5):
+            _, bit = _ue(data[k + 1:k + 9], 0)  # first_mb_in_slice
+            slice_type, _ = _ue(data[k + 1:k + 9], bit)
+            if slice_type % 5 == 1:
+                return True
+    return False
+
+
 def avcc_disposable(data: bytes, codec: str, length_size: int = 4) -> bool:
     """``frame_flags``' disposable for a container packet (length-prefixed NAL units, MP4/MKV)."""
     if codec not in ("h264", "h265"):

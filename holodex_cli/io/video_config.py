@@ -10,6 +10,7 @@ from typing import Iterable
 from holodex_cli.errors import UsageError
 
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".webm")
+METADATA_RECORD = "holodex.video"  # episode metadata: topic -> JSON report (offset rule, checks)
 MAX_VIDEO_TOLERANCE_S = 3600.0
 
 
@@ -50,6 +51,14 @@ class VideoConfig:
         if not math.isfinite(seconds) or abs(seconds) > 1e11:
             raise UsageError(f"video offset {self.offset!r} is not a plausible time")
         return int(round(seconds * 1e9)), text[:1] in "+-"
+
+
+def check_single_recording(cfg: VideoConfig, n_recordings: int) -> None:
+    """``--video`` names one recording's files: refuse it for several."""
+    if cfg.files and n_recordings > 1:
+        raise UsageError(f"--video CAMERA=FILE needs a single recording, got {n_recordings}; for several, "
+                         f"put each recording's videos in a folder named after it (<recording>/<topic "
+                         f"with dots>.mp4)")
 
 
 def parse_videos(values: Iterable[str]) -> dict[str, str]:

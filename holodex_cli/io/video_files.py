@@ -36,7 +36,7 @@ def topic_of_camera(camera: str) -> str:
     return camera if camera.startswith("/") else "/" + camera
 
 
-def find_videos(recording: Path, cfg: VideoConfig, *, several: bool = False) -> dict[str, Path]:
+def find_videos(recording: Path, cfg: VideoConfig) -> dict[str, Path]:
     """topic -> video file: the auto-detected folder's files, then ``cfg.files`` (which win)."""
     out: dict[str, Path] = {}
     folder = recording.with_suffix("") if recording.is_file() else recording
@@ -44,11 +44,6 @@ def find_videos(recording: Path, cfg: VideoConfig, *, several: bool = False) -> 
         for p in sorted(folder.iterdir()):
             if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES:
                 out[topic_of_file(p)] = p
-    if cfg.files and several:
-        from holodex_cli.errors import UsageError
-
-        raise UsageError("--video CAMERA=FILE needs a single recording; for several, put each "
-                         "recording's videos in a folder named after it")
     for camera, file in cfg.files.items():
         p = Path(file)
         if not p.is_file():

@@ -23,19 +23,18 @@ from typing import Any, Callable, Collection, Iterator
 
 import numpy as np
 
-from holodex_cli.errors import UsageError
+from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.images import ImageDecodeError
 from holodex_cli.io.messages import RAW_IMAGE, normalise_type
 from holodex_cli.io.recording import RawMessage, Recording, ReadStats, TopicInfo, UndecodableTopic
-from holodex_cli.io.video_codec import codec_of, frame_flags, open_decoder, to_rgb
-from holodex_cli.io.video_config import VideoConfig
+from holodex_cli.io.video_codec import codec_of, frame_flags, h264_has_b_slice, open_decoder, to_rgb
+from holodex_cli.io.video_config import METADATA_RECORD, VideoConfig
 from holodex_cli.io.video_decode import GopDecoder, Packet
 from holodex_cli.io.video_files import VideoTrack, find_videos
 
 log = logging.getLogger(__name__)
 
 VIDEO_TYPES = ("foxglove.CompressedVideo", "foxglove_msgs/CompressedVideo")
-METADATA_RECORD = "holodex.video"  # episode metadata: topic -> JSON report (offset rule, checks)
 _STAMP = struct.Struct("<q")
 S = 1_000_000_000
 
@@ -231,6 +230,10 @@ class VideoRecording(Recording):
                                                      wanted)
             data = _payload(msg)
             key, disposable = frame_flags(data, codec)
+            if codec == "h264" and not key and h264_has_b_slice(data):
+                raise InputError(f"topic {m.topic}: message {m.ordinal} holds a B-frame; CompressedVideo "
+                                 f"cannot carry B-frames (one frame per message, in display order): "
+                                 f"re-encode without them (x264: bframes=0)", path=self.path)
             if m.ordinal in wanted:
                 log_times[m.topic][m.ordinal] = m.log_time
             for o, frame in dec.push(Packet(m.ordinal, data, key, disposable)):
