@@ -26,7 +26,7 @@ import numpy as np
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.images import ImageDecodeError
 from holodex_cli.io.messages import RAW_IMAGE, normalise_type
-from holodex_cli.io.recording import RawMessage, Recording, ReadStats, TopicInfo, UndecodableTopic
+from holodex_cli.io.recording import RawMessage, Recording, ReadStats, TopicInfo, Truncation, UndecodableTopic
 from holodex_cli.io.video_codec import codec_of, frame_flags, h264_has_b_slice, open_decoder, to_rgb
 from holodex_cli.io.video_config import METADATA_RECORD, VideoConfig
 from holodex_cli.io.video_decode import GopDecoder, Packet
@@ -110,6 +110,10 @@ class VideoRecording(Recording):
         self._codecs: dict[str, str] = {}
         self.in_recording = [t for t, i in base.topics().items() if is_video_type(i.type)]
         self.tracks = {t: VideoTrack.probe(t, p, salvage=base.salvage) for t, p in files.items()}
+        for track in self.tracks.values():  # salvaged: the episode is lossy, like a truncated recording
+            if track.truncated and base.truncation is None:
+                size = track.path.stat().st_size
+                base.truncation = Truncation(size, size, len(track.pts), f"video {track.path}: {track.truncated}")
         self.report: dict[str, dict[str, Any]] = {t: {"source": "CompressedVideo messages",
                                                       "time": "message timestamp"} for t in self.in_recording}
         self._offsets: dict[str, int] = {}
