@@ -113,16 +113,12 @@ def output_lock(out: str | os.PathLike) -> Iterator[None]:
     except PermissionError as e:
         raise UsageError(f"--out {out}: cannot create files in {out.parent} ({e.strerror}); "
                          f"choose a writable place") from None
-    try:
+    try:  # from here on any exit, a signal's included, removes the lock file
         remove_stale_partials(out)
-    except BaseException:
-        os.close(fd)
-        raise
-    _held_locks[key] = {"count": 1, "identity": _identity(out)}
-    try:
+        _held_locks[key] = {"count": 1, "identity": _identity(out)}
         yield
     finally:
-        del _held_locks[key]
+        _held_locks.pop(key, None)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)
@@ -139,15 +135,35 @@ def _acquire(out: Path, lock: Path) -> int:
             pid = os.read(fd, 32).decode(errors="replace").strip()
             os.close(fd)
             raise OutputBusyError(out, int(pid) if pid.isdigit() else None, lock) from None
+        except BaseException:  # a signal while taking it: leave no lock file of ours behind
+            _release(lock, fd)
+            raise
         try:
-            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:  # else the holder removed it between our open and flock: take the new one
-            os.ftruncate(fd, 0)
-            os.write(fd, str(os.getpid()).encode())
-            return fd
+            try:
+                same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:  # else the holder removed it between our open and flock: take the new one
+                os.ftruncate(fd, 0)
+                os.write(fd, str(os.getpid()).encode())
+                return fd
+        except BaseException:
+            _release(lock, fd)
+            raise
         os.close(fd)
+
+
+def _release(lock: Path, fd: int) -> None:
+    """Remove ``lock`` if this process holds it (or nobody does), then close ``fd``."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held by us already: succeeds
+        if os.fstat(fd).st_ino == os.stat(lock).st_ino:
+            os.unlink(lock)
+    except OSError:  # another process holds it, or it is gone
+        pass
+    finally:
+        with contextlib.suppress(OSError):
+            os.close(fd)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -218,9 +234,15 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
                                              "then rerun")
             if before is not None:
                 trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".old"))
-                os.replace(out, trash / "old")
-                os.replace(tmp, out)
-                shutil.rmtree(trash, ignore_errors=True)
+                try:
+                    os.replace(out, trash / "old")
+                    os.replace(tmp, out)
+                except BaseException:  # e.g. a signal between the two renames: put the old back
+                    if not os.path.lexists(out) and (trash / "old").exists():
+                        os.replace(trash / "old", out)
+                    raise
+                finally:
+                    shutil.rmtree(trash, ignore_errors=True)
             else:
                 try:
                     os.rename(tmp, out)  # never replaces a non-empty directory

@@ -1,0 +1,221 @@
+"""SIGINT and SIGTERM at several points of ingest, train-encoder, export and ablate (the real
+console script, nothing patched): exit 130/143 with one line; ``--out`` then holds the old
+artefact intact (under --overwrite) or nothing, a sweep a resumable one; nothing temporary is
+left beside it once the next run has finished (issue 11).
+
+When a signal is sent is a delay after the command took its output lock; a run that finished
+first must then have written a complete artefact, so every outcome is checked, whatever the
+timing, and each command must have been interrupted at least once."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.io.recordings import Cam, Spec, write_recording
+from tests.thread_counts import _restore_thread_counts  # noqa: F401 (autouse fixture)
+
+# (signal, delay after the lock appeared, seconds): the three points of every command
+POINTS = [(signal.SIGINT, 0.0), (signal.SIGTERM, 0.3), (signal.SIGINT, 1.0)]
+NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
+TRAIN = ["--backbone", "small", "--image-size", "32", "--steps", "12", "--batch-size", "8",
+         "--val-episodes", "none", "--checkpoint-every", "4", "--threads", "1"]
+ABLATE = ["--algos", "byol", "--policies", "vinn,bc-rep", "--demos", "1,all", "--seeds", "1",
+          "--k", "1", "--backbone", "small", "--image-size", "32", "--steps", "8", "--batch-size", "8",
+          "--head-dim", "16", "--bc-steps", "8", "--sim-episodes", "0"]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> Path:
+    from holodex_cli.knn.build import build_index
+    from holodex_cli.knn.index_store import IndexConfig
+    from tests.knn.helpers import make_encoder
+    from tests.synthetic import make_dataset
+
+    root = tmp_path_factory.mktemp("signals")
+    (root / "recs").mkdir()
+    for i in range(3):
+        write_recording(root / "recs" / f"ep_{i}.mcap", Spec(cams=[Cam(rate=30, width=64, height=48)],
+                                                            duration=3.0))
+    ds = make_dataset(root / "ds", episodes=4, frames=30, size=32, state_dim=4, seed=1)
+    make_encoder(root / "enc", ds)
+    build_index(ds.path, root / "enc", root / "idx", IndexConfig())
+    return root
+
+
+def _argv(command: str, inputs: Path, out: Path) -> list[str]:
+    return {"ingest": ["ingest", str(inputs / "recs")],
+            "train-encoder": ["train-encoder", str(inputs / "ds"), *TRAIN],
+            "export": ["export", str(inputs / "idx")],
+            "ablate": ["ablate", str(inputs / "ds"), *ABLATE]}[command] + ["--out", str(out)]
+
+
+def _old_artefact(command: str, inputs: Path, out: Path) -> None:
+    """An artefact of the command's kind at ``out``, made in-process (no run of the command)."""
+    from holodex_cli.io.dataset import Dataset
+    from holodex_cli.knn.export import export_policy
+    from tests.knn.helpers import make_encoder
+    from tests.synthetic import make_dataset
+
+    if command == "ingest":
+        make_dataset(out, episodes=1, frames=5, size=16, state_dim=4, seed=7)
+    elif command == "train-encoder":
+        make_encoder(out, Dataset.open(inputs / "ds"), seed=7)
+    else:
+        export_policy(inputs / "idx", out, {"k": 3})
+
+
+def _run(argv: list[str], lock: Path, signum: int | None = None, delay: float = 0.0) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.Popen([sys.executable, "-m", "holodex_cli", "-q", *argv], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env)
+    if signum is not None:
+        deadline = time.monotonic() + 120  # a hang guard only
+        while not lock.exists() and p.poll() is None:
+            assert time.monotonic() < deadline, "the command never took its output lock"
+            time.sleep(0.005)
+        time.sleep(delay)
+        if p.poll() is None:
+            p.send_signal(signum)
+    out, err = p.communicate(timeout=120)
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def _snapshot(path: Path) -> dict[str, tuple[str, int]] | None:
+    if not path.exists():
+        return None
+    return {str(p.relative_to(path)): (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+            for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def _leftovers(parent: Path, out: Path) -> list[str]:
+    """Temporary things of a write to ``out``: partial/old directories, the lock, temp files."""
+    return sorted(str(p.relative_to(parent)) for p in parent.rglob("*")
+                  if p.name.endswith((".partial", ".old", ".lock", ".tmp", ".spill")))
+
+
+def _kind(out: Path) -> str:
+    return json.loads((out / "manifest.json").read_text())["kind"]
+
+
+def _check_interrupted(r: subprocess.CompletedProcess, signum: int) -> None:
+    assert r.returncode == 128 + signum, r.stderr
+    assert r.stderr.strip().splitlines() == [f"error: interrupted ({NAMES[signum]}); no partial output was kept"]
+    assert r.stdout == ""
+
+
+KINDS = {"ingest": "dataset", "train-encoder": "encoder", "export": "policy"}
+
+
+@pytest.mark.parametrize("command", list(KINDS))
+def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
+    out = tmp_path / "out"
+    lock = tmp_path / ".out.lock"
+    argv = _argv(command, inputs, out)
+    interrupted = 0
+    for i, (signum, delay) in enumerate(POINTS):
+        if i == 1 and not out.exists():
+            _old_artefact(command, inputs, out)  # from here on: --overwrite over an old artefact
+        old = _snapshot(out)
+        r = _run(argv + ["--overwrite"] * (old is not None), lock, signum, delay)
+        if r.returncode == 0:  # finished before the signal: a complete new artefact
+            assert _kind(out) == KINDS[command] and _snapshot(out) != old
+            continue
+        interrupted += 1
+        _check_interrupted(r, signum)
+        at = f"{command} after {NAMES[signum]} at +{delay} s"
+        now = _snapshot(out)
+        # the old artefact (or none); a new one only if the signal came after it was published
+        assert now == old or (now is not None and _kind(out) == KINDS[command]), at
+        assert _leftovers(tmp_path, out) == [], at
+    assert interrupted, f"{command} finished before every signal: give it more work"
+    r = _run(argv + ["--overwrite"], lock)  # the next run: complete, and nothing left beside it
+    assert r.returncode == 0, r.stderr
+    assert _kind(out) == KINDS[command] and _leftovers(tmp_path, out) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # OUT.ckpt/ removed on success
+
+
+def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
+    """A sweep is a work directory filled cell by cell: interrupted, it holds only finished cells
+    (or does not exist), and the next run resumes it to the whole grid."""
+    out = tmp_path / "sweep"
+    lock = tmp_path / ".sweep.lock"
+    argv = _argv("ablate", inputs, out)
+    interrupted = 0
+    for signum, delay in POINTS:
+        r = _run(argv, lock, signum, delay)
+        if r.returncode == 0:
+            break
+        interrupted += 1
+        _check_interrupted(r, signum)
+        assert _leftovers(tmp_path, out) == []
+        if out.exists():
+            assert _kind(out) == "sweep"
+            for cell in (out / "cells").glob("*.json") if (out / "cells").is_dir() else ():
+                json.loads(cell.read_text())  # every cell on disk is whole
+    assert interrupted, "ablate finished before every signal: give it more work"
+    r = _run(argv + ["--json"], lock)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["cells_on_disk"] == s["cells_in_grid"] > 0 and _leftovers(tmp_path, out) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep"]
+
+
+# -- the windows a signal can hit, deterministically ------------------------------------------
+def test_a_signal_while_the_lock_is_taken_leaves_no_lock_file(tmp_path, monkeypatch):
+    import holodex_cli.artifacts as artifacts
+
+    real = artifacts.fcntl.flock
+    calls = []
+
+    def flock(fd, op):  # the first flock (taking the lock) is interrupted
+        calls.append(op)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real(fd, op)
+
+    monkeypatch.setattr(artifacts.fcntl, "flock", flock)
+    with pytest.raises(KeyboardInterrupt):
+        with artifacts.output_lock(tmp_path / "out"):
+            pass
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(artifacts.fcntl, "flock", real)
+
+    def interrupted(out):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(artifacts, "remove_stale_partials", interrupted)  # right after taking it
+    with pytest.raises(KeyboardInterrupt):
+        with artifacts.output_lock(tmp_path / "out"):
+            pass
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_between_the_renames_of_a_replace_puts_the_old_artefact_back(tmp_path, monkeypatch):
+    from holodex_cli.artifacts import atomic_directory
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    real = os.replace
+
+    def replace(src, dst):  # the old one is moved aside, then the new one's rename is interrupted
+        if str(src).endswith(".partial"):
+            raise KeyboardInterrupt
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_directory(out, overwrite=True) as tmp:
+            (tmp / "new.txt").write_text("new")
+    monkeypatch.setattr(os, "replace", real)
+    assert [p.name for p in tmp_path.iterdir()] == ["out"] and (out / "old.txt").read_text() == "old"
+    assert [p.name for p in out.iterdir()] == ["old.txt"]
