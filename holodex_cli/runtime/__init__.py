@@ -17,4 +17,13 @@ from holodex_cli.runtime.bundle import BundleError, BundleIntegrityError, read_b
 load = Policy.load
 
 __all__ = ["Policy", "RuntimeOptions", "POLICY_TYPES", "BundleError", "BundleIntegrityError",
-           "read_bundle", "load"]
+           "read_bundle", "load", "PolicyClient", "PolicyTimeout"]
+
+
+def __getattr__(name: str):
+    """``PolicyClient`` / ``PolicyTimeout`` import pyzmq, so only when asked for."""
+    if name in ("PolicyClient", "PolicyTimeout"):
+        from holodex_cli.runtime import client
+
+        return getattr(client, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
