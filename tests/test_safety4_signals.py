@@ -4,8 +4,9 @@ artefact intact (under --overwrite) or nothing, a sweep a resumable one; nothing
 left beside it once the next run has finished (issue 11).
 
 When a signal is sent is a delay after the command took its output lock; a run that finished
-first must then have written a complete artefact, so every outcome is checked, whatever the
-timing, and each command must have been interrupted at least once."""
+first (exit 0, or killed by the signal as it exited, after main() gave back the handlers) must
+then have written a complete artefact, so every outcome is checked, whatever the timing, and
+each command must have been interrupted at least once."""
 
 from __future__ import annotations
 
@@ -115,6 +116,7 @@ def _check_interrupted(r: subprocess.CompletedProcess, signum: int) -> None:
 KINDS = {"ingest": "dataset", "train-encoder": "encoder", "export": "policy"}
 
 
+@pytest.mark.slow  # ~4 runs of the console script per command (about 10 s each on 2 cores)
 @pytest.mark.parametrize("command", list(KINDS))
 def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
     out = tmp_path / "out"
@@ -126,8 +128,9 @@ def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
             _old_artefact(command, inputs, out)  # from here on: --overwrite over an old artefact
         old = _snapshot(out)
         r = _run(argv + ["--overwrite"] * (old is not None), lock, signum, delay)
-        if r.returncode == 0:  # finished before the signal: a complete new artefact
-            assert _kind(out) == KINDS[command] and _snapshot(out) != old
+        if r.returncode in (0, -signum):  # finished first (-signum: the signal came as it exited)
+            assert _kind(out) == KINDS[command] and _snapshot(out) != old, r.stderr
+            assert _leftovers(tmp_path, out) == []
             continue
         interrupted += 1
         _check_interrupted(r, signum)
@@ -143,6 +146,7 @@ def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # OUT.ckpt/ removed on success
 
 
+@pytest.mark.slow
 def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
     """A sweep is a work directory filled cell by cell: interrupted, it holds only finished cells
     (or does not exist), and the next run resumes it to the whole grid."""
@@ -152,7 +156,8 @@ def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
     interrupted = 0
     for signum, delay in POINTS:
         r = _run(argv, lock, signum, delay)
-        if r.returncode == 0:
+        if r.returncode in (0, -signum):  # finished first (-signum: the signal came as it exited)
+            assert _kind(out) == "sweep" and _leftovers(tmp_path, out) == []
             break
         interrupted += 1
         _check_interrupted(r, signum)
