@@ -1,23 +1,30 @@
-"""Runtime latency and index-building throughput (prints figures; no assertions).
+"""Runtime latency, footprint and index-building throughput (prints figures; no assertions).
 
-    python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
+    taskset -c 1 python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
+        [--backends onnx,torch] [--no-fresh] [--no-serve] [--skip-build]
 
-Per-action latency on 1 thread (torch and FAISS) with a random-init ResNet-18 at 128 px and
-indices of random 512-d embeddings, against the original Holo-Dex deployment approach measured
-in the same run (eager torchvision model, torch distances to every embedding, then a full
-sort). "ours" is what ``Policy.load`` gives: the encoder rebuilt in code from the bundle's bare
-weights (``holodex_cli.runtime.architectures``, BatchNorm folded into the convolutions, the
-memory format the bundle records), FAISS flat search and VINN weighting; no torch.export
-program is loaded. Variants at the first size: the other memory format, and stored-size input
-(no crop/resize). Also the search alone, and index building (frames embedded per second).
+Per-action latency on 1 thread with a random-init ResNet-18 at 128 px and indices of random
+512-d embeddings, per runtime backend, against the original Holo-Dex deployment approach
+measured in the same run (eager torchvision model, torch distances to every embedding, then a
+full sort). "onnx" is ``Policy.load(backend="onnx")``: the bundle's ONNX encoder in ONNX Runtime,
+numpy preprocessing, no torch; "torch" rebuilds the encoder in code from the bundle's bare
+weights (BatchNorm folded, the memory format the bundle records). Both: FAISS flat search and
+VINN weighting. Variants at the first size (torch): the other memory format, and stored-size
+input (no crop/resize). Also the search alone, IVF and HNSW indices from ``--ivf-from`` frames
+(search time and recall@1 against flat), time to first action and peak RSS of a fresh process
+per backend (``Policy.load`` + first ``act``, imports included), the loopback round trip that
+``holodex serve`` adds, and index building (frames embedded per second).
 Figures on shared cores are noisy: run it on an idle machine for numbers to quote.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import socket
+import subprocess
 import sys
 import tempfile
 import time
@@ -112,9 +119,10 @@ def bench_latency(args, root: Path) -> None:
     print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5")
     for n in args.sizes:
         path = make_bundle(root, n, backbone, spec, rng)
-        policy = Policy.load(path, threads=1)
         states = rng.standard_normal((64, STATE_DIM))
         queries = rng.standard_normal((64, DIM)).astype(np.float32)
+        policies = {b: Policy.load(path, threads=1, backend=b) for b in args.backends}
+        policy = next(iter(policies.values()))
         ours_search = timed(lambda i: policy.neighbours(queries[i % 64], states[i % 64]), args.calls * 5)
         orig = OriginalApproach(backbone, spec, np.asarray(policy.index.reconstruct_n(0, n)))
         tq = torch.from_numpy(queries)
@@ -123,24 +131,106 @@ def bench_latency(args, root: Path) -> None:
         orig_search = timed(lambda i: orig.search(tq[i % 64]), orig_calls)
         row(n, "search", "ours (FAISS flat + VINN)", ours_search)
         row(n, "search", "original (norm + full sort)", orig_search)
-        ours_act = timed(lambda i: policy.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
-        fmt = "CL" if policy.runtime.channels_last else "contiguous"
-        row(n, "act", f"ours (rebuilt, BN folded, {fmt})", ours_act,
-            f"  ({1 / np.percentile(ours_act, 99):.0f} Hz at p99)")
+        for backend, p in policies.items():
+            t = timed(lambda i: p.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
+            label = (f"ours, onnx (ONNX Runtime, numpy prep)" if backend == "onnx" else
+                     f"ours, torch (BN folded, {'CL' if p.runtime.channels_last else 'contiguous'})")
+            row(n, "act", label, t, f"  ({1 / np.percentile(t, 99):.0f} Hz at p99)")
         orig_act = timed(lambda i: orig.act(images[i % 8]), orig_calls)
         row(n, "act", "original (eager torchvision)", orig_act)
-        if n == args.sizes[0] and args.variants:
-            other = not policy.runtime.channels_last
-            p2 = Policy.load(path, threads=1, channels_last=other)
+        if n == args.sizes[0] and args.variants and "torch" in policies:
+            tp = policies["torch"]
+            other = not tp.runtime.channels_last
+            p2 = Policy.load(path, threads=1, channels_last=other, backend="torch")
             t = timed(lambda i: p2.act({"cam_1": images[i % 8]}, states[i % 64]), max(1, args.calls // 2))
-            label = "CL" if other else "contiguous"
-            row(n, "act", f"ours (rebuilt, BN folded, {label})", t)
+            row(n, "act", f"ours, torch ({'CL' if other else 'contiguous'})", t)
             stored = crop_resize(images, CROP, STORED)
-            t = timed(lambda i: policy.act({"cam_1": stored[i % 8]}, states[i % 64]), max(1, args.calls // 2))
-            row(n, "act", f"ours (stored-size input, {fmt})", t)
+            for backend, p in policies.items():
+                t = timed(lambda i: p.act({"cam_1": stored[i % 8]}, states[i % 64]), max(1, args.calls // 2))
+                row(n, "act", f"ours, {backend} (stored-size input)", t)
+        if n == args.fresh_at and args.fresh:
+            for backend in args.backends:
+                bench_fresh_process(path, backend)
+        if n == args.fresh_at and args.serve and "onnx" in policies:
+            bench_serve(path, policies["onnx"], images, states, args.calls)
         if n >= args.ivf_from:
             bench_ivf(policy, args.calls, rng)
+        del policies, policy, orig
         shutil.rmtree(path)
+
+
+FRESH = """
+import sys, time
+t0 = time.perf_counter()
+import numpy as np
+from holodex_cli.runtime import Policy
+t1 = time.perf_counter()
+p = Policy.load(sys.argv[1], threads=1, backend=sys.argv[2])
+t2 = time.perf_counter()
+img = np.random.default_rng(0).integers(0, 256, (%d, %d, 3), dtype=np.uint8)
+p.act({"cam_1": img}, np.zeros(%d))
+t3 = time.perf_counter()
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
+print(t1 - t0, t2 - t1, t3 - t2, hwm, "torch" in sys.modules)
+""" % (RAW[0], RAW[1], STATE_DIM)
+
+
+def bench_fresh_process(path: Path, backend: str, runs: int = 3) -> None:
+    """Time to first action of a fresh interpreter (median of ``runs``) and its peak RSS."""
+    results = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", FRESH, str(path), backend], capture_output=True,
+                             text=True, check=True, cwd=Path(__file__).resolve().parents[1])
+        wall = time.perf_counter() - t
+        imp, load, first, rss_kb, has_torch = out.stdout.split()  # VmHWM: this process only
+        results.append((wall, float(imp), float(load), float(first), int(rss_kb), has_torch))
+    wall, imp, load, first, rss_kb, has_torch = sorted(results)[len(results) // 2]
+    print(f"  fresh process, {backend:<5}: first action {wall:.2f} s after exec (import runtime "
+          f"{imp:.2f} s, load {load:.2f} s, first act {first * 1e3:.0f} ms), peak RSS "
+          f"{rss_kb / 1024:.0f} MB, torch imported: {has_torch}  (median of {runs})")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_serve(path: Path, local, images, states, calls: int) -> None:
+    """``holodex serve`` (ONNX backend, same core) against the same policy in process."""
+    from holodex_cli.runtime import PolicyClient, PolicyTimeout
+
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "holodex_cli", "-q", "serve", str(path), "--port",
+                             str(port), "--backend", "onnx", "--threads", "1"],
+                            cwd=Path(__file__).resolve().parents[1], stderr=subprocess.DEVNULL)
+    try:
+        client = PolicyClient(f"tcp://127.0.0.1:{port}", timeout_s=0.5)
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                client.info()
+                break
+            except PolicyTimeout:
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise RuntimeError("holodex serve did not start")
+        client.timeout_s = 10
+        client._connect()
+        remote = timed(lambda i: client.act({"cam_1": images[i % 8]}, states[i % 64]), calls)
+        local_t = timed(lambda i: local.act({"cam_1": images[i % 8]}, states[i % 64]), calls)
+        noop = timed(lambda i: client.reset(), calls * 2)
+        n = local.num_rows
+        row(n, "serve", "act through holodex serve (onnx)", remote)
+        row(n, "serve", "act in process (onnx)", local_t)
+        row(n, "serve", "reset round trip (no payload)", noop)
+        print(f"  serve adds p50 {1e3 * (np.percentile(remote, 50) - np.percentile(local_t, 50)):.2f} ms, "
+              f"p99 {1e3 * (np.percentile(remote, 99) - np.percentile(local_t, 99)):.2f} ms per act "
+              f"({RAW[0]}x{RAW[1]} image over loopback)")
+        client.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
 
 
 def bench_ivf(flat_policy, calls: int, rng) -> None:
@@ -164,6 +254,15 @@ def bench_ivf(flat_policy, calls: int, rng) -> None:
     truth = flat.search(queries, 1)[1][:, 0]
     found = ivf.search(queries, 1)[1][:, 0]
     row(flat.ntotal, "search", f"ours (IVF nlist {ivf.nlist}, nprobe 8)", times,
+        f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
+    del ivf, search
+    t = time.perf_counter()
+    hnsw = make_faiss_index(emb, "hnsw")
+    build_s = time.perf_counter() - t
+    search = NeighbourSearch(hnsw, flat_policy.tables["state"], flat_policy.vinn_options)
+    times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
+    found = hnsw.search(queries, 1)[1][:, 0]
+    row(flat.ntotal, "search", "ours (HNSW M 32, efSearch 64)", times,
         f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
 
 
@@ -198,12 +297,21 @@ def main() -> None:
     ap.add_argument("--ivf-from", type=int, default=100000, help="also time an IVF index from this size")
     ap.add_argument("--no-variants", dest="variants", action="store_false",
                     help="skip the other memory format and stored-size input (timed at the first size)")
+    ap.add_argument("--backends", default="onnx,torch", help="runtime backends to time")
+    ap.add_argument("--fresh-at", type=int, default=10000,
+                    help="size at which to time a fresh process and holodex serve")
+    ap.add_argument("--no-fresh", dest="fresh", action="store_false", help="skip the fresh-process figures")
+    ap.add_argument("--no-serve", dest="serve", action="store_false", help="skip holodex serve's round trip")
     ap.add_argument("--build-threads", default="1,2")
     ap.add_argument("--skip-build", action="store_true")
     args = ap.parse_args()
     args.sizes = [int(s) for s in args.sizes.split(",") if s]
     args.build_threads = [int(s) for s in args.build_threads.split(",") if s]
-    print(f"torch {torch.__version__}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
+    args.backends = [b for b in args.backends.split(",") if b]
+    import onnxruntime
+
+    print(f"torch {torch.__version__}, onnxruntime {onnxruntime.__version__}; "
+          f"CPU affinity {sorted(os.sched_getaffinity(0))}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
           f"(shared cores make every figure noisy)")
     root = Path(tempfile.mkdtemp(prefix="holodex_bench_"))
     try:
