@@ -243,7 +243,7 @@ class Policy:
         raw, stored = self.camera_shapes[cam], self.stored_shapes[cam]
         if channel_order == "BGR" and image.ndim == 3:
             image = image[..., ::-1]
-        if not (image.flags.writeable and image.flags.c_contiguous):
+        if self.runtime.backend == "torch" and not (image.flags.writeable and image.flags.c_contiguous):
             image = np.array(image)  # torch.from_numpy wants a writable, contiguous array
         if image.shape == (*stored, 3):
             return image[None]
