@@ -3,10 +3,11 @@ console script, nothing patched): exit 130/143 with one line; ``--out`` then hol
 artefact intact (under --overwrite) or nothing, a sweep a resumable one; nothing temporary is
 left beside it once the next run has finished (issue 11).
 
-When a signal is sent is a delay after the command took its output lock; a run that finished
-first (exit 0, or killed by the signal as it exited, after main() gave back the handlers) must
-then have written a complete artefact, so every outcome is checked, whatever the timing, and
-each command must have been interrupted at least once."""
+When a signal is sent is a delay after the command started writing (took its output lock;
+ablate: wrote something); a run that finished first (exit 0, or killed by the signal as it
+exited, after main() gave back the handlers) must then have written a complete artefact, so
+every outcome is checked, whatever the timing, and each command must have been interrupted
+at least once."""
 
 from __future__ import annotations
 
@@ -18,13 +19,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import pytest
 
 from tests.io.recordings import Cam, Spec, write_recording
 from tests.thread_counts import _restore_thread_counts  # noqa: F401 (autouse fixture)
 
-# (signal, delay after the lock appeared, seconds): the three points of every command
+# (signal, delay after the command started writing, seconds): the three points of every command
 POINTS = [(signal.SIGINT, 0.0), (signal.SIGTERM, 0.3), (signal.SIGINT, 1.0)]
 NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
 TRAIN = ["--backbone", "small", "--image-size", "32", "--steps", "12", "--batch-size", "8",
@@ -74,14 +76,16 @@ def _old_artefact(command: str, inputs: Path, out: Path) -> None:
         export_policy(inputs / "idx", out, {"k": 3})
 
 
-def _run(argv: list[str], lock: Path, signum: int | None = None, delay: float = 0.0) -> subprocess.CompletedProcess:
+def _run(argv: list[str], started: Callable[[], bool], signum: int | None = None,
+         delay: float = 0.0) -> subprocess.CompletedProcess:
+    """Run the console script; with ``signum``, send it ``delay`` s after ``started()`` holds."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     p = subprocess.Popen([sys.executable, "-m", "holodex_cli", "-q", *argv], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=env)
     if signum is not None:
         deadline = time.monotonic() + 120  # a hang guard only
-        while not lock.exists() and p.poll() is None:
-            assert time.monotonic() < deadline, "the command never took its output lock"
+        while not started() and p.poll() is None:
+            assert time.monotonic() < deadline, "the command never started writing"
             time.sleep(0.005)
         time.sleep(delay)
         if p.poll() is None:
@@ -120,14 +124,14 @@ KINDS = {"ingest": "dataset", "train-encoder": "encoder", "export": "policy"}
 @pytest.mark.parametrize("command", list(KINDS))
 def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
     out = tmp_path / "out"
-    lock = tmp_path / ".out.lock"
+    lock = tmp_path / ".out.lock"  # held from start to end of the command
     argv = _argv(command, inputs, out)
     interrupted = 0
     for i, (signum, delay) in enumerate(POINTS):
         if i == 1 and not out.exists():
             _old_artefact(command, inputs, out)  # from here on: --overwrite over an old artefact
         old = _snapshot(out)
-        r = _run(argv + ["--overwrite"] * (old is not None), lock, signum, delay)
+        r = _run(argv + ["--overwrite"] * (old is not None), lock.exists, signum, delay)
         if r.returncode in (0, -signum):  # finished first (-signum: the signal came as it exited)
             assert _kind(out) == KINDS[command] and _snapshot(out) != old, r.stderr
             assert _leftovers(tmp_path, out) == []
@@ -140,7 +144,7 @@ def test_a_signal_leaves_the_old_artefact_or_none(inputs, tmp_path, command):
         assert now == old or (now is not None and _kind(out) == KINDS[command]), at
         assert _leftovers(tmp_path, out) == [], at
     assert interrupted, f"{command} finished before every signal: give it more work"
-    r = _run(argv + ["--overwrite"], lock)  # the next run: complete, and nothing left beside it
+    r = _run(argv + ["--overwrite"], lock.exists)  # the next run: complete, and nothing left beside it
     assert r.returncode == 0, r.stderr
     assert _kind(out) == KINDS[command] and _leftovers(tmp_path, out) == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # OUT.ckpt/ removed on success
@@ -151,11 +155,13 @@ def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
     """A sweep is a work directory filled cell by cell: interrupted, it holds only finished cells
     (or does not exist), and the next run resumes it to the whole grid."""
     out = tmp_path / "sweep"
-    lock = tmp_path / ".sweep.lock"
     argv = _argv("ablate", inputs, out)
     interrupted = 0
     for signum, delay in POINTS:
-        r = _run(argv, lock, signum, delay)
+        # shards share a sweep, so ablate holds no output lock: it has started once it wrote
+        # something new (the sweep's manifest, a cell, a cache entry)
+        before = set(tmp_path.rglob("*"))
+        r = _run(argv, lambda: bool(set(tmp_path.rglob("*")) - before), signum, delay)
         if r.returncode in (0, -signum):  # finished first (-signum: the signal came as it exited)
             assert _kind(out) == "sweep" and _leftovers(tmp_path, out) == []
             break
@@ -167,7 +173,7 @@ def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
             for cell in (out / "cells").glob("*.json") if (out / "cells").is_dir() else ():
                 json.loads(cell.read_text())  # every cell on disk is whole
     assert interrupted, "ablate finished before every signal: give it more work"
-    r = _run(argv + ["--json"], lock)
+    r = _run(argv + ["--json"], lambda: True)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["cells_on_disk"] == s["cells_in_grid"] > 0 and _leftovers(tmp_path, out) == []
