@@ -83,6 +83,10 @@ def test_ingest_refuses_out_over_its_recordings(tmp_path, capsys, recs):
     code, _, err = run(capsys, "ingest", recs, "--out", recs / "ep_0", "--overwrite")
     assert code == EXIT_USAGE and "is the input" in err
     assert snapshot(tmp_path) == before
+    # (the fake sidecar is not a decodable video: remove it before a real ingest)
+    (recs / "ep_0" / "cam.mp4").unlink()
+    (recs / "ep_0").rmdir()
+    before = snapshot(tmp_path)
     # a new dataset inside the folder of recordings overlaps none of them: allowed
     assert run(capsys, "ingest", recs, "--out", recs / "ds")[0] == 0
     assert {k: v for k, v in snapshot(tmp_path).items() if not k.startswith("recs/ds/")} == before

@@ -21,6 +21,7 @@ def register(app: typer.Typer) -> None:
         buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (default 20; Holo-Dex used 10; 0 = off)."),
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
         candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
+        follow: Optional[int] = typer.Option(None, "--follow", help="Follow the chosen demo for F ticks before the next search (default 0: search every tick)."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
     ) -> None:
@@ -30,7 +31,7 @@ def register(app: typer.Typer) -> None:
 
         options = {"k": k, "weighting": weighting, "temperature": temperature, "mode": mode,
                    "k_ahead": k_ahead, "buffer": buffer, "state_weight": state_weight,
-                   "candidates": candidates}
+                   "candidates": candidates, "follow": follow}
         summary = export_policy(index, out, options, overwrite=overwrite, progress=_ui.rich_progress)
         if as_json:
             _ui.print_json(summary)

@@ -54,14 +54,15 @@ def register(app: typer.Typer) -> None:
     def eval_command(
         policy: str = typer.Argument(..., help="Policy bundle directory, or a reference: 'teacher' "
                                      "(privileged), 'random', 'replay' (a demo played back blind) "
-                                     "or 'state-nn' (VINN on the joint state); the last two need "
-                                     "--demos."),
+                                     "'state-nn' (VINN on the joint state) or 'pose-nn' (VINN "
+                                     "retrieving by the object's true pose: a perfect encoder); "
+                                     "the last three need --demos."),
         task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
         demos: Optional[Path] = typer.Option(None, "--demos", help="Ingested dataset of the training "
-                                             "demos (for the replay and state-nn references)."),
+                                             "demos (for the replay, state-nn and pose-nn references)."),
         video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
         json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
     ) -> None:
@@ -79,7 +80,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError("no such policy bundle (or use a reference: "
                                  f"{', '.join(REFERENCE_NAMES)})", path=policy)
             if demos is not None:
-                raise UsageError("--demos is only for the replay and state-nn references; a "
+                raise UsageError("--demos is only for the replay, state-nn and pose-nn references; a "
                                  "policy bundle carries its own demos")
             from holodex_cli.runtime import Policy
 

@@ -15,6 +15,10 @@ One query goes through three steps:
    this is "do not re-pick the last B picks". If everything fetched is in the buffer (an index
    of at most B frames), the buffer is ignored for that query rather than returning nothing.
 
+With ``follow`` F > 0 (T-Dex's open-loop idea, bounded) a query only happens every F + 1 ticks:
+in between, the last neighbours move on by one row each in their own demos (stopping at a
+demo's last row), keeping the distances of the query that chose them.
+
 Imports numpy and faiss only (the runtime uses it).
 """
 
@@ -52,6 +56,8 @@ class VinnOptions:
     # dynamic k: move on in the neighbour's demo until the target is at least this far (L2 in
     # state units, rad for joints) from the current state; 0 = off (see knn.vinn.advance_rows)
     min_step: float = 0.0
+    # follow the chosen demo for this many ticks before the next query; 0 = query every tick
+    follow: int = 0
 
     def validate(self) -> "VinnOptions":
         """Raise ValueError naming the bad option; returns self."""
@@ -73,6 +79,8 @@ class VinnOptions:
              f"state_weight must be >= 0, got {self.state_weight!r}")
         need(np.isfinite(self.min_step) and self.min_step >= 0,
              f"min_step must be >= 0, got {self.min_step!r}")
+        need(isinstance(self.follow, (int, np.integer)) and self.follow >= 0,
+             f"follow must be an integer >= 0, got {self.follow!r}")
         need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
              f"candidates must be an integer >= 1, got {self.candidates!r}")
         return self
@@ -143,14 +151,35 @@ class RecencyBuffer:
 class NeighbourSearch:
     """Steps 1-3 above for one query at a time, over a FAISS index and its state table."""
 
-    def __init__(self, index: faiss.Index, states: np.ndarray, options: VinnOptions):
+    def __init__(self, index: faiss.Index, states: np.ndarray, options: VinnOptions,
+                 episode: np.ndarray | None = None):
         self.index = index
         self.states = np.asarray(states, dtype=np.float32)
         self.options = options
         self.buffer = RecencyBuffer(options.buffer)
+        if options.follow > 0 and episode is None:
+            raise ValueError("follow needs each row's episode (the tables' episode column)")
+        self._step = None if episode is None else next_rows(episode, 1)
+        self._held: Neighbours | None = None  # the neighbours being followed
+        self._followed = 0
 
     def search(self, embedding: np.ndarray, state: np.ndarray) -> Neighbours:
         """``embedding``: (E,) float32; ``state``: (D,) current robot state."""
+        opts = self.options
+        if self._held is not None and self._followed < opts.follow:
+            held = self._held
+            ids = self._step[held.ids]
+            state_d = np.linalg.norm(self.states[ids].astype(np.float64)
+                                     - np.asarray(state, np.float64), axis=1)
+            self._held = Neighbours(ids, held.distances, held.image_distances, state_d)
+            self._followed += 1
+            return self._held
+        found = self._query(embedding, state)
+        if opts.follow > 0:
+            self._held, self._followed = found, 0
+        return found
+
+    def _query(self, embedding: np.ndarray, state: np.ndarray) -> Neighbours:
         opts = self.options
         q = np.ascontiguousarray(embedding, dtype=np.float32).reshape(1, -1)
         fetch = min(opts.fetch_count(), self.index.ntotal)
@@ -177,3 +206,4 @@ class NeighbourSearch:
 
     def reset(self) -> None:
         self.buffer.clear()
+        self._held, self._followed = None, 0

@@ -6,12 +6,15 @@
   (``sim.ref_replay``). It shows whether a task needs to look at all.
 - ``state-nn``: VINN with the image embedding replaced by the joint state (``sim.ref_state_nn``).
   It shows whether images add anything over proprioception.
+- ``pose-nn``: VINN with a perfect encoder: retrieval by the object's true pose and the joint
+  state (privileged, ``sim.ref_pose_nn``). The ceiling of nearest-neighbour retrieval on the
+  demos: it tells an encoder problem from a demo / action-rule problem.
 
 All implement ``holodex_cli.policy.PolicyLike``, plus the sim-only hook
 ``attach_sim(world, task, start)`` that the scoring loop calls at the start of every episode:
 the teacher uses it to read the object's true state (which a real policy never gets), the
-random and replay references to draw from the episode's own seed. ``replay`` and ``state-nn``
-need the training demos: an ingested dataset (``open_demos``) whose joints are the rig's.
+random and replay references to draw from the episode's own seed. ``replay``, ``state-nn``
+and ``pose-nn`` need the training demos: an ingested dataset (``open_demos``) whose joints are the rig's.
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
 
-REFERENCE_NAMES = ("teacher", "random", "replay", "state-nn")
-DEMO_REFERENCES = ("replay", "state-nn")  # the ones that need --demos
+REFERENCE_NAMES = ("teacher", "random", "replay", "state-nn", "pose-nn")
+DEMO_REFERENCES = ("replay", "state-nn", "pose-nn")  # the ones that need --demos
 
 
 class TeacherPolicy:
@@ -87,7 +90,7 @@ class RandomPolicy:
 
 
 def open_demos(demos):
-    """The training demos for ``replay`` / ``state-nn``: a ``Dataset`` or a dataset directory.
+    """The training demos for ``replay`` / ``state-nn`` / ``pose-nn``: a ``Dataset`` or a dataset directory.
 
     Raises InputError (naming the dataset) when it cannot be opened, holds no frames, or its
     joints are not the rig's 16 Allegro joints (any order is fine: the loop reorders).
@@ -121,7 +124,7 @@ def open_demos(demos):
 
 
 def reference_policy(name: str, *, demos=None, **kwargs: Any):
-    """The reference called ``name``; ``replay`` and ``state-nn`` need ``demos`` (a dataset)."""
+    """The reference called ``name``; the ``DEMO_REFERENCES`` need ``demos`` (a dataset)."""
     if name not in REFERENCE_NAMES:
         raise UsageError(f"unknown reference policy {name!r}; use one of "
                          f"{', '.join(REFERENCE_NAMES)} or a policy bundle directory")
@@ -134,12 +137,16 @@ def reference_policy(name: str, *, demos=None, **kwargs: Any):
             from holodex_cli.sim.ref_replay import ReplayPolicy
 
             return ReplayPolicy(ds, **kwargs)
+        if name == "pose-nn":
+            from holodex_cli.sim.ref_pose_nn import PoseNNPolicy
+
+            return PoseNNPolicy(ds, **kwargs)
         from holodex_cli.sim.ref_state_nn import StateNNPolicy
 
         return StateNNPolicy(ds, **kwargs)
     if demos is not None:
         raise UsageError(f"the {name} reference takes no demos; --demos is for "
-                         f"{' and '.join(DEMO_REFERENCES)}")
+                         f"{', '.join(DEMO_REFERENCES)}")
     return TeacherPolicy(**kwargs) if name == "teacher" else RandomPolicy(**kwargs)
 
 

@@ -109,3 +109,30 @@ def test_fetch_counts():
 def test_bad_options(change, message):
     with pytest.raises(ValueError, match=message):
         VinnOptions().replace(**change)
+
+
+def test_follow_moves_along_the_chosen_demo_between_queries():
+    # six frames, two demos of three; the query always matches row 0 best
+    emb = np.array([[0, 0], [5, 0], [6, 0], [1, 0], [7, 0], [8, 0]], dtype=np.float32)
+    states = np.arange(6, dtype=np.float32)[:, None]
+    episode = np.array([0, 0, 0, 1, 1, 1])
+    opts = VinnOptions(k=1, weighting="nearest", buffer=0, follow=2).validate()
+    s = NeighbourSearch(make_faiss_index(emb, "flat"), states, opts, episode=episode)
+    picks = [int(s.search(Q, np.zeros(1)).ids[0]) for _ in range(5)]
+    # query -> row 0; follow two ticks (rows 1, 2); query again -> row 0; follow -> row 1
+    assert picks == [0, 1, 2, 0, 1]
+    s.reset()
+    assert int(s.search(Q, np.zeros(1)).ids[0]) == 0
+    # a followed demo stops at its last row instead of running into the next demo
+    s2 = NeighbourSearch(make_faiss_index(emb, "flat"), states, opts.replace(follow=4), episode=episode)
+    far = np.array([1.0, 0.0], np.float32)  # nearest: row 3, the first frame of demo 1
+    picks = [int(s2.search(far, np.zeros(1)).ids[0]) for _ in range(4)]
+    assert picks == [3, 4, 5, 5]
+
+
+def test_follow_needs_the_episode_column_and_is_validated():
+    with pytest.raises(ValueError, match="follow needs each row's episode"):
+        search(follow=1)
+    with pytest.raises(ValueError, match="follow must be an integer >= 0"):
+        VinnOptions(follow=-1).validate()
+    assert VinnOptions().follow == 0  # off by default: it did not beat re-querying (bench/)

@@ -39,7 +39,7 @@ def test_eval_json_reports_a_reference_like_a_policy(capsys, demos, name):
     (["replay"], 3, "the replay reference needs the training demos: pass --demos DATASET"),
     (["state-nn"], 3, "the state-nn reference needs the training demos"),
     (["oracle"], 2, "oracle: no such policy bundle (or use a reference: teacher, random, replay, "
-                    "state-nn)"),
+                    "state-nn, pose-nn)"),
     (["random", "--demos", "DEMOS"], 3, "the random reference takes no demos"),
     (["replay", "--demos", "MISSING"], 2, "no such dataset; give --demos an ingested holodex dataset"),
     (["state-nn", "--demos", "OTHER"], 2, "the dataset's 16 joints do not match the sim's Allegro hand"),

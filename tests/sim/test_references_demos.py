@@ -133,6 +133,8 @@ def test_replay_picks_a_seeded_demo_per_episode(tmp_path):
 # -- bad input -----------------------------------------------------------------------------
 def test_all_references_are_policies(line_demos):
     for name in REFERENCE_NAMES:
+        if name == "pose-nn":
+            continue  # needs sim-recorded demos (object tracks): tests/sim/test_ref_pose_nn.py
         demos = line_demos if name in ("replay", "state-nn") else None
         assert isinstance(reference_policy(name, demos=demos), PolicyLike)
 
