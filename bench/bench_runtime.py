@@ -216,7 +216,6 @@ def bench_serve(path: Path, local, images, states, calls: int) -> None:
                 if time.monotonic() > deadline or proc.poll() is not None:
                     raise RuntimeError("holodex serve did not start")
         client.timeout_s = 10
-        client._connect()
         remote = timed(lambda i: client.act({"cam_1": images[i % 8]}, states[i % 64]), calls)
         local_t = timed(lambda i: local.act({"cam_1": images[i % 8]}, states[i % 64]), calls)
         noop = timed(lambda i: client.reset(), calls * 2)

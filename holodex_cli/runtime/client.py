@@ -29,20 +29,32 @@ class PolicyClient:
         import zmq
 
         self._zmq = zmq
-        self.address, self.timeout_s = address, float(timeout_s)
+        self.address, self._timeout_s = address, float(timeout_s)
         self.session = session or uuid.uuid4().hex
         self.context = zmq.Context.instance()
         self.socket = None
         self._connect()
 
+    @property
+    def timeout_s(self) -> float:
+        return self._timeout_s
+
+    @timeout_s.setter
+    def timeout_s(self, value: float) -> None:
+        self._timeout_s = float(value)
+        self._set_timeouts()
+
+    def _set_timeouts(self) -> None:
+        ms = max(1, int(self._timeout_s * 1000))
+        self.socket.setsockopt(self._zmq.RCVTIMEO, ms)
+        self.socket.setsockopt(self._zmq.SNDTIMEO, ms)
+
     def _connect(self) -> None:
-        zmq = self._zmq
         if self.socket is not None:
             self.socket.close(linger=0)
-        self.socket = self.context.socket(zmq.REQ)
-        ms = max(1, int(self.timeout_s * 1000))
-        for opt, value in ((zmq.LINGER, 0), (zmq.RCVTIMEO, ms), (zmq.SNDTIMEO, ms)):
-            self.socket.setsockopt(opt, value)
+        self.socket = self.context.socket(self._zmq.REQ)
+        self.socket.setsockopt(self._zmq.LINGER, 0)
+        self._set_timeouts()
         self.socket.connect(self.address)
 
     def _call(self, parts: list[bytes]) -> dict[str, Any]:

@@ -143,11 +143,9 @@ def test_a_killed_server_times_out_clearly_and_a_restarted_one_is_reached(served
         state["proc"].kill()
         state["proc"].wait(timeout=30)
         client.timeout_s = 0.3
-        client._connect()
         with pytest.raises(PolicyTimeout, match=rf"no reply from the policy server at tcp://127.0.0.1:{port} "
                                                 r"within 0.3 s; is `holodex serve` running there\?"):
             client.act(frame(ds, 5), ds.states[5])
         state["proc"] = _start(bundle, port)
         client.timeout_s = 10
-        client._connect()
         np.testing.assert_array_equal(client.act(frame(ds, 5), ds.states[5]), want)  # a fresh session
