@@ -48,7 +48,10 @@ def encode_request(op: str, session: str, images: Mapping[str, np.ndarray] | Non
             header["images"].append({"camera": str(cam), "shape": list(img.shape),
                                      "dtype": str(img.dtype)})
             frames.append(np.ascontiguousarray(img).tobytes())
-        header["state"] = np.asarray(state, dtype=np.float64).tolist()
+        try:
+            header["state"] = np.asarray(state, dtype=np.float64).tolist()
+        except (TypeError, ValueError):
+            raise ValueError(f"state must be numbers, got {type(state).__name__}") from None
         header["channel_order"] = channel_order
     return [json.dumps(header).encode()] + frames
 

@@ -149,3 +149,11 @@ def test_a_killed_server_times_out_clearly_and_a_restarted_one_is_reached(served
         state["proc"] = _start(bundle, port)
         client.timeout_s = 10
         np.testing.assert_array_equal(client.act(frame(ds, 5), ds.states[5]), want)  # a fresh session
+
+
+def test_a_client_process_needs_numpy_and_pyzmq_only():
+    code = ("import sys; from holodex_cli.runtime import PolicyClient; PolicyClient('tcp://127.0.0.1:9')\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'onnxruntime', 'faiss', 'zmq'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "['zmq']"
