@@ -20,7 +20,6 @@ Figures on shared cores are noisy: run it on an idle machine for numbers to quot
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import socket
@@ -133,7 +132,7 @@ def bench_latency(args, root: Path) -> None:
         row(n, "search", "original (norm + full sort)", orig_search)
         for backend, p in policies.items():
             t = timed(lambda i: p.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
-            label = (f"ours, onnx (ONNX Runtime, numpy prep)" if backend == "onnx" else
+            label = ("ours, onnx (ONNX Runtime, numpy prep)" if backend == "onnx" else
                      f"ours, torch (BN folded, {'CL' if p.runtime.channels_last else 'contiguous'})")
             row(n, "act", label, t, f"  ({1 / np.percentile(t, 99):.0f} Hz at p99)")
         orig_act = timed(lambda i: orig.act(images[i % 8]), orig_calls)
@@ -155,7 +154,6 @@ def bench_latency(args, root: Path) -> None:
             bench_serve(path, policies["onnx"], images, states, args.calls)
         if n >= args.ivf_from:
             bench_ivf(policy, args.calls, rng)
-        del policies, policy, orig
         shutil.rmtree(path)
 
 

@@ -4,17 +4,16 @@ The bundle layout is described in ``holodex_cli.runtime.bundle`` (common part) a
 ``holodex_cli.runtime.vinn`` (VINN files). The encoder goes in three times: as an ONNX graph
 (what the runtime's ONNX backend runs, no torch needed), as the bare state dict + arch name
 (what its torch backend loads) and as a ``torch.export`` program (for other tools). The ONNX
-graph is checked at export: ONNX Runtime's features equal torch's within 1e-4 (relative to
-their scale) on the index's own frames (random inputs when the dataset has moved).
+graph (``holodex_cli.models.onnx_export``) is checked at export: ONNX Runtime's features equal
+torch's within 1e-4 (relative to their scale) on the index's own frames (random inputs when the
+dataset has moved).
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-import io
 import logging
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -31,6 +30,7 @@ from holodex_cli.knn.faiss_index import index_type_of, search_params, write_inde
 from holodex_cli.knn.index_store import load_index
 from holodex_cli.knn.retrieval import VinnOptions, next_rows
 from holodex_cli.models.encoder_store import EncoderSpec, load_encoder
+from holodex_cli.models.onnx_export import encoder_onnx_fields
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.runtime import bundle as fmt
 from holodex_cli.runtime.vinn import TABLES
@@ -98,37 +98,6 @@ def export_encoder_program(backbone: nn.Module, image_size: int, path: str | Pat
     return {"memory_format": "channels_last", "batchnorm_folded": folded, "max_abs_error": err}
 
 
-def export_onnx(model: nn.Module, inputs: tuple[torch.Tensor, ...], path: str | Path, *,
-                input_names: list[str], output_name: str, what: str) -> dict[str, Any]:
-    """Write ``model`` as ONNX (legacy exporter, dynamic batch, opset ``bundle.ONNX_OPSET``)
-    and check it with ONNX Runtime against eager torch on ``inputs``."""
-    model = copy.deepcopy(model).cpu().eval()
-    buf = io.BytesIO()
-    axes = {n: {0: "batch"} for n in [*input_names, output_name]}
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
-        torch.onnx.export(model, inputs, buf, dynamo=False, opset_version=fmt.ONNX_OPSET,
-                          input_names=input_names, output_names=[output_name],
-                          dynamic_axes=axes, do_constant_folding=True)
-        want = model(*inputs).numpy()
-    data = buf.getvalue()
-    try:
-        import onnxruntime as ort
-    except ImportError:
-        raise UsageError("export checks the ONNX graphs it writes with ONNX Runtime: "
-                         "pip install onnxruntime") from None
-    session = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
-    used = {i.name for i in session.get_inputs()}  # an input the graph ignores is dropped
-    got = session.run(None, {n: x.numpy() for n, x in zip(input_names, inputs) if n in used})[0]
-    err = float(np.abs(got - want).max())
-    scale = float(np.abs(want).max()) + 1e-6
-    if not err <= 1e-4 * scale:
-        raise RuntimeError(f"the ONNX {what} differs from torch by {err:.3g} (scale {scale:.3g})")
-    Path(path).write_bytes(data)
-    return {"onnx_opset": fmt.ONNX_OPSET, "onnx_max_abs_error": err,
-            "onnx_checked_on": int(inputs[0].shape[0])}
-
-
 def encoder_check_inputs(art, spec: EncoderSpec, cameras: list[str], count: int = 8) -> torch.Tensor | None:
     """Up to ``count`` of the index's own frames (every camera) as encoder input, or None when
     its dataset cannot be opened (moved or deleted)."""
@@ -148,15 +117,6 @@ def encoder_check_inputs(art, spec: EncoderSpec, cameras: list[str], count: int 
                                      spec.mean, spec.std) for f in frames])
 
 
-def export_encoder_onnx(backbone: nn.Module, image_size: int, path: str | Path,
-                        check: torch.Tensor | None = None) -> dict[str, Any]:
-    """The backbone as ONNX ("images" -> "features"), checked on ``check`` (else random)."""
-    if check is None:
-        check = torch.randn(4, 3, image_size, image_size, generator=torch.Generator().manual_seed(0))
-    return export_onnx(backbone, (check.float().contiguous(),), path, input_names=["images"],
-                       output_name="features", what="encoder")
-
-
 def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec,
                       cameras: list[str], camera_preprocess: dict[str, dict[str, Any]],
                       faiss_index, tables: Mapping[str, np.ndarray], options: VinnOptions,
@@ -168,7 +128,7 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
     directory = Path(directory)
     (directory / "encoder").mkdir(parents=True, exist_ok=True)
     exported = export_encoder_program(backbone, spec.image_size, directory / fmt.ENCODER_PROGRAM)
-    exported |= export_encoder_onnx(backbone, spec.image_size, directory / fmt.ENCODER_ONNX,
+    exported |= encoder_onnx_fields(backbone, spec.image_size, directory / fmt.ENCODER_ONNX,
                                     check_inputs)
     torch.save({k: v.detach().cpu().clone() for k, v in backbone.state_dict().items()},
                directory / fmt.ENCODER_STATE)
@@ -183,8 +143,7 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
     manifest = write_manifest(
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "vinn", "options": opts},
-        encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
-                 "onnx": fmt.ENCODER_ONNX, "arch": spec.arch,
+        encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE, "arch": spec.arch,
                  "feature_dim": spec.feature_dim, "image_size": spec.image_size,
                  "mean": list(spec.mean), "std": list(spec.std), "channel_order": "RGB",
                  "algo": spec.algo, "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",

@@ -13,6 +13,7 @@ checked against torch with ONNX Runtime at export. ``holodex act`` and
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +23,12 @@ from holodex_cli.artifacts import (atomic_directory, hash_tree, provenance, seal
                                    write_manifest)
 from holodex_cli.models.bc import BCHead, BCModel
 from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
+from holodex_cli.models.onnx_export import OnnxExportError, encoder_onnx_fields, export_onnx
 from holodex_cli.runtime import bundle as fmt
 from holodex_cli.runtime.bc import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 
 MAX_BATCH = 65536
+log = logging.getLogger(__name__)
 
 
 def export_head_program(head: BCHead, input_dim: int, state_dim: int, path: Path) -> None:
@@ -43,29 +46,38 @@ def export_head_program(head: BCHead, input_dim: int, state_dim: int, path: Path
         raise RuntimeError(f"the exported BC head differs from eager by {err:.3g}")
 
 
+def _head_onnx_fields(head: BCHead, input_dim: int, state_dim: int, path: Path) -> dict[str, Any]:
+    """Manifest ``bc`` fields: the head's ONNX file and its check, or why there is none."""
+    gen = torch.Generator().manual_seed(1)
+    inputs = (torch.randn(4, input_dim, generator=gen), torch.randn(4, state_dim, generator=gen))
+    try:
+        check = export_onnx(head, inputs, path, input_names=["features", "state"],
+                            output_name="action", what="BC head")
+    except OnnxExportError as e:
+        log.warning("%s; the bundle gets no ONNX head and loads with the torch backend", e)
+        return {"onnx_error": str(e)}
+    return {"onnx": HEAD_ONNX, "onnx_max_abs_error": check["onnx_max_abs_error"]}
+
+
 def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess: dict[str, Any],
                     joint_names: list[str], rate_hz: float, k_ahead: int,
                     source: dict[str, Any] | None = None, command: str | None = None
                     ) -> dict[str, Any]:
     """Write a BC bundle into ``directory`` (which the caller makes atomic)."""
-    from holodex_cli.knn.export import export_encoder_onnx, export_encoder_program, export_onnx
+    from holodex_cli.knn.export import export_encoder_program
 
     directory = Path(directory)
     net = model.net.eval()
     (directory / "encoder").mkdir(parents=True, exist_ok=True)
     export_encoder_program(net.encoder, model.image_size, directory / fmt.ENCODER_PROGRAM)
-    enc_onnx = export_encoder_onnx(net.encoder, model.image_size, directory / fmt.ENCODER_ONNX)
+    enc_onnx = encoder_onnx_fields(net.encoder, model.image_size, directory / fmt.ENCODER_ONNX)
     torch.save({k: v.detach().cpu().clone() for k, v in net.encoder.state_dict().items()},
                directory / fmt.ENCODER_STATE)
     (directory / "bc").mkdir(exist_ok=True)
     head = BCHead(net)
     input_dim = net.feature_dim * net.num_cameras
     export_head_program(head, input_dim, net.state_dim, directory / HEAD_PROGRAM)
-    gen = torch.Generator().manual_seed(1)
-    head_onnx = export_onnx(head, (torch.randn(4, input_dim, generator=gen),
-                                   torch.randn(4, net.state_dim, generator=gen)),
-                            directory / HEAD_ONNX, input_names=["features", "state"],
-                            output_name="action", what="BC head")
+    head_onnx = _head_onnx_fields(head, input_dim, net.state_dim, directory / HEAD_ONNX)
     torch.save({k: v.detach().cpu().clone() for k, v in head.state_dict().items()},
                directory / HEAD_STATE)
     variant = "bc-rep" if model.frozen_encoder else "bc"
@@ -73,7 +85,7 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
         encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
-                 "onnx": fmt.ENCODER_ONNX, "arch": model.arch, "feature_dim": net.feature_dim,
+                 "arch": model.arch, "feature_dim": net.feature_dim,
                  "image_size": model.image_size, "mean": list(model.mean), "std": list(model.std),
                  "channel_order": "RGB", "algo": model.encoder_algo,
                  "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",
@@ -82,8 +94,7 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
                     "channel_order": "RGB"},
         joint_names=list(joint_names),
         rate_hz=float(rate_hz),
-        bc={"head_state": HEAD_STATE, "program": HEAD_PROGRAM, "onnx": HEAD_ONNX,
-            "onnx_max_abs_error": head_onnx["onnx_max_abs_error"], "variant": variant,
+        bc={"head_state": HEAD_STATE, "program": HEAD_PROGRAM, **head_onnx, "variant": variant,
             "input_dim": input_dim, "state_dim": net.state_dim, "use_state": net.use_state,
             "hidden_dim": int(model.config.hidden_dim), "num_layers": int(model.config.num_layers),
             "k_ahead": int(k_ahead), "frozen_encoder": model.frozen_encoder,

@@ -209,3 +209,32 @@ def test_an_onnx_graph_reaching_for_files_outside_it_is_refused(tmp_path, monkey
         _reseal(path, lambda m: None)
         with pytest.raises(BundleError, match="cannot load the ONNX graph"):
             Policy.load(path, backend="onnx")
+
+
+def test_a_pool_onnx_cannot_express_is_binned_and_agrees(tmp_path):
+    from holodex_cli.models.onnx_export import export_encoder_onnx
+
+    torch.manual_seed(0)
+    net = build_backbone("small-spatial").eval()  # 100 px -> 7x7 features pooled to 2x2
+    x = torch.randn(3, 3, 100, 100)
+    info = export_encoder_onnx(net, 100, tmp_path / "enc.onnx", x)
+    import onnxruntime as ort
+
+    got = ort.InferenceSession(str(tmp_path / "enc.onnx")).run(None, {"images": x[:1].numpy()})[0]
+    with torch.no_grad():
+        np.testing.assert_allclose(got, net(x[:1]).numpy(), rtol=1e-4, atol=1e-5)
+    assert info["onnx_max_abs_error"] <= 1e-4
+
+
+def test_a_model_onnx_cannot_express_gives_a_bundle_that_loads_with_torch(tmp_path, monkeypatch, caplog):
+    import holodex_cli.models.onnx_export as onnx_export
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("Unsupported: ONNX export of operator frobnicate")
+    monkeypatch.setattr(onnx_export.torch.onnx, "export", refuse)
+    path, raw, _, _ = _bundle(tmp_path, "small")
+    m = json.loads((path / "manifest.json").read_text())
+    assert "onnx" not in m["encoder"] and "frobnicate" in m["encoder"]["onnx_error"]
+    assert "encoder/encoder.onnx" not in m["files"] and "loads with the torch backend" in caplog.text
+    assert Policy.load(path).runtime.backend == "torch"
+    assert np.isfinite(Policy.load(path).embed({"cam_1": raw[0]})).all()
