@@ -157,3 +157,28 @@ def test_a_client_process_needs_numpy_and_pyzmq_only():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
                          timeout=120, check=True)
     assert out.stdout.strip() == "['zmq']"
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--backend", "tensorrt"], 3, "backend must be one of auto, onnx, torch, got 'tensorrt'"),
+    (["--port", "70000"], 3, "port must be 0..65535, got 70000"),
+])
+def test_serve_refuses_bad_options_with_one_line(served, capsys, args, code, message):
+    from holodex_cli.cli import main
+
+    _, bundle, _, _ = served
+    with pytest.raises(SystemExit) as e:
+        main(["serve", str(bundle), *args])
+    assert e.value.code == code and message in capsys.readouterr().err
+
+
+def test_serve_refuses_a_missing_bundle_and_a_busy_port(served, tmp_path, capsys):
+    from holodex_cli.cli import main
+
+    _, bundle, port, _ = served
+    with pytest.raises(SystemExit) as e:
+        main(["serve", str(tmp_path / "nothing")])
+    assert e.value.code == 2 and "no such policy" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["serve", str(bundle), "--port", str(port)])  # the fixture's server holds it
+    assert e.value.code == 3 and f"cannot listen on tcp://127.0.0.1:{port}" in capsys.readouterr().err
