@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     from holodex_cli.sim.evaluate import evaluate
 
     ds = Dataset.open(args.dataset)
-    cameras = args.camera or list(ds.cameras[:1])
+    cameras = args.camera or list(ds.cameras)  # all of them, as train-encoder's default
     eps = [e.index for e in ds.episodes]
     if args.train_episodes:
         lo, hi = map(int, args.train_episodes.split("-"))

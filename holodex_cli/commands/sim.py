@@ -64,6 +64,7 @@ def register(app: typer.Typer) -> None:
         demos: Optional[Path] = typer.Option(None, "--demos", help="Ingested dataset of the training "
                                              "demos (for the replay, state-nn and pose-nn references)."),
         video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
+        ramp_targets: bool = typer.Option(False, "--ramp-targets", help="Ramp the PD target linearly over each control tick instead of stepping it once per tick."),
         json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
     ) -> None:
         """Score a policy in closed loop: success rate (95% Wilson interval), time to success."""
@@ -94,7 +95,8 @@ def register(app: typer.Typer) -> None:
             if task is None:
                 raise UsageError("give --task: the policy does not name a sim-recorded dataset")
         result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
-                          video=video, progress=_ui.rich_progress, demos=demos)
+                          video=video, progress=_ui.rich_progress, demos=demos,
+                          ramp=ramp_targets)
         result.policy = label
         if json_out:
             _ui.print_json(result.to_dict())

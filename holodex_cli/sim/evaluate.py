@@ -3,7 +3,11 @@
 At the policy's rate (5 Hz unless it says otherwise) the loop renders the cameras the policy
 names at the sizes it expects, passes them with the current joint state (in the policy's joint
 order), and sets ``state + action`` as the PD target until the task succeeds or its time
-limit passes. Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded
+limit passes. By default the target steps once per tick (the PD loop then pulls the fingers
+towards it). With ``ramp`` it moves linearly from the previous target to the new one over the
+control period, as a position controller with a trajectory interpolator would; measured on
+the development seeds (rotate, 50 episodes each) it changed VINN's success by 1-2 episodes and
+pose-nn's by 5, so the default stays the stepped rig that every README figure was scored on. Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded
 bundle, an in-memory policy (the ablation stage), or the references in ``sim.references``.
 """
 
@@ -65,6 +69,7 @@ class EvalResult:
     video: str | None = None
     # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
     retrieval: dict[str, Any] | None = None
+    control: str = "step"  # how targets reach the PD loop: step (once per tick) | ramp
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -123,7 +128,8 @@ def _describe(policy) -> str:
 
 
 def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
-                rate: float, video=None, probe: RetrievalProbe | None = None) -> EpisodeOutcome:
+                rate: float, video=None, probe: RetrievalProbe | None = None,
+                ramp: bool = False) -> EpisodeOutcome:
     sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
     start = start_episode(task, objects, seed, episode, max(sizes))
     world = start.world
@@ -153,9 +159,15 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
                               policy.explain())
             target = np.empty(len(JOINT_NAMES))
             target[joint_index] = state + np.nan_to_num(action)
-            world.set_target(target)
+            if ramp:
+                previous = world.data.ctrl[world.actuator_ids].copy()
+                target = world.set_target(target)  # clipped to the joint limits
+            else:
+                world.set_target(target)
             ticks += 1
-            for _ in range(per_tick):
+            for i in range(per_tick):
+                if ramp:
+                    world.set_target(previous + (i + 1) / per_tick * (target - previous))
                 world.step(1)
                 steps += 1
                 if video is not None and steps % frame_every == 0:
@@ -184,7 +196,7 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
 def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
              progress: ProgressFactory = null_progress, demos: str | Path | None = None,
-             retrieval: bool = True) -> EvalResult:
+             retrieval: bool = True, ramp: bool = False) -> EvalResult:
     """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
 
     With ``retrieval`` (and a policy that retrieves rows of a sim-recorded dataset: ``demos``, or
@@ -206,7 +218,8 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
     outcomes: list[EpisodeOutcome] = []
     with progress(f"eval {task.name}", total=episodes, unit="ep") as bar:
         for ep in range(episodes):
-            outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder, probe)
+            outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder, probe,
+                                  ramp=ramp)
             outcomes.append(outcome)
             bar.advance(1, ok=sum(o.success for o in outcomes))
     k = sum(o.success for o in outcomes)
@@ -218,4 +231,5 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         time_to_success_s={"mean": round(statistics.fmean(times), 3) if times else None,
                            "median": round(statistics.median(times), 3) if times else None},
         rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes, video=video_path,
-        retrieval=probe.summary() if probe is not None else None)
+        retrieval=probe.summary() if probe is not None else None,
+        control="ramp" if ramp else "step")

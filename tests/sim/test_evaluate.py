@@ -115,3 +115,35 @@ def test_video_is_a_grid_of_the_rollouts(tmp_path):
     assert reader.count_frames() >= 10
     with pytest.raises(UsageError, match="--video must name an .mp4"):
         evaluate("teacher", "touch", episodes=1, video=tmp_path / "x.gif")
+
+
+def test_ramp_moves_the_target_linearly_over_each_tick(monkeypatch):
+    from holodex_cli.sim.world import JOINT_LIMITS, SimWorld
+
+    class Step(ScriptedPolicy):
+        def act(self, images, state):
+            return np.full(len(state), 0.05)  # a step of 0.05 rad on every joint
+
+    calls = []
+    original = SimWorld.set_target
+
+    def spy(self, q):
+        calls.append(np.asarray(q, float).copy())
+        return original(self, q)
+
+    monkeypatch.setattr(SimWorld, "set_target", spy)
+    stepped = evaluate(Step(), "touch", episodes=1, seed=3)
+    n_stepped = len(calls)
+    calls.clear()
+    ramped = evaluate(Step(), "touch", episodes=1, seed=3, ramp=True)
+    assert (stepped.control, ramped.control) == ("step", "ramp")
+    ticks = ramped.outcomes[0].policy_steps
+    assert n_stepped == stepped.outcomes[0].policy_steps  # one target per tick
+    per_tick = (len(calls) - ticks) // ticks
+    assert per_tick >= 10 and len(calls) == ticks * (per_tick + 1)
+    # tick 2: the new target, then per_tick targets from the previous one towards it
+    new, ramp = calls[per_tick + 1], calls[per_tick + 2:2 * per_tick + 2]
+    previous = np.clip(calls[per_tick], JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+    target = np.clip(new, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+    np.testing.assert_allclose(ramp[per_tick // 2 - 1], previous + 0.5 * (target - previous), atol=1e-9)
+    np.testing.assert_allclose(ramp[-1], target, atol=1e-12)
