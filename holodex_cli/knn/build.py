@@ -19,7 +19,7 @@ from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
 from holodex_cli.knn.index_store import IndexConfig
 from holodex_cli.knn.embedding import embed_dataset
-from holodex_cli.knn.faiss_index import (INDEX_TYPES, make_faiss_index, search_params,
+from holodex_cli.knn.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
                                          set_faiss_threads, write_index)
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
@@ -63,8 +63,8 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
                 progress: ProgressFactory = null_progress, command: str | None = None) -> dict[str, Any]:
     """Embed the chosen episodes' frames and write an index directory; returns a summary."""
     cfg = dataclasses.replace(config) if config is not None else IndexConfig()
-    if cfg.index_type not in INDEX_TYPES:
-        raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of {', '.join(INDEX_TYPES)}")
+    if cfg.index_type not in INDEX_TYPES + ("auto",):
+        raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of auto, {', '.join(INDEX_TYPES)}")
     if cfg.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
     device = _resolve_device(cfg.device)
@@ -83,6 +83,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     if len(rows) == 0:
         raise UsageError("no frames to index: the chosen episodes are empty", path=dataset.path)
     cfg.episodes = episodes
+    cfg.index_type = resolve_index_type(cfg.index_type, len(rows))
     cfg.k_ahead = dataset.skip if cfg.k_ahead is None else int(cfg.k_ahead)
     if cfg.k_ahead < 0:
         raise UsageError(f"--k-ahead must be >= 0, got {cfg.k_ahead}")

@@ -13,6 +13,17 @@ import faiss
 import numpy as np
 
 INDEX_TYPES = ("flat", "hnsw", "ivf")
+# "auto": exact search up to this many frames, IVF above. Measured (bench/bench_runtime.py, one
+# core): flat search p50 ~0.8 ms at 10k and ~14 ms at 100k frames; IVF (nlist ~sqrt N,
+# nprobe 8) 0.55 / 0.74 ms p50 / p99 at 100k with recall@1 0.996 (HNSW M 32: recall@1 0.66).
+AUTO_FLAT_MAX = 20_000
+
+
+def resolve_index_type(index_type: str, n: int) -> str:
+    """``auto`` -> ``flat`` for at most ``AUTO_FLAT_MAX`` frames, else ``ivf``; others unchanged."""
+    if index_type == "auto":
+        return "flat" if n <= AUTO_FLAT_MAX else "ivf"
+    return index_type
 
 
 def set_faiss_threads(threads: int) -> None:

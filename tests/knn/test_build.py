@@ -116,3 +116,16 @@ def test_altered_encoder_and_index_are_refused(setup, tmp_path):
         f.write(b"\x01\x02\x03\x04")
     with pytest.raises(IntegrityError, match="tables/state.npy failed its sha256 check"):
         load_index(tmp_path / "idx2")
+
+
+def test_auto_index_is_exact_for_small_databases_and_ivf_for_large_ones(setup, tmp_path):
+    from holodex_cli.knn.faiss_index import AUTO_FLAT_MAX, resolve_index_type
+
+    root, ds, enc = setup
+    build_index(ds.path, enc, tmp_path / "idx")  # the default: auto
+    art = load_index(tmp_path / "idx")
+    assert index_type_of(art.faiss_index()) == "flat"
+    assert art.manifest["config"]["index_type"] == "flat"  # the resolved type is what is saved
+    assert resolve_index_type("auto", AUTO_FLAT_MAX) == "flat"
+    assert resolve_index_type("auto", AUTO_FLAT_MAX + 1) == "ivf"
+    assert resolve_index_type("hnsw", 10) == "hnsw"
