@@ -35,9 +35,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from holodex_cli.imageops import crop_resize, to_model_input  # noqa: E402
-from holodex_cli.knn.export import write_vinn_bundle  # noqa: E402
-from holodex_cli.knn.faiss_index import make_faiss_index, set_faiss_threads  # noqa: E402
-from holodex_cli.knn.retrieval import VinnOptions, next_rows  # noqa: E402
+from holodex_cli.bundle.vinn import write_vinn_bundle  # noqa: E402
+from holodex_cli.vinn_core.faiss_index import make_faiss_index, set_faiss_threads  # noqa: E402
+from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows  # noqa: E402
 from holodex_cli.models.backbones import build_backbone  # noqa: E402
 from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
 from holodex_cli.runtime import Policy  # noqa: E402
@@ -236,7 +236,7 @@ def bench_ivf(flat_policy, calls: int, rng) -> None:
     Queries are stored embeddings plus small noise (a live frame near a demo frame); on random
     embeddings this is the easy case for IVF, real embeddings cluster and sit in between.
     """
-    from holodex_cli.knn.retrieval import NeighbourSearch
+    from holodex_cli.vinn_core.retrieval import NeighbourSearch
 
     flat = flat_policy.index
     emb = flat.reconstruct_n(0, flat.ntotal)

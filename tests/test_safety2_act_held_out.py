@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from holodex_cli.ablation.metrics import ActionScale, mean_action_mse, vinn_offline, zscored_mse
+from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, vinn_offline, zscored_mse
 from holodex_cli.cli import main
 from holodex_cli.knn.replay import HELD_OUT_MEASURE, replay
 from holodex_cli.runtime import Policy

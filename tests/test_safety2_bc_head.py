@@ -13,10 +13,10 @@ import torch
 
 from holodex_cli.artifacts import seal_manifest, sha256_file
 from holodex_cli.models.bc import BCConfig, bc_data, predict_bc, train_bc
-from holodex_cli.models.bc_bundle import export_bc
+from holodex_cli.bundle.bc import export_bc
 from holodex_cli.runtime import Policy
-from holodex_cli.runtime.bc import HEAD_PROGRAM, HEAD_STATE
-from holodex_cli.runtime.bundle import BundleError
+from holodex_cli.bundle.format import HEAD_PROGRAM, HEAD_STATE
+from holodex_cli.bundle.format import BundleError
 from tests.synthetic import make_dataset
 
 

@@ -8,7 +8,7 @@ import logging
 import numpy as np
 import pytest
 
-from holodex_cli.ablation.metrics import ActionScale, mean_action_mse, vinn_offline
+from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, vinn_offline
 from holodex_cli.ablation.protocol import action_targets
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn.embedding import embed_dataset

@@ -18,7 +18,7 @@ from holodex_cli.errors import EXIT_INPUT, EXIT_INTEGRITY, InputError
 from holodex_cli.models.checkpoint import FORMAT, load_latest, save_checkpoint
 from holodex_cli.runtime import Policy
 from holodex_cli.runtime.base import ARCHITECTURES, build_architecture, fold_batchnorm
-from holodex_cli.runtime.bundle import BundleError, BundleIntegrityError
+from holodex_cli.bundle.format import BundleError, BundleIntegrityError
 from tests.knn.helpers import make_bundle
 from tests.synthetic import make_dataset
 

@@ -117,9 +117,9 @@ def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderS
                       weighting: str, temperature: float, mode: str, source: dict[str, Any],
                       buffer: int = 20) -> None:
     """A VINN bundle over ``rows`` (whole episodes) into ``directory`` (made atomic by the caller)."""
-    from holodex_cli.knn.export import write_vinn_bundle
-    from holodex_cli.knn.faiss_index import make_faiss_index
-    from holodex_cli.knn.retrieval import VinnOptions
+    from holodex_cli.bundle.vinn import write_vinn_bundle
+    from holodex_cli.vinn_core.faiss_index import make_faiss_index
+    from holodex_cli.vinn_core.retrieval import VinnOptions
 
     rows = np.asarray(rows, dtype=np.int64)
     to_local = np.full(dataset.num_frames, -1, dtype=np.int64)
@@ -146,7 +146,7 @@ def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderS
 
 def write_bc_policy(directory: Path, model: Any, dataset: Any, source: dict[str, Any]) -> None:
     """A BC / BC-Rep bundle into ``directory`` (made atomic by the caller)."""
-    from holodex_cli.models.bc_bundle import write_bc_bundle
+    from holodex_cli.bundle.bc import write_bc_bundle
 
     write_bc_bundle(directory, model,
                     camera_preprocess=camera_preprocess_from_dataset(dataset, model.cameras),

@@ -10,7 +10,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from holodex_cli.ablation import metrics
+from holodex_cli.vinn_core import metrics
 from holodex_cli.ablation.config import SweepConfig
 from holodex_cli.ablation.protocol import Split, action_targets
 from holodex_cli.ablation.store import SweepStore

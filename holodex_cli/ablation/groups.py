@@ -16,7 +16,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from holodex_cli.ablation import adapters, metrics
+from holodex_cli.ablation import adapters
+from holodex_cli.vinn_core import metrics
 from holodex_cli.ablation.config import MEAN_POLICY, SIM_REFERENCES
 from holodex_cli.ablation.context import SweepContext
 from holodex_cli.ablation.grid import Cell, Group

@@ -19,7 +19,7 @@ from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
 from holodex_cli.knn.index_store import IndexConfig
 from holodex_cli.knn.embedding import embed_dataset
-from holodex_cli.knn.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
+from holodex_cli.vinn_core.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
                                          set_faiss_threads, write_index)
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)

@@ -25,6 +25,7 @@ import numpy as np
 
 from holodex_cli.artifacts import read_manifest, verify_files
 from holodex_cli.errors import InputError
+from holodex_cli.vinn_core.vinn import TABLES
 
 KIND = "index"
 FORMAT_VERSION = 1
@@ -32,7 +33,6 @@ SUPPORTED_VERSIONS = (1,)
 EMBEDDINGS = "embeddings.npy"
 FAISS_FILE = "index.faiss"
 ENCODER_DIR = "encoder"
-TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
 
 
 def table_file(name: str) -> str:
@@ -81,7 +81,7 @@ class IndexArtifact:
         return np.load(self.path / EMBEDDINGS, mmap_mode="r")
 
     def faiss_index(self):
-        from holodex_cli.knn.faiss_index import read_index
+        from holodex_cli.vinn_core.faiss_index import read_index
 
         return read_index(self.path / FAISS_FILE)
 

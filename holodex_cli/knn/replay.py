@@ -16,7 +16,7 @@ as a tie, not a failure.
 Frames of the same dataset whose episodes are *not* in the bundle's index (its ``dataset_row``
 table says which are) are held out: for them the held-out action error is reported, z-scored
 per joint by the std of the indexed frames' actions ``s_{t+k} - s_t`` (the report's measure,
-``holodex_cli.ablation.metrics``: the mean-action predictor scores about 1.0), both for the
+``holodex_cli.vinn_core.metrics``: the mean-action predictor scores about 1.0), both for the
 actions as replayed (the bundle's options) and with the report's offline protocol (the
 neighbours' own actions ``s[t*+k] - s[t*]``, no recency buffer or state term), beside the
 mean-action predictor's.
@@ -173,7 +173,7 @@ def _held_out_error(policy, states, expected_next: np.ndarray, rows: np.ndarray,
                     k_ahead: int) -> dict[str, Any]:
     """Held-out action error of the replayed actions and of the report's protocol, with the
     mean-action predictor's, all on the same targets and scale."""
-    from holodex_cli.ablation.metrics import ActionScale, mean_action_mse, zscored_mse
+    from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, zscored_mse
 
     states = np.asarray(states, dtype=np.float64)
     indexed = np.asarray(policy.tables["dataset_row"], dtype=np.int64)

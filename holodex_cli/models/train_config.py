@@ -64,7 +64,7 @@ class TrainConfig:
     val_k_max: int = 10
     val_weighting: str = "softmax"
     val_temperature: float = 1.0
-    val_mode: str = "current"  # knn.offline mode: "current" (deployed rule) or "relative"
+    val_mode: str = "current"  # vinn_core.offline mode: "current" (deployed rule) or "relative"
     checkpoint_every: int = 500  # steps; 0: never
     keep_checkpoints: bool = False  # keep OUT.ckpt/ after a successful run
     log_every: int = 10

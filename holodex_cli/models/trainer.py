@@ -26,7 +26,6 @@ import torch
 
 from holodex_cli.artifacts import refuse_output_over_inputs
 from holodex_cli.errors import InputError, TrainingError, UsageError
-from holodex_cli.knn.offline import set_threads
 from holodex_cli.models import distributed
 from holodex_cli.models.augment import BatchAugment
 from holodex_cli.models.backbones import build_backbone, load_pretrained
@@ -41,6 +40,7 @@ from holodex_cli.models.train_output import write_encoder
 from holodex_cli.models.train_setup import Prepared, prepare
 from holodex_cli.models.validation import MEASURE, Validator
 from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.threads import set_threads
 
 log = logging.getLogger(__name__)
 

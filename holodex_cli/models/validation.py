@@ -2,9 +2,9 @@
 
 Every training frame (all cameras) is embedded as the neighbour database, every held-out frame
 is a query; with several cameras a row's embedding is the concatenation of its cameras'
-features (camera order as configured). See :mod:`holodex_cli.knn.offline`.
+features (camera order as configured). See :mod:`holodex_cli.vinn_core.offline`.
 
-The headline figure is the report's measure (``holodex_cli.ablation.metrics``): the held-out
+The headline figure is the report's measure (``holodex_cli.vinn_core.metrics``): the held-out
 action MSE z-scored per joint with the training actions' std, VINN's offline protocol (the
 neighbours' own actions ``s[t*+k] - s[t*]``, mode "relative"), so the mean-action predictor
 scores about 1.0 and the per-epoch line reads on the same scale as ``holodex report``. The
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from holodex_cli.knn.offline import OfflineResult, local_next, offline_eval
+from holodex_cli.vinn_core.offline import OfflineResult, local_next, offline_eval
 from holodex_cli.models.embed import embed
 
 REPORT_MODE = "relative"  # the offline protocol holodex report scores (ablation offline_mode)

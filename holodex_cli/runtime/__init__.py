@@ -11,8 +11,8 @@ Imports numpy, faiss and ONNX Runtime, or torch with ``backend="torch"`` (never 
 mcap, OpenCV or torchvision). ``PolicyClient`` talks to ``holodex serve`` instead.
 """
 
+from holodex_cli.bundle.format import BundleError, BundleIntegrityError, read_bundle
 from holodex_cli.runtime.base import POLICY_TYPES, Policy, RuntimeOptions
-from holodex_cli.runtime.bundle import BundleError, BundleIntegrityError, read_bundle
 
 load = Policy.load
 

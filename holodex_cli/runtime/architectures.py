@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from holodex_cli.runtime.bundle import BundleError
+from holodex_cli.bundle.format import BundleError
 
 
 def _conv_bn(cin: int, cout: int, k: int, stride: int = 1) -> list[torch.nn.Module]:

@@ -31,7 +31,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from holodex_cli.runtime.bundle import Bundle, BundleError, read_bundle
+from holodex_cli.bundle.format import Bundle, BundleError, read_bundle
 from holodex_cli.runtime.encoders import BACKENDS, OnnxEncoder, TorchEncoder, choose_backend
 
 # policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.

@@ -18,13 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from holodex_cli.bundle.format import BundleError
 from holodex_cli.runtime.base import Policy
-from holodex_cli.runtime.bundle import BundleError
 from holodex_cli.runtime.encoders import onnx_session
-
-HEAD_PROGRAM = "bc/head.pt2"  # for other tools; not loaded by the runtime
-HEAD_STATE = "bc/head.pt"
-HEAD_ONNX = "bc/head.onnx"
 
 
 def _head_shape(manifest: dict[str, Any]) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from holodex_cli.runtime.bundle import ENCODER_STATE, Bundle, BundleError
+from holodex_cli.bundle.format import ENCODER_STATE, Bundle, BundleError
 
 BACKENDS = ("auto", "onnx", "torch")
 

@@ -1,8 +1,8 @@
 """The VINN policy type: nearest demo frames by embedding, move towards their future states.
 
 Bundle files: ``index/index.faiss`` and ``tables/{state,next_row,episode,frame,dataset_row,
-timestamp}.npy`` (row i = FAISS id i). See ``holodex_cli.knn.retrieval`` for how neighbours
-are chosen (state term, recency buffer) and ``holodex_cli.knn.vinn`` for the action rule.
+timestamp}.npy`` (row i = FAISS id i). See ``holodex_cli.vinn_core.retrieval`` for how neighbours
+are chosen (state term, recency buffer) and ``holodex_cli.vinn_core.vinn`` for the action rule.
 """
 
 from __future__ import annotations
@@ -13,13 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from holodex_cli.knn.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
-from holodex_cli.knn.retrieval import NeighbourSearch, Neighbours, VinnOptions, last_rows, next_rows
-from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
+from holodex_cli.bundle.format import BundleError
 from holodex_cli.runtime.base import Policy
-from holodex_cli.runtime.bundle import BundleError
+from holodex_cli.vinn_core.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
+from holodex_cli.vinn_core.retrieval import NeighbourSearch, Neighbours, VinnOptions, last_rows, next_rows
+from holodex_cli.vinn_core.vinn import TABLES, neighbour_weights, vinn_actions
 
-TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
 SEARCH_OPTIONS = ("ef_search", "nprobe")  # recall knobs of hnsw / ivf indices
 
 

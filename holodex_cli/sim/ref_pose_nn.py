@@ -15,8 +15,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.knn.retrieval import RecencyBuffer, VinnOptions
-from holodex_cli.knn.vinn import vinn_actions
+from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions
+from holodex_cli.vinn_core.vinn import vinn_actions
 from holodex_cli.sim import privileged
 from holodex_cli.sim.references import open_demos
 

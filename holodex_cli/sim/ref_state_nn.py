@@ -6,8 +6,8 @@ frame t* to the current joint state ``s_t`` (Euclidean over the 16 joints, a FAI
 recency buffer (the first of the B + 1 nearest that is not among the last B picks), and the action
 ``a_t = s_{t*+k} - s_t`` with k the dataset's default skip, ``t*+k`` clamped at the end of the
 neighbour's own demo (``Dataset.next_indices``). The search and the buffer are
-``holodex_cli.knn.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)``; the action
-is ``holodex_cli.knn.vinn.vinn_actions``: the same code as the image policy, with the state as
+``holodex_cli.vinn_core.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)``; the action
+is ``holodex_cli.vinn_core.vinn.vinn_actions``: the same code as the image policy, with the state as
 its "embedding". It shows whether images add anything over proprioception.
 """
 
@@ -18,9 +18,9 @@ from typing import Any, Mapping
 import faiss
 import numpy as np
 
-from holodex_cli.knn.faiss_index import set_faiss_threads
-from holodex_cli.knn.retrieval import NeighbourSearch, VinnOptions
-from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
+from holodex_cli.vinn_core.faiss_index import set_faiss_threads
+from holodex_cli.vinn_core.retrieval import NeighbourSearch, VinnOptions
+from holodex_cli.vinn_core.vinn import neighbour_weights, vinn_actions
 from holodex_cli.sim.references import open_demos
 
 HOLODEX_BUFFER = VinnOptions.buffer  # the image policy's default recency buffer

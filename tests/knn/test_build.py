@@ -8,9 +8,9 @@ import pytest
 from holodex_cli.artifacts import sha256_file
 from holodex_cli.errors import IntegrityError, UsageError
 from holodex_cli.knn.build import build_index
-from holodex_cli.knn.faiss_index import index_type_of
+from holodex_cli.vinn_core.faiss_index import index_type_of
 from holodex_cli.knn.index_store import IndexConfig, load_index
-from holodex_cli.knn.vinn import true_l2
+from holodex_cli.vinn_core.vinn import true_l2
 from holodex_cli.models.encoder_store import load_encoder
 from holodex_cli.models.embed import embed
 from tests.knn.helpers import make_encoder
@@ -119,7 +119,7 @@ def test_altered_encoder_and_index_are_refused(setup, tmp_path):
 
 
 def test_auto_index_is_exact_for_small_databases_and_ivf_for_large_ones(setup, tmp_path):
-    from holodex_cli.knn.faiss_index import AUTO_FLAT_MAX, resolve_index_type
+    from holodex_cli.vinn_core.faiss_index import AUTO_FLAT_MAX, resolve_index_type
 
     root, ds, enc = setup
     build_index(ds.path, enc, tmp_path / "idx")  # the default: auto

@@ -9,7 +9,7 @@ import pytest
 from holodex_cli.artifacts import hash_tree, seal_manifest, sha256_file
 from holodex_cli.errors import OutputExistsError, UsageError
 from holodex_cli.knn.export import export_policy
-from holodex_cli.knn.retrieval import VinnOptions
+from holodex_cli.vinn_core.retrieval import VinnOptions
 from holodex_cli.knn.replay import replay, write_actions
 from holodex_cli.runtime import BundleIntegrityError, Policy
 from tests.knn.helpers import make_bundle

@@ -11,9 +11,9 @@ import torch
 
 from holodex_cli import imageops
 from holodex_cli.artifacts import seal_manifest, sha256_file
-from holodex_cli.knn.export import write_vinn_bundle
-from holodex_cli.knn.faiss_index import make_faiss_index
-from holodex_cli.knn.retrieval import VinnOptions, next_rows
+from holodex_cli.bundle.vinn import write_vinn_bundle
+from holodex_cli.vinn_core.faiss_index import make_faiss_index
+from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows
 from holodex_cli.models.backbones import build_backbone
 from holodex_cli.models.encoder_store import EncoderSpec
 from holodex_cli.runtime import BundleError, BundleIntegrityError, Policy
@@ -160,7 +160,7 @@ def test_a_bundle_without_onnx_loads_with_torch(tmp_path):
 @pytest.fixture(scope="module")
 def bc_bundles(tmp_path_factory):
     from holodex_cli.models.bc import BCConfig, bc_data, train_bc
-    from holodex_cli.models.bc_bundle import export_bc
+    from holodex_cli.bundle.bc import export_bc
     from tests.synthetic import make_dataset
 
     tmp = tmp_path_factory.mktemp("bc_backends")
@@ -212,7 +212,7 @@ def test_an_onnx_graph_reaching_for_files_outside_it_is_refused(tmp_path, monkey
 
 
 def test_a_pool_onnx_cannot_express_is_binned_and_agrees(tmp_path):
-    from holodex_cli.models.onnx_export import export_encoder_onnx
+    from holodex_cli.bundle.onnx_export import export_encoder_onnx
 
     torch.manual_seed(0)
     net = build_backbone("small-spatial").eval()  # 100 px -> 7x7 features pooled to 2x2
@@ -227,7 +227,7 @@ def test_a_pool_onnx_cannot_express_is_binned_and_agrees(tmp_path):
 
 
 def test_a_model_onnx_cannot_express_gives_a_bundle_that_loads_with_torch(tmp_path, monkeypatch, caplog):
-    import holodex_cli.models.onnx_export as onnx_export
+    import holodex_cli.bundle.onnx_export as onnx_export
 
     def refuse(*args, **kwargs):
         raise RuntimeError("Unsupported: ONNX export of operator frobnicate")

@@ -16,7 +16,9 @@ from tests.synthetic import make_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 FORBIDDEN = ("typer", "rich", "click", "mcap", "mcap_ros2", "cv2", "torchvision", "PIL", "matplotlib",
-             "mujoco", "holodex_cli.io", "holodex_cli.models", "holodex_cli.commands", "holodex_cli.cli")
+             "mujoco", "holodex_cli.io", "holodex_cli.models", "holodex_cli.commands", "holodex_cli.cli",
+             "holodex_cli.knn", "holodex_cli.ablation", "holodex_cli.sim", "holodex_cli.bundle.vinn",
+             "holodex_cli.bundle.bc", "holodex_cli.bundle.encoder", "holodex_cli.bundle.onnx_export")
 
 SCRIPT = """
 import json, sys

@@ -7,7 +7,7 @@ import pytest
 
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.dataset import DatasetWriter
-from holodex_cli.knn.retrieval import VinnOptions
+from holodex_cli.vinn_core.retrieval import VinnOptions
 from holodex_cli.policy import PolicyLike
 from holodex_cli.sim.ref_replay import ReplayPolicy
 from holodex_cli.sim.ref_state_nn import StateNNPolicy

@@ -24,7 +24,7 @@ def test_default_vinn_beats_random_actions_in_closed_loop(tmp_path):
         pytest.skip(f"no {SAMPLES}")
     from holodex_cli.io.dataset import Dataset
     from holodex_cli.io.ingest import IngestConfig, ingest
-    from holodex_cli.knn.retrieval import VinnOptions
+    from holodex_cli.vinn_core.retrieval import VinnOptions
     from holodex_cli.models.bc import RowView, image_stats
     from holodex_cli.runtime import Policy
     from holodex_cli.sim.evaluate import evaluate

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from holodex_cli.knn.faiss_index import make_faiss_index
-from holodex_cli.knn.retrieval import NeighbourSearch, RecencyBuffer, VinnOptions, next_rows
-from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
+from holodex_cli.vinn_core.faiss_index import make_faiss_index
+from holodex_cli.vinn_core.retrieval import NeighbourSearch, RecencyBuffer, VinnOptions, next_rows
+from holodex_cli.vinn_core.vinn import neighbour_weights, vinn_actions
 
 # Four frames with 2-d embeddings; from the query (0, 0) they are 0, 3, 4 and sqrt(200) away.
 EMB = np.array([[0, 0], [3, 0], [0, 4], [10, 10]], dtype=np.float32)

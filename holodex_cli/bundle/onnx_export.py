@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from holodex_cli.runtime import bundle as fmt
+from holodex_cli.bundle import format as fmt
 
 log = logging.getLogger(__name__)
 

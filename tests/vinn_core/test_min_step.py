@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from holodex_cli.knn.retrieval import VinnOptions, last_rows, next_rows
-from holodex_cli.knn.vinn import advance_rows, vinn_actions
+from holodex_cli.vinn_core.retrieval import VinnOptions, last_rows, next_rows
+from holodex_cli.vinn_core.vinn import advance_rows, vinn_actions
 
 # two demos: rows 0-4 (a pause at rows 0-2, then moves), rows 5-7
 STATES = np.array([[0.0], [0.0], [0.0], [0.5], [1.0], [2.0], [2.0], [2.0]])

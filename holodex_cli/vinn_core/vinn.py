@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+# The per-frame tables a VINN policy acts from (row i = FAISS id i): in the index artefact and
+# in the bundle alike.
+TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
+
 WEIGHTINGS = ("softmax", "uniform", "nearest")
 ACTION_MODES = ("current", "relative")
 

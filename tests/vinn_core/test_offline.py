@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from holodex_cli.knn.offline import local_next, offline_eval
+from holodex_cli.vinn_core.offline import local_next, offline_eval
 
 # Two training demos: A has rows 0-2 (states 0, 1, 3), B rows 3-4 (states 5, 7); 1-D embeddings.
 TRAIN_EMB = np.array([[0.0], [1.0], [2.0], [10.0], [11.0]])

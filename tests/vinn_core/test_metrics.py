@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from holodex_cli.ablation.metrics import ActionScale, mean_action_mse, vinn_offline, zscored_mse
+from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, vinn_offline, zscored_mse
 
 
 def _toy():

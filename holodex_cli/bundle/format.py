@@ -46,6 +46,9 @@ ENCODER_PROGRAM = "encoder/encoder.pt2"
 ENCODER_STATE = "encoder/backbone.pt"
 ENCODER_ONNX = "encoder/encoder.onnx"
 ONNX_OPSET = 17
+HEAD_PROGRAM = "bc/head.pt2"  # "bc" bundles; for other tools, not loaded by the runtime
+HEAD_STATE = "bc/head.pt"
+HEAD_ONNX = "bc/head.onnx"
 
 
 class BundleError(InputError, ValueError):

@@ -1,6 +1,6 @@
 """Export a trained BC / BC-Rep model as a policy bundle (``policy.type`` "bc").
 
-Same bundle format as VINN (``holodex_cli.runtime.bundle``): the encoder as ONNX and as its
+Same bundle format as VINN (``holodex_cli.bundle.format``): the encoder as ONNX and as its
 bare state dict (plus a ``torch.export`` program for other tools), the preprocessing, joint
 names and rate, sha256 of every file; the BC part is the head as ONNX (``bc/head.onnx``, what
 the ONNX backend runs) and as its bare state dict, which the torch backend loads (tensors
@@ -21,13 +21,13 @@ import torch
 
 from holodex_cli.artifacts import (atomic_directory, hash_tree, provenance, seal_manifest,
                                    write_manifest)
+from holodex_cli.bundle import format as fmt
+from holodex_cli.bundle.encoder import MAX_BATCH, encoder_manifest, write_encoder
+from holodex_cli.bundle.format import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
+from holodex_cli.bundle.onnx_export import OnnxExportError, export_onnx
 from holodex_cli.models.bc import BCHead, BCModel
 from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
-from holodex_cli.models.onnx_export import OnnxExportError, encoder_onnx_fields, export_onnx
-from holodex_cli.runtime import bundle as fmt
-from holodex_cli.runtime.bc import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 
-MAX_BATCH = 65536
 log = logging.getLogger(__name__)
 
 
@@ -64,15 +64,9 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
                     source: dict[str, Any] | None = None, command: str | None = None
                     ) -> dict[str, Any]:
     """Write a BC bundle into ``directory`` (which the caller makes atomic)."""
-    from holodex_cli.knn.export import export_encoder_program
-
     directory = Path(directory)
     net = model.net.eval()
-    (directory / "encoder").mkdir(parents=True, exist_ok=True)
-    export_encoder_program(net.encoder, model.image_size, directory / fmt.ENCODER_PROGRAM)
-    enc_onnx = encoder_onnx_fields(net.encoder, model.image_size, directory / fmt.ENCODER_ONNX)
-    torch.save({k: v.detach().cpu().clone() for k, v in net.encoder.state_dict().items()},
-               directory / fmt.ENCODER_STATE)
+    _, enc_onnx = write_encoder(directory, net.encoder, model.image_size)
     (directory / "bc").mkdir(exist_ok=True)
     head = BCHead(net)
     input_dim = net.feature_dim * net.num_cameras
@@ -84,12 +78,9 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
     manifest = write_manifest(
         directory, fmt.KIND, fmt.FORMAT_VERSION,
         policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
-        encoder={"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE,
-                 "arch": model.arch, "feature_dim": net.feature_dim,
-                 "image_size": model.image_size, "mean": list(model.mean), "std": list(model.std),
-                 "channel_order": "RGB", "algo": model.encoder_algo,
-                 "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",
-                 "torch_version": torch.__version__, **enc_onnx},
+        encoder=encoder_manifest(arch=model.arch, feature_dim=net.feature_dim,
+                                 image_size=model.image_size, mean=model.mean, std=model.std,
+                                 algo=model.encoder_algo, **enc_onnx),
         preprocess={"cameras": list(model.cameras), "camera_preprocess": camera_preprocess,
                     "channel_order": "RGB"},
         joint_names=list(joint_names),

@@ -2,7 +2,7 @@
 
 Split by demo; for every held-out frame find its nearest training frames in embedding space
 (FAISS ``IndexFlatL2``, squared distances turned into true L2 for the softmax weights), predict
-``a_t = sum_i w_i s_{t*_i + k} - s_t`` (``holodex_cli.knn.vinn``) for k = 1..K neighbours and
+``a_t = sum_i w_i s_{t*_i + k} - s_t`` (``holodex_cli.vinn_core.vinn``) for k = 1..K neighbours and
 compare with the demonstrated ``s_{t+k} - s_t``. Errors are z-scored per state dimension with
 the training actions' std, so every joint counts alike and 1.0 is "as bad as the spread of the
 actions"; the mean-action predictor gives the floor any useful embedding must beat. Used by
@@ -16,7 +16,8 @@ from typing import Iterable
 
 import numpy as np
 
-from holodex_cli.knn.vinn import neighbour_weights, true_l2, vinn_actions
+from holodex_cli.threads import set_threads
+from holodex_cli.vinn_core.vinn import neighbour_weights, true_l2, vinn_actions
 
 
 @dataclass
@@ -56,18 +57,6 @@ def local_next(rows: np.ndarray, next_index: np.ndarray) -> np.ndarray:
     return order[pos]
 
 
-def set_threads(n: int | None) -> None:
-    """FAISS and torch each bring OpenMP; give both an explicit thread count."""
-    import faiss
-    import torch
-
-    if n:
-        faiss.omp_set_num_threads(int(n))
-        torch.set_num_threads(int(n))
-    else:
-        faiss.omp_set_num_threads(torch.get_num_threads())
-
-
 def knn_search(train_emb: np.ndarray, query_emb: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """(true L2 distances, ids), each (Q, k), nearest first."""
     import faiss
@@ -91,7 +80,7 @@ def offline_eval(train_emb: np.ndarray, train_states: np.ndarray, train_next: np
 
     ``*_next`` index into the same split's states (row k-ahead within its episode, clamped;
     see :func:`local_next`). ks larger than the training set are dropped. ``mode`` is
-    :func:`holodex_cli.knn.vinn.vinn_actions`'s: ``"current"`` predicts ``sum w s_{t*+k} - s_t``
+    :func:`holodex_cli.vinn_core.vinn.vinn_actions`'s: ``"current"`` predicts ``sum w s_{t*+k} - s_t``
     (what the deployed policy does, so it also scores how close the neighbours' states are);
     ``"relative"`` predicts the neighbours' own actions ``sum w (s_{t*+k} - s_{t*})``.
     """

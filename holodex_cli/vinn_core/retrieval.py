@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 import faiss
 import numpy as np
 
-from holodex_cli.knn.vinn import ACTION_MODES, WEIGHTINGS, true_l2
+from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, true_l2
 
 
 @dataclass
@@ -54,7 +54,7 @@ class VinnOptions:
     state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
     # dynamic k: move on in the neighbour's demo until the target is at least this far (L2 in
-    # state units, rad for joints) from the current state; 0 = off (see knn.vinn.advance_rows)
+    # state units, rad for joints) from the current state; 0 = off (see vinn_core.vinn.advance_rows)
     min_step: float = 0.0
     # follow the chosen demo for this many ticks before the next query; 0 = query every tick
     follow: int = 0

@@ -16,8 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from holodex_cli.knn.offline import knn_search
-from holodex_cli.knn.vinn import neighbour_weights, vinn_actions
+from holodex_cli.vinn_core.offline import knn_search
+from holodex_cli.vinn_core.vinn import neighbour_weights, vinn_actions
 
 
 @dataclass
