@@ -1,4 +1,4 @@
-from holodex_cli.cli import main
+from holodex_cli.entry import main
 
 if __name__ == "__main__":
     main()
