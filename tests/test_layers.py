@@ -26,7 +26,7 @@ LAYERS = {
     # stages: train is models' trainer; index + export (knn), act (runtime), sim, ablate, report
     "knn": 2, "runtime": 2, "sim": 2, "ablation": 2, "reporting": 2, "quickstart": 2,
     # the command line
-    "commands": 3, "cli": 4, "__main__": 5,
+    "commands": 3, "cli": 4, "entry": 5, "__main__": 6,  # entry: the console script
 }
 # what the runtime may import of the package (it runs from a bundle alone)
 RUNTIME_ALLOWED = ("holodex_cli.runtime", "holodex_cli.vinn_core.vinn", "holodex_cli.vinn_core.retrieval",

@@ -7,9 +7,9 @@ import torch
 
 from holodex_cli.io.ingest import IngestConfig, ingest
 from holodex_cli.io.dataset import Dataset
-from holodex_cli.knn.export import write_vinn_bundle
-from holodex_cli.knn.faiss_index import make_faiss_index
-from holodex_cli.knn.retrieval import VinnOptions, next_rows
+from holodex_cli.bundle.vinn import write_vinn_bundle
+from holodex_cli.vinn_core.faiss_index import make_faiss_index
+from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows
 from holodex_cli.models.backbones import build_backbone
 from holodex_cli.models.encoder_store import EncoderSpec, camera_preprocess_from_dataset
 from holodex_cli.runtime import Policy
