@@ -14,8 +14,20 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
 
 from holodex_cli.artifacts import to_jsonable
 
-err_console = Console(stderr=True)
-out_console = Console()
+import os
+
+# Off a terminal (a log file, a pipe, CI) rich would wrap at 80 columns and cut the report's
+# wide tables down to "…"; give it room there unless COLUMNS says otherwise.
+PLAIN_WIDTH = 200
+
+
+def _width(stream) -> int | None:
+    tty = getattr(stream, "isatty", lambda: False)()
+    return None if tty or os.environ.get("COLUMNS") else PLAIN_WIDTH
+
+
+err_console = Console(stderr=True, width=_width(sys.stderr))
+out_console = Console(width=_width(sys.stdout))
 
 _state = {"verbosity": 0, "debug": False}
 

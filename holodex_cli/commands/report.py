@@ -35,8 +35,8 @@ def register(app: typer.Typer) -> None:
         if as_json:
             _ui.print_json(summary)
             return
-        if _ui._state["verbosity"] >= 0:
+        if _ui._state["verbosity"] >= 0:  # the tables are the result: stdout (progress: stderr)
             for t in summary["tables"]:
-                _ui.err_console.print(_rich_table(t))
-        _ui.info(f"report: {summary['html']} (also {summary['markdown']}, tables/*.csv, "
-                 f"{len(summary['figures'])} figures)")
+                _ui.out_console.print(_rich_table(t))
+        _ui.result(f"report: {summary['html']} (also {summary['markdown']}, tables/*.csv, "
+                   f"{len(summary['figures'])} figures)")

@@ -54,3 +54,19 @@ def test_bad_options_give_one_line_and_an_exit_code(sweep_dataset, tmp_path, cap
 def test_report_of_a_missing_sweep(tmp_path, capsys):
     code, _, err = run(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "rep")], capsys)
     assert code == 2 and "no such sweep" in err
+
+
+def test_report_tables_go_to_stdout_and_fit_a_log_file(sweep_dataset, tmp_path, capsys):
+    """Off a terminal the report's wide tables keep their cells (rich would cut them to "…" at
+    80 columns), on stdout with the result line; stderr keeps only progress."""
+    code, _, _ = run(["ablate", str(sweep_dataset), "--out", str(tmp_path / "sw"), "--json", *TINY],
+                     capsys)
+    assert code == 0
+    with pytest.raises(SystemExit) as e:
+        main(["report", str(tmp_path / "sw"), "--out", str(tmp_path / "rep")])
+    cap = capsys.readouterr()
+    assert e.value.code == 0
+    assert "Held-out action MSE" in cap.out and "report: " in cap.out
+    assert "Held-out action MSE" not in cap.err
+    table = [line for line in cap.out.splitlines() if "VINN (BYOL)" in line]
+    assert table and not any("…" in line for line in table)
