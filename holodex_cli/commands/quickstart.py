@@ -55,4 +55,4 @@ def register(app: typer.Typer) -> None:
                   f"policy bundle: {s['policy']}  (try: holodex act {s['policy']} {s['dataset']})",
                   f"report: {s['report']}"]
         for line in lines:
-            _ui.info(line)
+            _ui.result(line)  # the summary is the result: stdout
