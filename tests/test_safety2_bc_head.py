@@ -13,7 +13,7 @@ import torch
 
 from holodex_cli.artifacts import seal_manifest, sha256_file
 from holodex_cli.models.bc import BCConfig, bc_data, predict_bc, train_bc
-from holodex_cli.bundle.bc import export_bc
+from tests.bc_bundles import export_bc
 from holodex_cli.runtime import Policy
 from holodex_cli.bundle.format import HEAD_PROGRAM, HEAD_STATE
 from holodex_cli.bundle.format import BundleError

@@ -19,14 +19,13 @@ from typing import Any
 
 import torch
 
-from holodex_cli.artifacts import (atomic_directory, hash_tree, provenance, seal_manifest,
+from holodex_cli.artifacts import (hash_tree, provenance, seal_manifest,
                                    write_manifest)
 from holodex_cli.bundle import format as fmt
 from holodex_cli.bundle.encoder import MAX_BATCH, encoder_manifest, write_encoder
 from holodex_cli.bundle.format import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 from holodex_cli.bundle.onnx_export import OnnxExportError, export_onnx
 from holodex_cli.models.bc import BCHead, BCModel
-from holodex_cli.models.encoder_store import camera_preprocess_from_dataset
 
 log = logging.getLogger(__name__)
 
@@ -97,15 +96,3 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
     )
     seal_manifest(directory)
     return manifest
-
-
-def export_bc(model: BCModel, dataset: Any, out: str | Path, *, overwrite: bool = False,
-              source: dict[str, Any] | None = None, command: str | None = None) -> dict[str, Any]:
-    """Write ``model`` as a bundle at ``out`` (atomic); preprocessing and joints from ``dataset``."""
-    with atomic_directory(out, overwrite, inputs=[getattr(dataset, "path", None)]) as tmp:
-        manifest = write_bc_bundle(
-            tmp, model, camera_preprocess=camera_preprocess_from_dataset(dataset, model.cameras),
-            joint_names=list(dataset.joint_names), rate_hz=float(dataset.hz),
-            k_ahead=int(dataset.skip), source=source, command=command)
-    return {"path": str(out), "type": "bc", "variant": manifest["bc"]["variant"],
-            "cameras": list(model.cameras), "files": manifest["files"]}

@@ -121,10 +121,3 @@ def barrier() -> None:
     if is_distributed():
         dist.barrier()
 
-
-def broadcast_object(obj: object, src: int = 0) -> object:
-    if not is_distributed():
-        return obj
-    box = [obj]
-    dist.broadcast_object_list(box, src=src)
-    return box[0]

@@ -70,10 +70,6 @@ class Motion:
         self._amp = rng.uniform(0.5, 1.0, size=(3, n)) / 3.0
 
     @property
-    def end_time(self) -> float:
-        return self._end_t
-
-    @property
     def end_pose(self) -> np.ndarray:
         return self._end_q.copy()
 

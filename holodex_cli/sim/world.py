@@ -7,7 +7,6 @@ success check).
 
 from __future__ import annotations
 
-from typing import Mapping
 
 import numpy as np
 
@@ -82,9 +81,6 @@ class SimWorld:
 
     def tip_position(self, finger: str) -> np.ndarray:
         return self.data.site_xpos[self.tip_sites[finger]].copy()
-
-    def tip_positions(self) -> Mapping[str, np.ndarray]:
-        return {f: self.tip_position(f) for f in hand_mjcf.FINGERS}
 
     # -- cameras -------------------------------------------------------------------------
     def render(self, camera: str, height: int, width: int,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from holodex_cli.models.bc import BCConfig, bc_data, predict_bc, train_bc
-from holodex_cli.bundle.bc import export_bc
+from tests.bc_bundles import export_bc
 from tests.synthetic import make_dataset
 
 REPO = Path(__file__).resolve().parents[2]

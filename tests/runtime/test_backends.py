@@ -160,7 +160,7 @@ def test_a_bundle_without_onnx_loads_with_torch(tmp_path):
 @pytest.fixture(scope="module")
 def bc_bundles(tmp_path_factory):
     from holodex_cli.models.bc import BCConfig, bc_data, train_bc
-    from holodex_cli.bundle.bc import export_bc
+    from tests.bc_bundles import export_bc
     from tests.synthetic import make_dataset
 
     tmp = tmp_path_factory.mktemp("bc_backends")
