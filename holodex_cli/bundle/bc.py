@@ -39,7 +39,8 @@ def export_head_program(head: BCHead, input_dim: int, state_dim: int, path: Path
         program = torch.export.export(head.eval(), example,
                                       dynamic_shapes=({0: batch}, {0: batch}))
         torch.export.save(program, str(path))
-        want, got = head(*example), torch.export.load(str(path)).module()(*example)
+        # checked in memory: the file just written is never loaded (torch.export.load unpickles)
+        want, got = head(*example), program.module()(*example)
     err = float((want - got).abs().max())
     if not err <= 1e-4 * (float(want.abs().max()) + 1e-6):
         raise RuntimeError(f"the exported BC head differs from eager by {err:.3g}")

@@ -50,7 +50,8 @@ def export_encoder_program(backbone: nn.Module, image_size: int, path: str | Pat
     with torch.no_grad():
         program = torch.export.export(model, (example,), dynamic_shapes=({0: batch},))
         torch.export.save(program, str(path))
-        module = torch.export.load(str(path)).module().to(memory_format=torch.channels_last)
+        # checked in memory: the file just written is never loaded (torch.export.load unpickles)
+        module = program.module().to(memory_format=torch.channels_last)
         want = backbone(example)
         got = module(example.contiguous(memory_format=torch.channels_last))
     err = float((want - got).abs().max())

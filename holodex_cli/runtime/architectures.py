@@ -138,3 +138,17 @@ class BCHeadModule(torch.nn.Module):
         if self.use_state:
             x = torch.cat([x, (state - self.state_mean) / self.state_std], dim=1)
         return self.head(x) * self.action_std + self.action_mean
+
+
+def load_weights(module: torch.nn.Module, path, what: str, holder: str) -> torch.nn.Module:
+    """Load bare tensors (``weights_only``, strict keys) from ``path`` into ``module``; anything
+    else (pickled objects, wrong keys or shapes) is a BundleError naming ``what``, the tensors the
+    file must hold (``holder``'s) and the file."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        module.load_state_dict(state, strict=True)
+    except Exception as e:  # noqa: BLE001 - whatever went wrong, the file is unusable
+        first = str(e).splitlines()[0][:200] if str(e) else ""
+        raise BundleError(f"cannot load the {what} weights ({e.__class__.__name__}: {first}); the "
+                          f"file must hold only the {holder}'s tensors; re-export", path=path) from None
+    return module

@@ -58,21 +58,13 @@ class BCPolicy(Policy):
         self._last: list[dict[str, Any]] = []
 
     def _torch_head(self, manifest: dict[str, Any], b: dict[str, Any]):
-        import torch
-
-        from holodex_cli.runtime.architectures import BCHeadModule
+        from holodex_cli.runtime.architectures import BCHeadModule, load_weights
 
         hidden, layers = _head_shape(manifest)
         head = BCHeadModule(int(b["input_dim"]), int(b.get("state_dim", len(self.joint_names))),
                             hidden, layers, self.use_state)
         path = self.bundle.file(b["head_state"])  # inside the bundle and hashed, else BundleError
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            head.load_state_dict(state, strict=True)
-        except Exception as e:  # noqa: BLE001 - pickled objects, wrong keys or shapes: unusable
-            raise BundleError(f"cannot load the BC head weights ({e.__class__.__name__}: "
-                              f"{str(e).splitlines()[0][:200] if str(e) else ''}); the file must "
-                              f"hold only the head's tensors; re-export", path=path) from None
+        load_weights(head, path, "BC head", "head")
         return head.eval()
 
     def _head_action(self, embedding: np.ndarray, state: np.ndarray) -> np.ndarray:

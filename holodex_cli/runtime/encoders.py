@@ -97,7 +97,7 @@ class TorchEncoder:
         import torch
 
         from holodex_cli.imageops import to_model_input
-        from holodex_cli.runtime.architectures import build_architecture, fold_batchnorm
+        from holodex_cli.runtime.architectures import build_architecture, fold_batchnorm, load_weights
 
         self.torch, self._prep = torch, to_model_input
         torch.set_num_threads(int(threads))
@@ -105,13 +105,7 @@ class TorchEncoder:
         self.channels_last = channels_last
         net = build_architecture(enc.get("arch"), bundle.path)
         path = bundle.file(enc.get("state_dict", ENCODER_STATE))
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            net.load_state_dict(state, strict=True)
-        except Exception as e:  # noqa: BLE001 - pickled objects, wrong keys or shapes: unusable
-            raise BundleError(f"cannot load the encoder weights ({e.__class__.__name__}: "
-                              f"{str(e).splitlines()[0][:200]}); the file must hold only the "
-                              f"{enc.get('arch')} backbone's tensors; re-export", path=path) from None
+        load_weights(net, path, "encoder", f"{enc.get('arch')} backbone")
         net = fold_batchnorm(net.eval())
         if channels_last:
             net = net.to(memory_format=torch.channels_last)

@@ -227,7 +227,11 @@ def test_a_pool_onnx_cannot_express_is_binned_and_agrees(tmp_path):
 
 
 def test_a_model_onnx_cannot_express_gives_a_bundle_that_loads_with_torch(tmp_path, monkeypatch, caplog):
+    import logging
+
     import holodex_cli.bundle.onnx_export as onnx_export
+
+    caplog.set_level(logging.WARNING)  # an earlier in-process `holodex -q` leaves the root at ERROR
 
     def refuse(*args, **kwargs):
         raise RuntimeError("Unsupported: ONNX export of operator frobnicate")
