@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _subprocess import run_python  # noqa: E402
 
 BASELINE = r"""
 import sys, cv2, numpy as np
@@ -91,15 +91,8 @@ def generate(path: Path, duration: float, seed: int = 0) -> None:
 
 def run(code: str, *args: str) -> tuple[float, float, str]:
     """Wall seconds, peak RSS (MB) and stdout of ``python -c code args``."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    t = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, env=env, cwd=ROOT)
-    out = p.stdout.read().decode()
-    _, status, usage = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"benchmark subprocess failed ({status})")
-    return wall, usage.ru_maxrss / 1024, out.strip()
+    m = run_python(code, *args)
+    return m.wall_s, m.peak_rss_mb, m.stdout
 
 
 def main() -> None:

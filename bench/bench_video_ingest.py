@@ -21,9 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,6 +29,8 @@ from fractions import Fraction
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _subprocess import run_python  # noqa: E402
 W, H, FPS, CAMS = 640, 480, 30, 3
 T0 = 1_700_000_000 * 10**9
 CPU = [0.0]  # CPU seconds of the last run (steadier than wall time on a shared machine)
@@ -182,16 +182,9 @@ def generate(work: Path, duration: float, forms: list[str]) -> dict[str, Path]:
 
 def run(code: str, *args: str) -> tuple[float, float, str]:
     """Wall seconds, peak RSS (MB) and stdout of ``python -c code args`` (CPU seconds in ``CPU``)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    t = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, env=env, cwd=ROOT)
-    out = p.stdout.read().decode()
-    _, status, usage = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t
-    CPU[0] = usage.ru_utime + usage.ru_stime
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"benchmark subprocess failed ({status})")
-    return wall, usage.ru_maxrss / 1024, out.strip()
+    m = run_python(code, *args)
+    CPU[0] = m.cpu_s
+    return m.wall_s, m.peak_rss_mb, m.stdout
 
 
 def main() -> None:

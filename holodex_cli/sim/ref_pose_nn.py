@@ -51,6 +51,7 @@ class PoseNNPolicy:
         objects = privileged.dataset_objects(ds)
         self.table_objects = [objects[r] for r in self.rows]
         self.states = np.asarray(ds.states, dtype=np.float64)
+        self.row_states = self.states[self.rows]  # the candidates' states, gathered once
         self.next_row = np.asarray(ds.next_indices(self.options.k_ahead), dtype=np.int64)
         self.episode = np.asarray(ds.episode_index, dtype=np.int64)
         self.joint_weight = float(joint_weight)
@@ -73,7 +74,7 @@ class PoseNNPolicy:
         s = np.asarray(state, dtype=np.float64)
         cost = np.asarray(privileged.pose_error(task, live, self.table, world.object,
                                                 self.table_objects)["cost"], dtype=np.float64)
-        cost = cost + self.joint_weight * np.linalg.norm(self.states[self.rows] - s, axis=1)
+        cost = cost + self.joint_weight * np.linalg.norm(self.row_states - s, axis=1)
         if len(self.buffer):
             held = self.buffer.contains(self.rows)
             if not held.all():

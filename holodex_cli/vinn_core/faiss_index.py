@@ -14,8 +14,8 @@ import numpy as np
 
 INDEX_TYPES = ("flat", "hnsw", "ivf")
 # "auto": exact search up to this many frames, IVF above. Measured (bench/bench_runtime.py, one
-# core): flat search p50 ~0.8 ms at 10k and ~14 ms at 100k frames; IVF (nlist ~sqrt N,
-# nprobe 8) 0.55 / 0.74 ms p50 / p99 at 100k with recall@1 0.996 (HNSW M 32: recall@1 0.66).
+# core): flat search p50 0.71 ms at 10k and 11.3 ms at 100k frames; IVF (nlist ~sqrt N,
+# nprobe 8) 0.57 / 0.75 ms p50 / p99 at 100k with recall@1 0.996 (HNSW M 32: recall@1 0.66).
 AUTO_FLAT_MAX = 20_000
 
 

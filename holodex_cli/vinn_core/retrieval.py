@@ -159,7 +159,7 @@ class NeighbourSearch:
         self.buffer = RecencyBuffer(options.buffer)
         if options.follow > 0 and episode is None:
             raise ValueError("follow needs each row's episode (the tables' episode column)")
-        self._step = None if episode is None else next_rows(episode, 1)
+        self._step = next_rows(episode, 1) if options.follow > 0 else None  # row -> next in its demo
         self._held: Neighbours | None = None  # the neighbours being followed
         self._followed = 0
 
