@@ -1,19 +1,26 @@
 """Runtime latency, footprint and index-building throughput (prints figures; no assertions).
 
-    taskset -c 1 python bench/bench_runtime.py [--calls 1000] [--sizes 1000,10000,100000]
-        [--backends onnx,torch] [--no-fresh] [--no-serve] [--skip-build]
+    OMP_NUM_THREADS=1 taskset -c 1 python bench/bench_runtime.py [--calls 1000]
+        [--sizes 1000,10000,100000] [--backends onnx,torch] [--no-int8] [--no-fresh]
+        [--no-serve] [--skip-build]
 
 Per-action latency on 1 thread with a random-init ResNet-18 at 128 px and indices of random
-512-d embeddings, per runtime backend, against the original Holo-Dex deployment approach
-measured in the same run (eager torchvision model, torch distances to every embedding, then a
-full sort). "onnx" is ``Policy.load(backend="onnx")``: the bundle's ONNX encoder in ONNX Runtime,
-numpy preprocessing, no torch; "torch" rebuilds the encoder in code from the bundle's bare
-weights (BatchNorm folded, the memory format the bundle records). Both: FAISS flat search and
-VINN weighting. Variants at the first size (torch): the other memory format, and stored-size
-input (no crop/resize). Also the search alone, IVF and HNSW indices from ``--ivf-from`` frames
-(search time and recall@1 against flat), time to first action and peak RSS of a fresh process
-per backend (``Policy.load`` + first ``act``, imports included), the loopback round trip that
-``holodex serve`` adds, and index building (frames embedded per second).
+512-d embeddings (the first ``INT8_ROWS`` rows: the encoder's embeddings of synthetic frames,
+which the int8 export check searches), per runtime backend, against the original Holo-Dex
+deployment approach measured in the same run (eager torchvision model, torch distances to every
+embedding, then a full sort). The bundle's index is what ``build-index --index auto`` picks for
+the size (flat up to ``AUTO_FLAT_MAX`` frames, IVF above); exact flat search is timed beside it
+with recall@1 of the auto index against flat on stored embeddings plus noise. "onnx" is
+``Policy.load(backend="onnx")``: the bundle's ONNX encoder in ONNX Runtime, numpy
+preprocessing, no torch; "onnx int8" the same with ``precision="int8"`` (the bundle exported
+with an int8 encoder, ``write_vinn_bundle(int8=...)``); "torch" rebuilds the encoder in code from
+the bundle's bare weights (BatchNorm folded, the memory format the bundle records). At the first
+size: where an ONNX ``act`` spends its time (crop + resize, normalisation, ONNX Runtime float and
+int8, search + VINN), the other torch memory format and stored-size input (no crop/resize). Also
+IVF and HNSW indices from ``--ivf-from`` frames (search time and recall@1 against flat), time to
+first action and peak RSS of a fresh process per backend (``Policy.load`` + first ``act``,
+imports included), the loopback round trip that ``holodex serve`` adds, and index building
+(frames embedded per second).
 Figures on shared cores are noisy: run it on an idle machine for numbers to quote.
 """
 
@@ -35,8 +42,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from holodex_cli.imageops import crop_resize, to_model_input  # noqa: E402
-from holodex_cli.bundle.vinn import write_vinn_bundle  # noqa: E402
-from holodex_cli.vinn_core.faiss_index import make_faiss_index, set_faiss_threads  # noqa: E402
+from holodex_cli.bundle.vinn import Int8Request, write_vinn_bundle  # noqa: E402
+from holodex_cli.vinn_core.faiss_index import (AUTO_FLAT_MAX, index_type_of, make_faiss_index,  # noqa: E402
+                                               resolve_index_type, search_params, set_faiss_threads)
 from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows  # noqa: E402
 from holodex_cli.models.backbones import build_backbone  # noqa: E402
 from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
@@ -47,6 +55,7 @@ CROP = (40, 0, 240, 240)
 STORED = (128, 128)
 DIM = 512
 STATE_DIM = 16
+INT8_ROWS = 256  # index rows that are real embeddings (of synthetic frames), for the int8 check
 
 
 def percentiles(times: list[float]) -> str:
@@ -56,7 +65,7 @@ def percentiles(times: list[float]) -> str:
 
 
 def row(n: int, what: str, label: str, times: list[float], extra: str = "") -> None:
-    print(f"  N={n:>6}  {what:<6}  {label:<38} {percentiles(times)}{extra}")
+    print(f"  N={n:>6}  {what:<6}  {label:<44} {percentiles(times)}{extra}")
 
 
 def timed(fn, calls: int, warmup: int = 20) -> list[float]:
@@ -70,8 +79,21 @@ def timed(fn, calls: int, warmup: int = 20) -> list[float]:
     return out
 
 
-def make_bundle(root: Path, n: int, backbone, spec, rng) -> Path:
-    emb = rng.standard_normal((n, DIM)).astype(np.float32)
+def synthetic_frames(rng, count: int) -> np.ndarray:
+    """Smooth random colour fields at the stored size: unlike pixel noise, their embeddings
+    differ, so nearest-neighbour agreement means something."""
+    low = rng.integers(0, 256, (count, 8, 8, 3), dtype=np.uint8)
+    return crop_resize(low, None, STORED)
+
+
+def make_bundle(root: Path, n: int, backbone, spec, rng, int8: bool) -> Path:
+    frames = synthetic_frames(rng, min(INT8_ROWS, n))
+    x = to_model_input(torch.from_numpy(frames), spec.image_size, spec.mean, spec.std)
+    with torch.no_grad():
+        real = backbone(x).numpy()
+    emb = rng.standard_normal((n, DIM)).astype(np.float32) * float(np.linalg.norm(real, axis=1).mean()
+                                                                   / np.sqrt(DIM))
+    emb[:len(real)] = real
     episode = (np.arange(n) // 100).astype(np.int32)
     tables = {"state": rng.standard_normal((n, STATE_DIM)).astype(np.float32),
               "next_row": next_rows(episode, 1), "episode": episode,
@@ -80,10 +102,34 @@ def make_bundle(root: Path, n: int, backbone, spec, rng) -> Path:
     pre = {"cam_1": {"source_height": RAW[0], "source_width": RAW[1], "crop": list(CROP),
                      "height": STORED[0], "width": STORED[1]}}
     out = root / f"bundle_{n}"
+    request = Int8Request(frames=x.numpy(), rows=np.arange(len(real))) if int8 else None
     write_vinn_bundle(out, backbone=backbone, spec=spec, cameras=["cam_1"], camera_preprocess=pre,
-                      faiss_index=make_faiss_index(emb, "flat"), tables=tables,
+                      faiss_index=make_faiss_index(emb, resolve_index_type("auto", n)), tables=tables,
                       options=VinnOptions(k=5, k_ahead=1), joint_names=[f"j{i}" for i in range(STATE_DIM)],
-                      rate_hz=5.0)
+                      rate_hz=5.0, check_inputs=x[:8], int8=request)
+    return out
+
+
+def recall_at_1(index, flat, emb: np.ndarray, rng, sigma: float, count: int = 1000) -> float:
+    """recall@1 of ``index`` against exact ``flat`` on stored embeddings plus N(0, sigma^2) noise
+    per dimension, in units of the embeddings' per-dimension spread."""
+    pick = rng.integers(0, len(emb), count)
+    spread = float(emb.std())
+    q = emb[pick] + sigma * spread * rng.standard_normal((count, emb.shape[1])).astype(np.float32)
+    return float(np.mean(index.search(q, 1)[1][:, 0] == flat.search(q, 1)[1][:, 0]))
+
+
+def interleaved(fns: dict, calls: int, warmup: int = 20) -> dict[str, list[float]]:
+    """Time several variants call by call in turn, so that load hits them alike."""
+    for i in range(warmup):
+        for fn in fns.values():
+            fn(i)
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    for i in range(calls):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            fn(i)
+            out[k].append(time.perf_counter() - t)
     return out
 
 
@@ -115,28 +161,49 @@ def bench_latency(args, root: Path) -> None:
     spec = EncoderSpec(arch="resnet18", image_size=128, feature_dim=512, cameras=["cam_1"],
                        mean=[0.485, 0.456, 0.406], std=[0.229, 0.224, 0.225])
     images = rng.integers(0, 256, (8, *RAW, 3), dtype=np.uint8)
-    print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5")
+    print(f"latency, 1 thread, ResNet-18 @128 px, raw {RAW} -> crop {CROP} -> {STORED}, k=5; "
+          f"--index auto: flat up to {AUTO_FLAT_MAX} frames, ivf above")
     for n in args.sizes:
-        path = make_bundle(root, n, backbone, spec, rng)
+        path = make_bundle(root, n, backbone, spec, rng, int8=args.int8 and "onnx" in args.backends)
         states = rng.standard_normal((64, STATE_DIM))
         queries = rng.standard_normal((64, DIM)).astype(np.float32)
         policies = {b: Policy.load(path, threads=1, backend=b) for b in args.backends}
+        if args.int8 and "onnx" in policies:
+            policies["onnx int8"] = Policy.load(path, threads=1, backend="onnx", precision="int8")
         policy = next(iter(policies.values()))
-        ours_search = timed(lambda i: policy.neighbours(queries[i % 64], states[i % 64]), args.calls * 5)
-        orig = OriginalApproach(backbone, spec, np.asarray(policy.index.reconstruct_n(0, n)))
+        emb = np.asarray(policy.index.reconstruct_n(0, n))
+        kind = index_type_of(policy.index)
+        flat = make_faiss_index(emb, "flat") if kind != "flat" else policy.index
+        exact = policy.variant()  # the same policy over the flat index: the search before
+        exact.index = flat
+        exact._set_options(policy.vinn_options)
+        searches = interleaved({"auto": lambda i: policy.neighbours(queries[i % 64], states[i % 64]),
+                                "flat": lambda i: exact.neighbours(queries[i % 64], states[i % 64])},
+                               args.calls * 5)
+        params = ", ".join(f"{k} {v}" for k, v in search_params(policy.index).items())
+        if kind != "flat":
+            rec = ", ".join(f"noise {s}: {recall_at_1(policy.index, flat, emb, rng, s):.4f}"
+                            for s in (0.3, 0.6))
+            row(n, "search", f"ours (auto: {kind} {params})", searches["auto"], f"  recall@1 {rec}")
+        row(n, "search", "ours (flat, exact" + (")" if kind != "flat" else "; the auto choice)"),
+            searches["flat"])
+        orig = OriginalApproach(backbone, spec, emb)
         tq = torch.from_numpy(queries)
         # the original is slow at large N: cap its calls there to keep the bench a few minutes
         orig_calls = args.calls if n <= 10000 else min(args.calls, args.orig_cap)
         orig_search = timed(lambda i: orig.search(tq[i % 64]), orig_calls)
-        row(n, "search", "ours (FAISS flat + VINN)", ours_search)
         row(n, "search", "original (norm + full sort)", orig_search)
-        for backend, p in policies.items():
-            t = timed(lambda i: p.act({"cam_1": images[i % 8]}, states[i % 64]), args.calls)
-            label = ("ours, onnx (ONNX Runtime, numpy prep)" if backend == "onnx" else
+        acts = interleaved({b: (lambda i, p=p: p.act({"cam_1": images[i % 8]}, states[i % 64]))
+                            for b, p in policies.items()}, args.calls)
+        for backend, t in acts.items():
+            p = policies[backend]
+            label = (f"ours, {backend} (ONNX Runtime, numpy prep)" if backend.startswith("onnx") else
                      f"ours, torch (BN folded, {'CL' if p.runtime.channels_last else 'contiguous'})")
             row(n, "act", label, t, f"  ({1 / np.percentile(t, 99):.0f} Hz at p99)")
         orig_act = timed(lambda i: orig.act(images[i % 8]), orig_calls)
         row(n, "act", "original (eager torchvision)", orig_act)
+        if n == args.sizes[0] and "onnx" in policies:
+            bench_stages(policies, images, states, args.calls)
         if n == args.sizes[0] and args.variants and "torch" in policies:
             tp = policies["torch"]
             other = not tp.runtime.channels_last
@@ -153,8 +220,27 @@ def bench_latency(args, root: Path) -> None:
         if n == args.fresh_at and args.serve and "onnx" in policies:
             bench_serve(path, policies["onnx"], images, states, args.calls)
         if n >= args.ivf_from:
-            bench_ivf(policy, args.calls, rng)
+            bench_ivf(flat, policy, args.calls, rng)
+        print(f"  (load average {os.getloadavg()[0]:.2f} after N={n})")
         shutil.rmtree(path)
+
+
+def bench_stages(policies, images, states, calls: int) -> None:
+    """Where an ONNX-backend act spends its time (each stage timed alone, interleaved)."""
+    p = policies["onnx"]
+    enc = p._encoder
+    frames = [p.frames({"cam_1": im}) for im in images]
+    x = [enc.model_input(f) for f in frames]
+    emb = [enc.embed(f) for f in frames]
+    stages = {"crop + resize (numpy, exact)": lambda i: p.frames({"cam_1": images[i % 8]}),
+              "normalise to model input": lambda i: enc.model_input(frames[i % 8]),
+              "ONNX Runtime, float32": lambda i: enc.session.run(None, {enc._input: x[i % 8]})}
+    if "onnx int8" in policies:
+        q = policies["onnx int8"]._encoder
+        stages["ONNX Runtime, int8"] = lambda i: q.session.run(None, {q._input: x[i % 8]})
+    stages["search + VINN (act_on_embedding)"] = lambda i: p.act_on_embedding(emb[i % 8], states[i % 64])
+    for label, t in interleaved(stages, calls).items():
+        row(p.num_rows, "stage", label, t)
 
 
 FRESH = """
@@ -230,27 +316,27 @@ def bench_serve(path: Path, local, images, states, calls: int) -> None:
         proc.wait(timeout=30)
 
 
-def bench_ivf(flat_policy, calls: int, rng) -> None:
+def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
     """An IVF index over the same embeddings: search time and recall@1 against the flat one.
 
-    Queries are stored embeddings plus small noise (a live frame near a demo frame); on random
+    Queries are stored embeddings plus small noise (0.3 of the embeddings' per-dimension spread:
+    a live frame near a demo frame); on random
     embeddings this is the easy case for IVF, real embeddings cluster and sit in between.
     """
     from holodex_cli.vinn_core.retrieval import NeighbourSearch
 
-    flat = flat_policy.index
     emb = flat.reconstruct_n(0, flat.ntotal)
     t = time.perf_counter()
     ivf = make_faiss_index(emb, "ivf", ivf_nprobe=8)
     build_s = time.perf_counter() - t
     search = NeighbourSearch(ivf, flat_policy.tables["state"], flat_policy.vinn_options)
     pick = rng.integers(0, flat.ntotal, 256)
-    queries = emb[pick] + 0.3 * rng.standard_normal(emb[pick].shape).astype(np.float32)
+    queries = emb[pick] + 0.3 * float(emb.std()) * rng.standard_normal(emb[pick].shape).astype(np.float32)
     state = np.zeros(STATE_DIM)
     times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
     truth = flat.search(queries, 1)[1][:, 0]
     found = ivf.search(queries, 1)[1][:, 0]
-    row(flat.ntotal, "search", f"ours (IVF nlist {ivf.nlist}, nprobe 8)", times,
+    row(flat.ntotal, "search", f"IVF nlist {ivf.nlist}, nprobe 8 (the old default)", times,
         f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
     del ivf, search
     t = time.perf_counter()
@@ -259,7 +345,7 @@ def bench_ivf(flat_policy, calls: int, rng) -> None:
     search = NeighbourSearch(hnsw, flat_policy.tables["state"], flat_policy.vinn_options)
     times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
     found = hnsw.search(queries, 1)[1][:, 0]
-    row(flat.ntotal, "search", "ours (HNSW M 32, efSearch 64)", times,
+    row(flat.ntotal, "search", "HNSW M 32, efSearch 64", times,
         f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
 
 
@@ -295,6 +381,8 @@ def main() -> None:
     ap.add_argument("--no-variants", dest="variants", action="store_false",
                     help="skip the other memory format and stored-size input (timed at the first size)")
     ap.add_argument("--backends", default="onnx,torch", help="runtime backends to time")
+    ap.add_argument("--no-int8", dest="int8", action="store_false",
+                    help="skip the int8 encoder (export check and precision='int8' timings)")
     ap.add_argument("--fresh-at", type=int, default=10000,
                     help="size at which to time a fresh process and holodex serve")
     ap.add_argument("--no-fresh", dest="fresh", action="store_false", help="skip the fresh-process figures")

@@ -9,6 +9,9 @@ A bundle is a directory that needs neither the dataset nor training code's extra
     encoder/encoder.onnx    the encoder as an ONNX graph (format 3): float32 (N, 3, S, S) input
                             "images" -> (N, F) "features", dynamic N, opset ``encoder.onnx_opset``;
                             what the ONNX backend runs (checked against torch at export)
+    encoder/encoder.int8.onnx  optional (format 4, ``export --quantize int8``): the same graph
+                            statically quantized to int8, run only with ``precision="int8"``;
+                            its retrieval check is in the manifest's ``encoder.int8_*`` fields
     encoder/backbone.pt     the bare backbone state dict: what the torch backend loads (tensors
                             only, ``weights_only``) into the architecture it rebuilds from
                             ``encoder.arch``
@@ -17,7 +20,8 @@ A bundle is a directory that needs neither the dataset nor training code's extra
     <type-specific files>   e.g. for "vinn": index/index.faiss and tables/*.npy; for "bc":
                             bc/head.pt (+ bc/head.onnx from format 3)
 
-Format 1 and 2 bundles (no ONNX) still load, with the torch backend.
+Format 1 and 2 bundles (no ONNX) still load, with the torch backend; format 3 ones (no int8
+encoder) with either backend, at float precision.
 
 Trust model: loading checks the manifest against ``manifest.sha256`` and every file against the
 manifest's sha256 list, reads only files that are on that list and inside the bundle, and
@@ -38,13 +42,14 @@ from holodex_cli.artifacts import artefact_file, check_manifest_seal, read_manif
 from holodex_cli.errors import InputError, IntegrityError
 
 KIND = "policy"
-FORMAT_VERSION = 3  # 2: manifest.sha256 beside the manifest; 3: ONNX graphs
-SUPPORTED_VERSIONS = (1, 2, 3)
+FORMAT_VERSION = 4  # 2: manifest.sha256 beside the manifest; 3: ONNX graphs; 4: optional int8 encoder
+SUPPORTED_VERSIONS = (1, 2, 3, 4)
 FIX = "re-export the bundle"
 log = logging.getLogger(__name__)
 ENCODER_PROGRAM = "encoder/encoder.pt2"
 ENCODER_STATE = "encoder/backbone.pt"
 ENCODER_ONNX = "encoder/encoder.onnx"
+ENCODER_INT8_ONNX = "encoder/encoder.int8.onnx"
 ONNX_OPSET = 17
 HEAD_PROGRAM = "bc/head.pt2"  # "bc" bundles; for other tools, not loaded by the runtime
 HEAD_STATE = "bc/head.pt"

@@ -124,3 +124,48 @@ def encoder_onnx_fields(backbone: nn.Module, image_size: int, path: Path,
     except OnnxExportError as e:
         log.warning("%s; the bundle gets no ONNX encoder and loads with the torch backend", e)
         return {"onnx_error": str(e)}
+
+
+INT8_FORMAT = "QDQ"  # ONNX Runtime's static quantization: QuantizeLinear/DequantizeLinear pairs
+
+
+def quantize_onnx_int8(src: str | Path, dst: str | Path, calibration: np.ndarray,
+                       input_name: str = "images") -> dict[str, Any]:
+    """A static int8 copy of the float ONNX graph ``src`` (weights per output channel, uint8
+    activations with ranges from min/max over ``calibration``, one input row at a time), written
+    to ``dst``. Checking what it does to the policy is the caller's job (``bundle.vinn``)."""
+    import tempfile
+
+    try:
+        from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat,
+                                              QuantType, quantize_static)
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+    except ImportError as e:
+        raise OnnxExportError(f"int8 quantization needs onnx and onnxruntime ({e})") from None
+    rows = [np.ascontiguousarray(calibration[i:i + 1], dtype=np.float32)
+            for i in range(len(calibration))]
+
+    class _Reader(CalibrationDataReader):
+        def __init__(self):
+            self._it = iter(rows)
+
+        def get_next(self):
+            x = next(self._it, None)
+            return None if x is None else {input_name: x}
+
+    with tempfile.TemporaryDirectory(prefix="holodex_int8_") as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pre = Path(tmp) / "pre.onnx"
+        try:
+            quant_pre_process(str(src), str(pre))  # shape inference + ORT's basic fusions
+            quantize_static(str(pre), str(Path(tmp) / "int8.onnx"), _Reader(),
+                            quant_format=QuantFormat.QDQ, per_channel=True,
+                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                            calibrate_method=CalibrationMethod.MinMax)
+        except Exception as e:  # noqa: BLE001 - an operator or graph the quantizer refuses
+            first = str(e).strip().splitlines()[0][:200] if str(e).strip() else ""
+            raise OnnxExportError(f"the encoder cannot be quantized to int8 ({e.__class__.__name__}: "
+                                  f"{first})") from None
+        Path(dst).write_bytes((Path(tmp) / "int8.onnx").read_bytes())
+    return {"int8_format": INT8_FORMAT, "int8_calibrated_on": len(rows),
+            "int8_calibration": "minmax, weights per channel"}

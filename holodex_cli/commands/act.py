@@ -23,6 +23,7 @@ def register(app: typer.Typer) -> None:
         buffer: Optional[int] = typer.Option(None, "--buffer", help="Override the recency buffer size."),
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="Override λ of the state term."),
         threads: int = typer.Option(1, "--threads", help="Torch/FAISS threads."),
+        precision: Optional[str] = typer.Option(None, "--precision", help="Encoder precision: float32 (default) or int8 (bundles exported with --quantize int8)."),
         as_json: bool = typer.Option(False, "--json", help="Print summary and per-frame actions as one JSON document."),
     ) -> None:
         """Compute the action for every frame as a robot would; check self-retrieval on indexed frames and report the held-out action error on the episodes the bundle was not built from."""
@@ -33,7 +34,8 @@ def register(app: typer.Typer) -> None:
 
         overrides = {k_: v for k_, v in {"k": k, "weighting": weighting, "temperature": temperature,
                                          "mode": mode, "buffer": buffer, "state_weight": state_weight,
-                                         "threads": threads}.items() if v is not None}
+                                         "threads": threads, "precision": precision}.items()
+                     if v is not None}
         if out is not None and out.suffix.lower() not in (".npz", ".csv"):
             raise UsageError(f"--out must end in .npz or .csv, got {out.name!r}")
         result = replay(policy, source, parse_episodes(episodes), overrides, progress=_ui.rich_progress)

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Index directory to write."),
         episodes: Optional[str] = typer.Option(None, "--episodes", help="Episodes to index, e.g. 0,2,5-9 (default: all)."),
         camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s) to embed, repeatable; several are concatenated (default: the encoder's)."),
-        index: str = typer.Option("auto", "--index", help="FAISS index: auto (flat up to 20k frames, ivf above), flat (exact), hnsw or ivf (approximate, for large databases)."),
+        index: str = typer.Option("auto", "--index", help="FAISS index: auto (flat up to 5k frames, ivf above), flat (exact), hnsw or ivf (approximate, for large databases)."),
         k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead for the next-row table (default: the dataset's skip)."),
         batch_size: int = typer.Option(64, "--batch-size", help="Frames per encoder batch."),
         device: str = typer.Option("cpu", "--device", help="Torch device for embedding."),

@@ -22,6 +22,7 @@ def register(app: typer.Typer) -> None:
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
         candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
         follow: Optional[int] = typer.Option(None, "--follow", help="Follow the chosen demo for F ticks before the next search (default 0: search every tick)."),
+        quantize: Optional[str] = typer.Option(None, "--quantize", help="int8: also write an int8 encoder (~2x faster on CPU), kept only if it finds the same nearest frame as float for >= 99% of the index's own frames; used when loaded with precision int8."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
     ) -> None:
@@ -32,7 +33,8 @@ def register(app: typer.Typer) -> None:
         options = {"k": k, "weighting": weighting, "temperature": temperature, "mode": mode,
                    "k_ahead": k_ahead, "buffer": buffer, "state_weight": state_weight,
                    "candidates": candidates, "follow": follow}
-        summary = export_policy(index, out, options, overwrite=overwrite, progress=_ui.rich_progress)
+        summary = export_policy(index, out, options, overwrite=overwrite, quantize=quantize,
+                                progress=_ui.rich_progress)
         if as_json:
             _ui.print_json(summary)
         else:
@@ -41,3 +43,8 @@ def register(app: typer.Typer) -> None:
                      f"k={o['k']} {o['weighting']} T={o['temperature']} mode={o['mode']} "
                      f"k_ahead={o['k_ahead']} buffer={o['buffer']} state_weight={o['state_weight']}, "
                      f"{summary['size_bytes'] / 1e6:.1f} MB")
+            if "int8_check" in summary:
+                c = summary["int8_check"]
+                _ui.result(f"int8 encoder: same nearest frame as float for {c['int8_nearest_agreement']:.1%} "
+                           f"of {c['int8_checked_on']} index frames, embeddings within "
+                           f"{c['int8_max_rel_error']:.3f} relative error (load with precision int8)")

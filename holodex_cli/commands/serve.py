@@ -22,6 +22,7 @@ def register(app: typer.Typer) -> None:
         port: int = typer.Option(5555, "--port", help="TCP port (0: any free one, printed)."),
         backend: str = typer.Option("auto", "--backend", help="onnx, torch or auto (onnx when installed)."),
         threads: int = typer.Option(1, "--threads", help="Inference and FAISS threads."),
+        precision: str = typer.Option("float32", "--precision", help="Encoder precision: float32, or int8 (bundles exported with --quantize int8; ONNX backend)."),
         max_sessions: int = typer.Option(16, "--max-sessions", help="Client sessions kept (each its own recency buffer)."),
     ) -> None:
         """Serve a policy's act / reset / explain to robot-side clients over ZeroMQ until Ctrl-C."""
@@ -37,7 +38,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             cfg = ServeConfig(host=host, port=port, max_sessions=max_sessions).validate()
-            loaded = Policy.load(policy, backend=backend, threads=threads)
+            loaded = Policy.load(policy, backend=backend, threads=threads, precision=precision)
         except HolodexError:
             raise  # a bad bundle: the CLI's input/integrity error
         except ValueError as e:
@@ -46,6 +47,7 @@ def register(app: typer.Typer) -> None:
             server = PolicyServer(loaded, cfg)
         except zmq.ZMQError as e:
             raise UsageError(f"cannot listen on {cfg.address}: {e}") from None
-        _ui.info(f"serving {loaded.policy_type} policy {policy} ({loaded.runtime.backend} backend) "
+        _ui.info(f"serving {loaded.policy_type} policy {policy} ({loaded.runtime.backend} backend, "
+                 f"{loaded.runtime.precision}) "
                  f"on {server.address}; Ctrl-C to stop")
         server.serve_forever()

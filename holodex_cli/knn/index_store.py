@@ -45,7 +45,7 @@ class IndexConfig:
 
     cameras: list[str] | None = None  # None: the encoder's cameras (or all the dataset's)
     episodes: list[int] | None = None  # None: every episode
-    index_type: str = "auto"  # auto (flat up to 20k frames, ivf above) | flat | hnsw | ivf
+    index_type: str = "auto"  # auto (flat up to 5k frames, ivf above) | flat | hnsw | ivf
     k_ahead: int | None = None  # None: the dataset's skip
     batch_size: int = 64
     device: str = "cpu"
@@ -54,7 +54,7 @@ class IndexConfig:
     hnsw_ef_construction: int = 40
     hnsw_ef_search: int = 64
     ivf_nlist: int | None = None  # None: about sqrt(N)
-    ivf_nprobe: int = 8
+    ivf_nprobe: int = 16
 
 
 @dataclass

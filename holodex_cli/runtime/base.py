@@ -38,6 +38,7 @@ from holodex_cli.runtime.encoders import BACKENDS, OnnxEncoder, TorchEncoder, ch
 POLICY_TYPES: dict[str, str] = {"vinn": "holodex_cli.runtime.vinn:VinnPolicy",
                                 "bc": "holodex_cli.runtime.bc:BCPolicy"}
 CHANNEL_ORDERS = ("RGB", "BGR")
+PRECISIONS = ("float32", "int8")
 
 
 @dataclass
@@ -49,6 +50,10 @@ class RuntimeOptions:
     backend: str = "auto"  # onnx | torch | auto (onnx when ONNX Runtime and the bundle have it)
     encoder: str = "state_dict"  # the only one: weights (tensors only) into a rebuilt architecture
     channels_last: bool | None = None  # channels-last encoder input; None: as exported (yes)
+    # encoder precision: "float32" (the default: ONNX checked against torch within 1e-4) or
+    # "int8" (ONNX backend only; bundles exported with --quantize int8, whose retrieval check
+    # is in the manifest: encoder.int8_*)
+    precision: str = "float32"
 
     def validate(self) -> "RuntimeOptions":
         if not isinstance(self.threads, (int, np.integer)) or self.threads < 1:
@@ -63,6 +68,11 @@ class RuntimeOptions:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if self.channels_last not in (None, True, False):
             raise ValueError(f"channels_last must be True, False or None, got {self.channels_last!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.precision == "int8" and self.backend == "torch":
+            raise ValueError("precision='int8' runs the bundle's int8 ONNX encoder: use backend='onnx' "
+                             "(or 'auto'), not 'torch'")
         return self
 
 
@@ -92,7 +102,8 @@ class Policy:
     @classmethod
     def load(cls, path: str | Path, *, verify: bool = True, **overrides: Any) -> "Policy":
         """Load a bundle; ``overrides`` replace export-time options (e.g. ``k=1``) or set
-        runtime options (``threads``, ``backend``, ``encoder``, ``channels_last``)."""
+        runtime options (``threads``, ``backend``, ``encoder``, ``channels_last``,
+        ``precision``)."""
         bundle = read_bundle(path, verify=verify)
         impl = policy_class(bundle.policy_type)
         if not issubclass(impl, cls):
@@ -135,11 +146,19 @@ class Policy:
         self.embedding_dim = int(enc["feature_dim"]) * len(self.cameras)
         if runtime.channels_last is None:
             runtime.channels_last = enc.get("memory_format") == "channels_last"
+        if runtime.precision == "int8":
+            if not enc.get("onnx_int8"):
+                raise BundleError("has no int8 encoder; export it with --quantize int8, or load it "
+                                  "with precision='float32'", path=bundle.path)
+            if runtime.backend == "auto":
+                runtime.backend = "onnx"
         runtime.backend = choose_backend(runtime.backend, bundle, self._onnx_files(m))
         if runtime.backend == "onnx":
             from holodex_cli.runtime.preprocess import crop_resize
 
-            self._encoder: OnnxEncoder | TorchEncoder = OnnxEncoder(bundle, enc, runtime.threads)
+            graph = enc["onnx_int8"] if runtime.precision == "int8" else enc["onnx"]
+            self._encoder: OnnxEncoder | TorchEncoder = OnnxEncoder(bundle, enc, runtime.threads,
+                                                                    graph=graph)
         else:
             from holodex_cli.imageops import crop_resize  # type: ignore[assignment]
 

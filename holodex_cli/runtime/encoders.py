@@ -45,7 +45,14 @@ def choose_backend(requested: str, bundle: Bundle, onnx_files: Sequence[str | No
 
 
 def onnx_session(path: Path, threads: int):
-    """An ONNX Runtime CPU session over the file's bytes, ``threads`` intra-op threads."""
+    """An ONNX Runtime CPU session over the file's bytes, ``threads`` intra-op threads.
+
+    ORT_ENABLE_ALL lays ResNet-style graphs out in MLAS' blocked NCHWc format with BatchNorm,
+    ReLU and residual adds fused into each convolution (a profile of ResNet-18 at 128 px shows
+    20 fused Conv nodes and nothing else of note), so the convolutions are the time. Measured
+    interleaved on one core: the EXTENDED / LAYOUT / BASIC levels, spinning off, no memory
+    pattern, denormals as zero, a static-batch or BatchNorm-folded export: none faster.
+    """
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -68,18 +75,19 @@ class OnnxEncoder:
 
     backend = "onnx"
 
-    def __init__(self, bundle: Bundle, enc: dict[str, Any], threads: int):
+    def __init__(self, bundle: Bundle, enc: dict[str, Any], threads: int, graph: str | None = None):
         from holodex_cli.runtime import preprocess
 
         self._prep = preprocess.to_model_input
         self.image_size, self.mean, self.std = int(enc["image_size"]), enc["mean"], enc["std"]
         bundle.file(enc.get("state_dict", ENCODER_STATE))  # unused here, but must be a bundle file
-        self.session = onnx_session(bundle.file(enc["onnx"]), threads)
+        self.graph = graph or enc["onnx"]  # the float graph, or encoder.onnx_int8
+        self.session = onnx_session(bundle.file(self.graph), threads)
         self._input = self.session.get_inputs()[0].name
 
     def model_input(self, frames: list[np.ndarray]) -> np.ndarray:
-        return np.concatenate([self._prep(f[None], self.image_size, self.mean, self.std)
-                               for f in frames])
+        parts = [self._prep(f[None], self.image_size, self.mean, self.std) for f in frames]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def embed(self, frames: list[np.ndarray]) -> np.ndarray:
         out = self.session.run(None, {self._input: self.model_input(frames)})[0]

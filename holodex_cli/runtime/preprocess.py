@@ -7,11 +7,14 @@ The same mapping as ``holodex_cli.imageops`` (what ingest and the torch backend 
   (``s`` = in/out) and takes input pixels ``[int(c - r + 0.5), int(c + r + 0.5))`` with
   ``r = max(s, 1)``, weighted by the triangle ``1 - |(j - c + 0.5) / max(s, 1)|``, normalised,
   then scaled to int16 at the largest precision that fits. The horizontal pass runs first and is
-  rounded to uint8, then the vertical pass. Each pass is one float32 matrix product (BLAS) whose
-  sums are exact integers (pixels split into 4-bit halves where 8 bits could round), so the
-  result equals torch's bit for bit.
+  rounded to uint8, then the vertical pass. Each pass is a few float32 matrix products (BLAS),
+  one per band of ~16 outputs over just the inputs that band reads (the weight matrix is
+  banded: a dense product did ~8x the work at 240 -> 128), whose sums are exact integers
+  (pixels split into 4-bit halves where 8 bits could round), so the result equals torch's bit
+  for bit whatever the order of the sums.
 * ``to_model_input``: ``x / 255`` in float32, the same triangle filter in float when the stored
-  size is not the encoder's, then ``(x - mean) / std``: float32 (N, 3, S, S).
+  size is not the encoder's, then ``(x - mean) / std``: float32 (N, 3, S, S), the same
+  operations in the same order as torch's, done in place in one output array.
 
 Imports numpy only.
 """
@@ -63,27 +66,52 @@ def _int_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray, int]
     return idx, ints, precision
 
 
+BAND = 16  # outputs per block product
+
+
 @lru_cache(maxsize=32)
-def _dense_int(in_size: int, out_size: int) -> tuple[np.ndarray, int, bool]:
-    """The int16 weights as a dense float32 (out, in) matrix, their precision, and whether one
-    float32 product with uint8 pixels is exact (every partial sum an integer below 2**24)."""
+def _banded_int(in_size: int, out_size: int) -> tuple[tuple[tuple[int, int, int, int, np.ndarray], ...],
+                                                     int, bool]:
+    """The int16 weights as float32 block matrices, one per band of ``BAND`` outputs:
+    (out_lo, out_hi, in_lo, in_hi, (in_hi - in_lo, out_hi - out_lo) matrix); their precision;
+    and whether one float32 product with uint8 pixels is exact (every partial sum, and the sum
+    plus the rounding half, an integer below 2**24)."""
     idx, w, precision = _int_taps(in_size, out_size)
     m = np.zeros((out_size, in_size), dtype=np.float64)
     for o in range(out_size):
         np.add.at(m[o], idx[o], w[o])
-    exact = float(np.abs(m).sum(axis=1).max()) * 255 < 2 ** 24
-    return m.astype(np.float32), precision, exact
+    exact = float(np.abs(m).sum(axis=1).max()) * 255 + (1 << precision) < 2 ** 24
+    bands = []
+    for o0 in range(0, out_size, BAND):
+        o1 = min(o0 + BAND, out_size)
+        cols = np.flatnonzero(np.any(m[o0:o1] != 0, axis=0))
+        i0, i1 = (int(cols[0]), int(cols[-1]) + 1) if len(cols) else (0, 1)
+        bands.append((o0, o1, i0, i1, np.ascontiguousarray(m[o0:o1, i0:i1].T, dtype=np.float32)))
+    return tuple(bands), precision, exact
+
+
+def _banded_product(x: np.ndarray, bands, out_size: int) -> np.ndarray:
+    """(M, in) float32 @ the banded (in, out) weights -> (M, out) float32 (exact integer sums)."""
+    acc = np.empty((x.shape[0], out_size), dtype=np.float32)
+    for o0, o1, i0, i1, wt in bands:
+        np.matmul(x[:, i0:i1], wt, out=acc[:, o0:o1])
+    return acc
 
 
 def _resize_last_axis_uint8(x: np.ndarray, out_size: int) -> np.ndarray:
     """(M, in) uint8 -> (M, out) uint8 along the last axis, in exact integer arithmetic done as
     float32 matrix products (BLAS): split into 4-bit halves when one product could round."""
-    m, precision, exact = _dense_int(x.shape[-1], out_size)
-    if exact:
-        acc = (x.astype(np.float32) @ m.T).astype(np.int32)
-    else:
-        hi, lo = (x >> 4).astype(np.float32), (x & 15).astype(np.float32)
-        acc = (hi @ m.T).astype(np.int32) * 16 + (lo @ m.T).astype(np.int32)
+    bands, precision, exact = _banded_int(x.shape[-1], out_size)
+    if exact:  # sums, + the rounding half, / 2**precision and floor: all exact in float32
+        acc = _banded_product(x.astype(np.float32), bands, out_size)
+        if precision:
+            acc += np.float32(1 << (precision - 1))
+            acc *= np.float32(2.0 ** -precision)
+            np.floor(acc, out=acc)
+        return np.clip(acc, 0, 255, out=acc).astype(np.uint8)
+    hi, lo = (x >> 4).astype(np.float32), (x & 15).astype(np.float32)
+    acc = (_banded_product(hi, bands, out_size).astype(np.int32) * 16
+           + _banded_product(lo, bands, out_size).astype(np.int32))
     if precision:
         acc += 1 << (precision - 1)
     acc >>= precision
@@ -131,12 +159,15 @@ def crop_resize(images: np.ndarray, crop: Crop | None, size: Sequence[int]) -> n
 def to_model_input(images: np.ndarray, image_size: int | None, mean: Sequence[float],
                    std: Sequence[float]) -> np.ndarray:
     """uint8 (N, H, W, 3) RGB -> normalised float32 (N, 3, S, S), as ``imageops.to_model_input``."""
-    x = images.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255.0)
+    n, h, w, c = images.shape
+    x = np.empty((n, c, h, w), dtype=np.float32)
+    np.copyto(x, images.transpose(0, 3, 1, 2))  # uint8 -> float32 is exact
+    x /= np.float32(255.0)
     if image_size is not None:
         if x.shape[3] != image_size:
             x = _resize_axis_float(x, 3, int(image_size))
         if x.shape[2] != image_size:
             x = _resize_axis_float(x, 2, int(image_size))
-    m = np.asarray(mean, dtype=np.float32).reshape(1, -1, 1, 1)
-    s = np.asarray(std, dtype=np.float32).reshape(1, -1, 1, 1)
-    return np.ascontiguousarray((x - m) / s, dtype=np.float32)
+    x -= np.asarray(mean, dtype=np.float32).reshape(1, -1, 1, 1)
+    x /= np.asarray(std, dtype=np.float32).reshape(1, -1, 1, 1)
+    return x

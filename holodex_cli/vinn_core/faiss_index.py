@@ -13,10 +13,15 @@ import faiss
 import numpy as np
 
 INDEX_TYPES = ("flat", "hnsw", "ivf")
-# "auto": exact search up to this many frames, IVF above. Measured (bench/bench_runtime.py, one
-# core): flat search p50 0.71 ms at 10k and 11.3 ms at 100k frames; IVF (nlist ~sqrt N,
-# nprobe 8) 0.57 / 0.75 ms p50 / p99 at 100k with recall@1 0.996 (HNSW M 32: recall@1 0.66).
-AUTO_FLAT_MAX = 20_000
+# "auto": exact search up to this many frames, IVF above. Exact search costs ~0.07-0.1 ms per 1k
+# 512-d frames on one core (p50 / p99 0.71 / 1.08 ms at 10k on an idle machine: over the 1 ms
+# target), so from 5k frames IVF (nlist ~sqrt N, nprobe 16) takes over. Measured on one core
+# under load ~5 (bench/bench_runtime.py, README): at 10k 0.63 / 1.02 ms against flat's 1.17 /
+# 1.87 ms; at 100k 1.20 / 1.55 ms. recall@1 against exact search, stored embeddings + noise of
+# 0.3 their spread: 1.000 at 10k and 100k (0.6: 1.000 at 10k, 0.978 at 100k); held-out episodes
+# of ResNet-18 features of the sim sample, the same probed fraction as at 10k: 0.999 (nprobe 8
+# there: 0.990, hence 16). HNSW (M 32) reached recall@1 0.71 at 100k on random embeddings.
+AUTO_FLAT_MAX = 5_000
 
 
 def resolve_index_type(index_type: str, n: int) -> str:
@@ -38,7 +43,7 @@ def auto_nlist(n: int) -> int:
 
 def make_faiss_index(embeddings: np.ndarray, index_type: str = "flat", *, hnsw_m: int = 32,
                      hnsw_ef_construction: int = 40, hnsw_ef_search: int = 64,
-                     ivf_nlist: int | None = None, ivf_nprobe: int = 8) -> faiss.Index:
+                     ivf_nlist: int | None = None, ivf_nprobe: int = 16) -> faiss.Index:
     """Build and fill an index over (N, E) float32 embeddings; row i gets id i.
 
     IVF indices get a direct map so that stored vectors can be read back (``reconstruct``),

@@ -8,7 +8,7 @@ import pytest
 from holodex_cli.artifacts import sha256_file
 from holodex_cli.errors import IntegrityError, UsageError
 from holodex_cli.knn.build import build_index
-from holodex_cli.vinn_core.faiss_index import index_type_of
+from holodex_cli.vinn_core.faiss_index import index_type_of, make_faiss_index, search_params
 from holodex_cli.knn.index_store import IndexConfig, load_index
 from holodex_cli.vinn_core.vinn import true_l2
 from holodex_cli.models.encoder_store import load_encoder
@@ -128,4 +128,8 @@ def test_auto_index_is_exact_for_small_databases_and_ivf_for_large_ones(setup, t
     assert art.manifest["config"]["index_type"] == "flat"  # the resolved type is what is saved
     assert resolve_index_type("auto", AUTO_FLAT_MAX) == "flat"
     assert resolve_index_type("auto", AUTO_FLAT_MAX + 1) == "ivf"
+    assert resolve_index_type("auto", 10_000) == "ivf"  # exact search there misses p99 <= 1 ms
+    emb = np.random.default_rng(0).standard_normal((6000, 8)).astype(np.float32)
+    ivf = make_faiss_index(emb, "ivf")
+    assert search_params(ivf) == {"nprobe": 16, "nlist": 77}  # the default probes ~1/5 of the lists
     assert resolve_index_type("hnsw", 10) == "hnsw"

@@ -41,7 +41,7 @@ def test_bundle_layout_and_manifest(built):
     assert enc["arch"] == "small" and enc["image_size"] == 32 and enc["channel_order"] == "RGB"
     assert enc["mean"] == [0.5, 0.45, 0.4] and enc["memory_format"] == "channels_last"
     assert enc["onnx"] == "encoder/encoder.onnx" and enc["onnx_max_abs_error"] <= 1e-4
-    assert enc["onnx_checked_on"] >= 1 and m["format_version"] == 3
+    assert enc["onnx_checked_on"] >= 1 and m["format_version"] == 4
     assert m["preprocess"]["camera_preprocess"]["cam_1"]["height"] == 32
     assert m["joint_names"] == ds.joint_names and m["rate_hz"] == 5.0
     assert m["source"]["dataset"]["manifest_sha256"] == sha256_file(ds.path / "manifest.json")
