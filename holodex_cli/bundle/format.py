@@ -51,6 +51,11 @@ ENCODER_STATE = "encoder/backbone.pt"
 ENCODER_ONNX = "encoder/encoder.onnx"
 ENCODER_INT8_ONNX = "encoder/encoder.int8.onnx"
 ONNX_OPSET = 17
+# the int8 encoder's check at export (``holodex_cli.bundle.vinn``) and in ``act``'s replay
+INT8_MIN_AGREEMENT = 0.99  # nearest row of the int8 embedding == that of the stored one
+INT8_MAX_REL_ERROR = 0.3  # |e_int8 - e| / |e| on every checked frame: a sanity bound (measured:
+# ResNet-18 at 128 px on sim frames max 0.027, median 0.020; the tests' "small" at 32 px max 0.21);
+# the retrieval agreement is the gate that matters
 HEAD_PROGRAM = "bc/head.pt2"  # "bc" bundles; for other tools, not loaded by the runtime
 HEAD_STATE = "bc/head.pt"
 HEAD_ONNX = "bc/head.onnx"

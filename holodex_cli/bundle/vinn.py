@@ -24,17 +24,12 @@ from torch import nn
 
 from holodex_cli.artifacts import hash_tree, provenance, seal_manifest, write_manifest
 from holodex_cli.bundle import format as fmt
+from holodex_cli.bundle.format import INT8_MAX_REL_ERROR, INT8_MIN_AGREEMENT
 from holodex_cli.bundle.encoder import encoder_manifest, write_encoder
 from holodex_cli.models.encoder_store import EncoderSpec
 from holodex_cli.vinn_core.faiss_index import index_type_of, reconstruct, search_params, write_index
 from holodex_cli.vinn_core.retrieval import VinnOptions
 from holodex_cli.vinn_core.vinn import TABLES
-
-INT8_MIN_AGREEMENT = 0.99  # nearest row of the int8 embedding == that of the stored one
-INT8_MAX_REL_ERROR = 0.3  # |e_int8 - e| / |e| on every checked frame: a sanity bound (measured:
-# ResNet-18 at 128 px on sim frames max 0.027, median 0.020; the tests' "small" at 32 px max 0.21);
-# the retrieval agreement is the gate that matters
-
 
 @dataclass
 class Int8Request:

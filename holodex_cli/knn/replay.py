@@ -11,7 +11,9 @@ self-retrieval check runs beside it with a pure-image, single-nearest variant of
   ``s_{t+k} - s_t`` computed from the *dataset* (so the bundle's tables are checked too).
 
 A nearest neighbour that is another frame at the same distance (a duplicate image) is counted
-as a tie, not a failure.
+as a tie, not a failure. With an int8 encoder (``precision="int8"``) the check is the one its
+export passed (``holodex_cli.bundle.format``): each embedding within ``INT8_MAX_REL_ERROR`` of the
+stored one, and at most ``1 - INT8_MIN_AGREEMENT`` of the frames finding another nearest row.
 
 Frames of the same dataset whose episodes are *not* in the bundle's index (its ``dataset_row``
 table says which are) are held out: for them the held-out action error is reported, z-scored
@@ -32,6 +34,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from holodex_cli.artifacts import MANIFEST, atomic_file, sha256_file
+from holodex_cli.bundle.format import INT8_MAX_REL_ERROR, INT8_MIN_AGREEMENT
 from holodex_cli.errors import HolodexError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -108,6 +111,9 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
                      "check and no held-out action error")
     probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current") \
         if lookup is not None and check else None
+    precision = getattr(getattr(policy, "runtime", None), "precision", "float32")
+    int8 = precision == "int8"
+    tolerance = INT8_MAX_REL_ERROR if int8 else SELF_TOLERANCE
     k_ahead = policy.vinn_options.k_ahead if is_vinn else None
     expected_next = np.asarray(dataset.next_indices(k_ahead)) if lookup is not None else None
     held = lookup[rows] < 0 if lookup is not None else np.zeros(len(rows), bool)
@@ -138,7 +144,8 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
             if why and "row" in why[0]:
                 nearest_row[i], nearest_d[i] = why[0]["row"], why[0]["distance"]
             if probe is not None:
-                _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk)
+                _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk,
+                             tolerance)
             if protocol is not None and held[i]:
                 protocol_actions[held_at[i]] = protocol.act_on_embedding(emb, state)
             task.advance(1)
@@ -146,9 +153,11 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     if probe is not None and chk["frames_checked"] == 0:
         notes.append("none of these frames are in the index: no self-retrieval check")
     elif probe is not None:
-        chk["tolerance"] = SELF_TOLERANCE
+        chk["tolerance"] = tolerance
         chk["k_ahead"] = int(k_ahead)
-        chk["passed"] = chk["misses"] == 0 and chk["action_mismatches"] == 0
+        chk["precision"] = precision
+        allowed = int((1 - INT8_MIN_AGREEMENT) * chk["frames_checked"]) if int8 else 0
+        chk["passed"] = chk["misses"] <= allowed and chk["action_mismatches"] == 0
         self_check = chk
     episode = np.asarray(ep_of[rows], dtype=np.int64)
     frame = rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)
@@ -189,7 +198,7 @@ def _held_out_error(policy, states, expected_next: np.ndarray, rows: np.ndarray,
 
 
 def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np.ndarray,
-                 expected_next: int, chk: dict[str, Any]) -> None:
+                 expected_next: int, chk: dict[str, Any], tolerance: float = SELF_TOLERANCE) -> None:
     if row < 0:
         chk["not_in_index"] += 1
         return
@@ -197,7 +206,7 @@ def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np
     stored = probe.stored_embedding(row)
     self_d = float(np.linalg.norm(emb.astype(np.float64) - stored))
     chk["max_self_distance"] = max(chk["max_self_distance"], self_d)
-    tol = SELF_TOLERANCE * float(np.linalg.norm(stored)) + 1e-6
+    tol = tolerance * float(np.linalg.norm(stored)) + 1e-6
     action = probe.act_on_embedding(emb, state)
     nb = probe.explain()[0]
     if self_d > tol:
@@ -207,8 +216,10 @@ def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np
         expected = states[expected_next].astype(np.float64) - state  # from the dataset itself
         if not np.array_equal(action, expected):
             chk["action_mismatches"] += 1
-    elif nb["image_distance"] <= self_d + tol:
+    elif nb["image_distance"] <= self_d + tol and tolerance == SELF_TOLERANCE:
         chk["duplicate_ties"] += 1
+    elif float(np.linalg.norm(probe.stored_embedding(nb["row"]) - stored)) <= 1e-6 * float(np.linalg.norm(stored)) + 1e-6:
+        chk["duplicate_ties"] += 1  # int8: another frame with the same stored embedding
     else:
         chk["misses"] += 1
 

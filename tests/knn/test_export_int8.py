@@ -115,3 +115,16 @@ def test_an_int8_policy_in_a_fresh_process_imports_no_torch(built):
     assert info["backend"] == "onnx" and info["finite"]
     assert not [m for m in info["mods"] if m.split(".")[0] in ("torch", "onnx", "typer", "rich")]
     assert "holodex_cli.bundle.vinn" not in info["mods"] and "holodex_cli.bundle.onnx_export" not in info["mods"]
+
+
+def test_act_replays_an_int8_policy_with_the_int8_check(built):
+    from holodex_cli.knn.replay import replay
+
+    root, ds, plain, path, _ = built
+    res = replay(path, ds.path, overrides={"precision": "int8"})
+    chk = res.self_check
+    assert chk["precision"] == "int8" and chk["tolerance"] == vinn_bundle.INT8_MAX_REL_ERROR
+    assert chk["passed"] and chk["frames_checked"] == 30 and chk["misses"] == 0
+    assert chk["self_hits"] + chk["duplicate_ties"] == 30 and chk["max_self_distance"] > 1e-4
+    exact = replay(path, ds.path).self_check  # float: the exact check, as before
+    assert exact["precision"] == "float32" and exact["passed"] and exact["max_self_distance"] < 1e-5
