@@ -119,17 +119,22 @@ def recall_at_1(index, flat, emb: np.ndarray, rng, sigma: float, count: int = 10
     return float(np.mean(index.search(q, 1)[1][:, 0] == flat.search(q, 1)[1][:, 0]))
 
 
-def interleaved(fns: dict, calls: int, warmup: int = 20) -> dict[str, list[float]]:
-    """Time several variants call by call in turn, so that load hits them alike."""
+def interleaved(fns: dict, calls: int, warmup: int = 20, block: int = 1) -> dict[str, list[float]]:
+    """Time several variants in turn, ``block`` calls each (after one untimed call), so that
+    load hits them alike. Searches use blocks: call by call, one index's scan would evict the
+    other's from the caches, which a loop of searches alone does not see."""
     for i in range(warmup):
         for fn in fns.values():
             fn(i)
     out: dict[str, list[float]] = {k: [] for k in fns}
-    for i in range(calls):
+    for start in range(0, calls, block):
         for k, fn in fns.items():
-            t = time.perf_counter()
-            fn(i)
-            out[k].append(time.perf_counter() - t)
+            if block > 1:
+                fn(start)
+            for i in range(start, min(start + block, calls)):
+                t = time.perf_counter()
+                fn(i)
+                out[k].append(time.perf_counter() - t)
     return out
 
 
@@ -179,7 +184,7 @@ def bench_latency(args, root: Path) -> None:
         exact._set_options(policy.vinn_options)
         searches = interleaved({"auto": lambda i: policy.neighbours(queries[i % 64], states[i % 64]),
                                 "flat": lambda i: exact.neighbours(queries[i % 64], states[i % 64])},
-                               args.calls * 5)
+                               args.calls * 5, block=50)
         params = ", ".join(f"{k} {v}" for k, v in search_params(policy.index).items())
         if kind != "flat":
             rec = ", ".join(f"noise {s}: {recall_at_1(policy.index, flat, emb, rng, s):.4f}"

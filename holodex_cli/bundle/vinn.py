@@ -31,6 +31,7 @@ from holodex_cli.vinn_core.faiss_index import index_type_of, reconstruct, search
 from holodex_cli.vinn_core.retrieval import VinnOptions
 from holodex_cli.vinn_core.vinn import TABLES
 
+
 @dataclass
 class Int8Request:
     """Ask for an int8 encoder: the index's own frames to calibrate on and check with."""

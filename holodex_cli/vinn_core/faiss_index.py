@@ -16,8 +16,8 @@ INDEX_TYPES = ("flat", "hnsw", "ivf")
 # "auto": exact search up to this many frames, IVF above. Exact search costs ~0.07-0.1 ms per 1k
 # 512-d frames on one core (p50 / p99 0.71 / 1.08 ms at 10k on an idle machine: over the 1 ms
 # target), so from 5k frames IVF (nlist ~sqrt N, nprobe 16) takes over. Measured on one core
-# under load ~5 (bench/bench_runtime.py, README): at 10k 0.63 / 1.02 ms against flat's 1.17 /
-# 1.87 ms; at 100k 1.20 / 1.55 ms. recall@1 against exact search, stored embeddings + noise of
+# under load ~5 (bench/bench_runtime.py, README), p50 / p99: at 10k 0.33 / 0.63 ms against
+# flat's 0.70 / 1.24 ms; at 100k 1.26 / 1.86 ms. recall@1 against exact search, stored embeddings + noise of
 # 0.3 their spread: 1.000 at 10k and 100k (0.6: 1.000 at 10k, 0.978 at 100k); held-out episodes
 # of ResNet-18 features of the sim sample, the same probed fraction as at 10k: 0.999 (nprobe 8
 # there: 0.990, hence 16). HNSW (M 32) reached recall@1 0.71 at 100k on random embeddings.
