@@ -7,9 +7,46 @@ from typing import List, Optional
 
 import typer
 
+from holodex_cli.commands._config import Saved, configurable, joined, negated, provenance_inputs, whole
+
+
+def _head_dim(value: dict, cfg: dict):
+    """{algo: {"proj_hidden_dim": D, ...}} (from --head-dim D) -> D."""
+    dims = {v for opts in (value or {}).values() for v in opts.values()}
+    if len(dims) > 1:
+        raise ValueError(f"method_options {value} do not come from one --head-dim")
+    return dims.pop() if dims else None
+
+
+def _inputs(manifest: dict) -> list[tuple[str, str, None]]:
+    if manifest.get("merged_from"):
+        return [(f"shard_{i}", p, None) for i, p in enumerate(manifest["merged_from"])]
+    return provenance_inputs(manifest, ("dataset", None))
+
+
+# the sweep manifest's ``config`` (SweepConfig, resolved) -> ablate's options
+SAVED = Saved(
+    kind="sweep", command=("ablate",), section="config",
+    fields={"algos": ("algos", joined), "policies": ("policies", joined), "demos": ("demos", joined),
+            "seeds": "seeds", "seed": "seed", "k": ("k", joined), "policy_k": "policy-k",
+            "weighting": "weighting", "buffer": "buffer", "temperature": "temperature",
+            "offline_mode": "offline-mode", "val_episodes": "val-episodes", "cameras": "camera",
+            "backbone": "backbone", "image_size": "image-size", "encoder_steps": "steps",
+            "encoder_epochs": ("epochs", whole), "encoder_batch_size": "batch-size",
+            "method_options": ("head-dim", _head_dim), "bc_steps": "bc-steps",
+            "bc_epochs": "bc-epochs", "bc_batch_size": "bc-batch-size", "bc_lr": "bc-lr",
+            "bc_use_state": "bc-state", "sim_task": "sim-task", "sim_episodes": "sim-episodes",
+            "sim_unseen": ("no-unseen", negated), "keep_policies": "keep-policies",
+            "device": "device"},
+    # settings only the library sets, at these values from the command line
+    fixed={"sim_mode": "current", "encoder_options": {}, "neighbour_queries": 4},
+    inputs=_inputs, rerun_options=lambda m: ("--merge",) if m.get("merged_from") else (),
+    deterministic=False)  # every cell records its evaluation time (eval_s)
+
 
 def register(app: typer.Typer) -> None:
     @app.command("ablate")
+    @configurable(SAVED)
     def ablate(
         paths: List[Path] = typer.Argument(..., help="DATASET (from ingest); with --merge: the shard sweep directories to combine."),
         out: Path = typer.Option(..., "--out", help="Sweep directory (created, or resumed when it exists)."),

@@ -8,9 +8,12 @@ from typing import Optional
 
 import typer
 
+from holodex_cli.commands._config import configurable
+
 
 def register(app: typer.Typer) -> None:
     @app.command("act")
+    @configurable()
     def act(
         policy: Path = typer.Argument(..., help="Policy bundle directory (from export)."),
         source: Path = typer.Argument(..., help="Dataset directory to replay."),

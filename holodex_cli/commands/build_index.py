@@ -7,9 +7,23 @@ from typing import List, Optional
 
 import typer
 
+from holodex_cli.commands._config import Saved, configurable, index_list, provenance_inputs
+
+# the index manifest's ``config`` (the resolved IndexConfig) -> build-index's options
+SAVED = Saved(
+    kind="index", command=("build-index",), section="config",
+    fields={"cameras": "camera", "episodes": ("episodes", index_list), "index_type": "index",
+            "k_ahead": "k-ahead", "batch_size": "batch-size", "device": "device",
+            "threads": "threads"},
+    # FAISS parameters only the library sets, at these values from the command line
+    fixed={"hnsw_m": 32, "hnsw_ef_construction": 40, "hnsw_ef_search": 64, "ivf_nlist": None,
+           "ivf_nprobe": 8},
+    inputs=lambda m: provenance_inputs(m, ("dataset", None), ("encoder", "--encoder")))
+
 
 def register(app: typer.Typer) -> None:
     @app.command("build-index")
+    @configurable(SAVED)
     def build_index(
         dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
         encoder: Path = typer.Option(..., "--encoder", help="Encoder directory (from train-encoder)."),

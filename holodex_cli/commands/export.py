@@ -7,9 +7,29 @@ from typing import Optional
 
 import typer
 
+from holodex_cli.commands._config import Saved, configurable
+
+
+def _index(manifest: dict) -> list[tuple[str, str, None]]:
+    path = ((manifest.get("source") or {}).get("index") or {}).get("path")
+    return [("index", path, None)] if path else []
+
+
+# the bundle manifest's ``config`` ({"index", "options": VinnOptions}) -> export's options
+SAVED = Saved(
+    kind="policy", command=("export",), section="config",
+    fields={"options.k": "k", "options.weighting": "weighting", "options.temperature": "temperature",
+            "options.mode": "mode", "options.k_ahead": "k-ahead", "options.buffer": "buffer",
+            "options.state_weight": "state-weight", "options.candidates": "candidates",
+            "options.follow": "follow"},
+    # index: the argument; min_step: set in code only, 0 from the command line
+    ignore=frozenset({"index"}), fixed={"options.min_step": 0.0},
+    inputs=_index)
+
 
 def register(app: typer.Typer) -> None:
     @app.command("export")
+    @configurable(SAVED)
     def export(
         index: Path = typer.Argument(..., help="Index directory (from build-index)."),
         out: Path = typer.Option(..., "--out", help="Policy bundle directory to write."),

@@ -8,10 +8,40 @@ from typing import List, Optional
 import typer
 
 from holodex_cli.commands import _ui
+from holodex_cli.commands._config import Saved, configurable, pairs, provenance_inputs
+
+
+def _crops(value: dict, cfg: dict) -> list[str]:
+    """{"*": [x, y, w, h], "cam": [...]} -> ["x,y,w,h", "cam=x,y,w,h"]."""
+    return [(f"{cam}=" if cam != "*" else "") + ",".join(str(int(v)) for v in box)
+            for cam, box in (value or {}).items()]
+
+
+def _sources(manifest: dict) -> list[tuple[str, str, None]]:
+    """The recordings, in the order they were ingested (provenance ``source_0``, ...)."""
+    inputs = (manifest.get("provenance") or {}).get("inputs") or {}
+    roles = sorted((r for r in inputs if r.startswith("source_")), key=lambda r: int(r[7:]))
+    return provenance_inputs(manifest, *((r, None) for r in roles))
+
+
+# the dataset manifest's ``options`` (IngestConfig) -> ingest's options
+SAVED = Saved(
+    kind="dataset", command=("ingest",), section="options",
+    fields={"cameras": ("camera", pairs), "depth": ("depth", pairs), "no_depth": "no-depth",
+            "state": "state", "command": "command", "hz": "hz", "state_sync": "state-sync",
+            "tolerance": "tolerance", "min_motion": "min-motion", "skip": "skip",
+            "crop": ("crop", _crops), "size": "size", "time_source": "time-source",
+            "salvage": "salvage", "fail_on_nan": "fail-on-nan", "video.files": ("video", pairs),
+            "video.offset": "video-offset", "video.tolerance_s": "video-tolerance"},
+    # decoding threads: do not change the dataset
+    ignore=frozenset({"workers", "video.threads"}),
+    fixed={"video.auto": True},  # the sidecar video lookup: always on from the command line
+    inputs=_sources)
 
 
 def register(app: typer.Typer) -> None:
     @app.command("ingest")
+    @configurable(SAVED)
     def ingest_command(
         sources: List[Path] = typer.Argument(..., help="MCAP files, rosbag2 folders, ROS 1 .bag / ROS 2 .db3 "
                                                         "files, or folders of them; one episode each."),

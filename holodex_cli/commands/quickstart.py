@@ -7,9 +7,12 @@ from typing import Optional
 
 import typer
 
+from holodex_cli.commands._config import configurable
+
 
 def register(app: typer.Typer) -> None:
     @app.command("quickstart")
+    @configurable()
     def quickstart(
         out: Path = typer.Option(Path("holodex-quickstart"), "--out", help="Directory for every artefact of the run."),
         data: Optional[Path] = typer.Option(None, "--data", help="Recordings to use instead of the bundled data_samples/."),

@@ -7,6 +7,17 @@ from typing import List
 
 import typer
 
+from holodex_cli.commands._config import Saved, configurable
+
+
+def _sweeps(manifest: dict) -> list[tuple[str, str, None]]:
+    return [(f"sweep_{i}", p, None) for i, p in enumerate(manifest.get("sweeps") or [])]
+
+
+# a report has no options beyond --out: its manifest's (empty) saved config is the sweeps' list
+SAVED = Saved(kind="report", command=("report",), section="", fields={},
+              ignore=frozenset(), inputs=_sweeps)
+
 
 def _rich_table(t: dict):
     from rich.table import Table
@@ -21,6 +32,7 @@ def _rich_table(t: dict):
 
 def register(app: typer.Typer) -> None:
     @app.command("report")
+    @configurable(SAVED)
     def report(
         sweeps: List[Path] = typer.Argument(..., help="Sweep directory (from ablate); several shards are combined."),
         out: Path = typer.Option(..., "--out", help="Report directory to write."),

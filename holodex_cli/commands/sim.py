@@ -8,6 +8,24 @@ from typing import Optional
 import typer
 
 from holodex_cli.commands import _ui
+from holodex_cli.commands._config import Saved, configurable, joined
+
+
+def _depth(value, cfg: dict) -> bool:
+    """--depth records cam_1's depth (when cam_1 is recorded)."""
+    return "cam_1" in (value or ())
+
+
+# the sim recording's manifest ``config`` (RecordConfig) -> sim record's options
+SAVED_RECORD = Saved(
+    kind="sim-recording", command=("sim", "record"), section="config",
+    fields={"task": "task", "episodes": "episodes", "seed": "seed", "objects": "objects",
+            "image_size": "size", "cameras": ("cameras", joined), "depth_cameras": ("depth", _depth),
+            "camera_hz": "camera-hz", "joint_state_hz": "joint-state-hz",
+            "command_hz": "command-hz", "jpeg_quality": "jpeg-quality"},
+    # sensor-noise settings only the library sets, at these values from the command line
+    fixed={"camera_jitter_ms": 1.0, "drop_probability": 0.01, "min_duration_s": 0.0, "extra": {}},
+    inputs_required=False)
 
 
 def register(app: typer.Typer) -> None:
@@ -16,6 +34,7 @@ def register(app: typer.Typer) -> None:
     app.add_typer(sim, name="sim")
 
     @sim.command("record")
+    @configurable(SAVED_RECORD)
     def record_command(
         task: str = typer.Option(..., "--task", help="Task name: rotate | spin | touch."),
         episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
@@ -51,6 +70,7 @@ def register(app: typer.Typer) -> None:
                  + (f"; failed, kept and marked: {failed}" if failed else "") + ")")
 
     @sim.command("eval")
+    @configurable()
     def eval_command(
         policy: str = typer.Argument(..., help="Policy bundle directory, or a reference: 'teacher' "
                                      "(privileged), 'random', 'replay' (a demo played back blind) "

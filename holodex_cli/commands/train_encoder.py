@@ -7,6 +7,38 @@ from typing import List, Optional
 
 import typer
 
+from holodex_cli.commands._config import Saved, configurable, index_list, pairs, provenance_inputs
+
+
+def _steps(value, cfg: dict):
+    """A resolved config holds both epochs and the steps they came to: the epochs decide."""
+    return None if cfg.get("epochs") is not None else value
+
+
+# the encoder manifest's ``config`` (the resolved TrainConfig) -> train-encoder's options
+SAVED = Saved(
+    kind="encoder", command=("train-encoder",), section="config",
+    fields={"algo": "algo", "cameras": "camera", "backbone": "backbone", "pretrained": "pretrained",
+            "image_size": "image-size", "epochs": "epochs", "steps": ("steps", _steps),
+            "batch_size": "batch-size", "lr": "lr", "optimizer": "optimizer",
+            "weight_decay": "weight-decay", "lr_schedule": "schedule", "augment": "augment",
+            "device": "device", "precision": "precision", "channels_last": "channels-last",
+            "episodes": ("episodes", index_list), "val_episodes": ("val-episodes", index_list),
+            "val_every": "val-every", "checkpoint_every": "checkpoint-every",
+            "keep_checkpoints": "keep-checkpoints", "seed": "seed", "num_threads": "threads",
+            "method_options": ("opt", pairs)},
+    # dataset: the argument; out, resume, overwrite: this run's output; warmup_steps: resolved
+    # (from the command line always 5% of the steps)
+    ignore=frozenset({"dataset", "out", "resume", "overwrite", "warmup_steps"}),
+    # settings only the library sets, at these values from the command line
+    fixed={"val_k": 5, "val_k_max": 10, "val_weighting": "softmax",
+           "val_temperature": 1.0, "val_mode": "current", "log_every": 10},
+    inputs=lambda m: provenance_inputs(m, ("dataset", None), ("pretrained", "--pretrained")),
+    rerun_options=("--checkpoint-every", "0"),  # nothing beside --out (OUT.ckpt/)
+    # measured: a CPU run with its seed gives the same weights again (README "Config files and
+    # rerun"); GPU kernels (cuDNN, atomics) are not bit-reproducible
+    deterministic=lambda m: (m.get("config") or {}).get("device") == "cpu")
+
 
 def _method_options(pairs: list[str]) -> dict:
     from holodex_cli.errors import UsageError
@@ -29,6 +61,7 @@ def _method_options(pairs: list[str]) -> dict:
 
 def register(app: typer.Typer) -> None:
     @app.command("train-encoder")
+    @configurable(SAVED)
     def train_encoder(
         dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
         algo: str = typer.Option("byol", "--algo", help="byol, simclr, vicreg or mocov3."),
