@@ -24,9 +24,9 @@ from typing import Any, Iterable, Iterator
 
 from holodex_cli.errors import OutputBusyError, OutputExistsError, UsageError
 from holodex_cli.manifests import (MANIFEST, MANIFEST_SEAL, _publish_mode, artefact_file,  # noqa: F401
-                                   atomic_file, check_manifest_seal, hash_tree, manifest_digest,
-                                   provenance, read_manifest, seal_manifest, sha256_file,
-                                   to_jsonable, verify_files, versions, write_json,
+                                   atomic_file, check_manifest_seal, content_digest, hash_tree,
+                                   manifest_digest, provenance, read_manifest, seal_manifest,
+                                   sha256_file, to_jsonable, verify_files, versions, write_json,
                                    write_manifest)
 
 try:

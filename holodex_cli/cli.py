@@ -33,7 +33,7 @@ from holodex_cli.errors import HolodexError, Interrupted, LossyResult
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
     "inspect", "ingest", "train_encoder", "build_index", "export", "act",
-    "ablate", "report", "quickstart", "sim", "serve",
+    "ablate", "report", "rerun", "quickstart", "sim", "serve",
 ]
 
 # Help is click's plain formatter, not typer's rich panels: those swallow brackets as markup

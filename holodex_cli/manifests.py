@@ -188,6 +188,46 @@ def manifest_digest(manifest: dict[str, Any]) -> str:
                                      ensure_ascii=False).encode()).hexdigest()
 
 
+# What a manifest or file records about a run rather than about its result (when and how it ran,
+# its speed, where it wrote, its inputs as the user spelled the paths): not in content_digest.
+# Dotted manifest fields, per artefact kind ("*": every kind), and files of the artefact.
+VOLATILE_FIELDS = {
+    "*": ("provenance", "timing"),
+    "encoder": ("config.out", "config.dataset", "config.pretrained", "training.images_per_s",
+                "config.checkpoint_every", "config.keep_checkpoints"),  # (resume-free: no effect)
+    "policy": ("config.index",),
+}
+VOLATILE_FILES = {
+    "encoder": ("curve.csv", "curve.json"),  # each row's images_per_s
+    # torch.export writes a random serialization id and Python object ids into the program; its
+    # weights are backbone.pt's and its graph is checked against encoder.onnx at export
+    "policy": ("encoder/encoder.pt2",),
+}
+
+
+def content_digest(directory: str | os.PathLike) -> str:
+    """sha256 of what an artefact holds: every file's sha256 (but the manifest, its seal and
+    the kind's VOLATILE_FILES) and the manifest without its VOLATILE_FIELDS, as canonical JSON.
+    Two runs of a deterministic stage on the same inputs give the same digest."""
+    directory = Path(directory)
+    manifest = json.loads((directory / MANIFEST).read_text())
+    kind = manifest.get("kind")
+    for dotted in (*VOLATILE_FIELDS["*"], *VOLATILE_FIELDS.get(kind, ())):
+        *parents, last = dotted.split(".")
+        node: Any = manifest
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(last, None)
+    skip = (MANIFEST, MANIFEST_SEAL, *VOLATILE_FILES.get(kind, ()))
+    if isinstance(manifest.get("files"), dict):  # the manifest's own hash list of them
+        for rel in skip:
+            manifest["files"].pop(rel, None)
+    body = {"manifest": manifest, "files": hash_tree(directory, exclude=skip)}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"),
+                                     ensure_ascii=False).encode()).hexdigest()
+
+
 def seal_manifest(directory: str | os.PathLike) -> str:
     """Record the manifest's digest beside it (``manifest.sha256``), so that the manifest's own
     content (options, preprocessing, file paths) is covered by the integrity check."""
