@@ -29,13 +29,12 @@ from typing import Any, Callable, Optional, Union
 import typer
 
 from holodex_cli.errors import InputError, UsageError
+from holodex_cli.manifests import MANIFEST
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - python 3.10 (pyproject: tomli; python_version < '3.11')
     import tomli as tomllib
-
-MANIFEST = "manifest.json"
 
 # (value, the whole saved section) -> the option's value, or None to leave the option unset
 Convert = Callable[[Any, dict], Any]
@@ -52,8 +51,9 @@ class Saved:
     change the result (the inputs, which are arguments; the output; fields resolved from
     others). ``fixed``: library-only settings with the value the command always uses; a saved
     config with another value cannot be remade from the command line (an error). Any other
-    saved field is an error too, so a field added to a config without a table entry is caught. ``inputs``: manifest -> [(role, path, option)] of the inputs the artefact was made
-    from (option None: a positional argument, in order), for ``holodex rerun``.
+    saved field is an error too, so a field added to a config without a table entry is caught.
+    ``inputs``: manifest -> [(role, path, option)] of the inputs the artefact was made from
+    (option None: a positional argument, in order), for ``holodex rerun``.
     """
 
     kind: str
@@ -95,10 +95,6 @@ def pairs(value: Any, section: dict) -> list[str]:
 
 def negated(value: Any, section: dict) -> Optional[bool]:
     return None if value is None else not value
-
-
-def listed(value: Any, section: dict) -> Optional[list]:
-    return None if value is None else list(value)
 
 
 def whole(value: Any, section: dict) -> Any:
@@ -289,7 +285,9 @@ def _flatten(cfg: dict, saved: Saved, prefix: str = "") -> list[tuple[str, Any]]
 def _describe(value: Any) -> str:
     kind = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
             list: "a list", dict: "a table"}.get(type(value), type(value).__name__)
-    return f"{json.dumps(value) if isinstance(value, (str, int, float, bool)) else kind} ({kind})"
+    if isinstance(value, (str, int, float, bool)):
+        return f"{json.dumps(value)} ({kind})"
+    return kind
 
 
 def _check(path: Path, key: str, value: Any, hint: Any, multiple: bool) -> Any:

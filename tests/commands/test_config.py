@@ -236,3 +236,9 @@ def test_a_saved_encoder_config_reads_back_as_train_encoder_options(tmp_path):
                  "channels_last": False, "episodes": "0,1,3", "val_episodes": "none", "val_every": 0,
                  "checkpoint_every": 50, "keep_checkpoints": False, "seed": 3, "threads": 2,
                  "opt": ["temperature=0.2"]}  # steps: from the epochs; resume/overwrite: never
+
+
+def test_a_list_for_a_single_valued_option_is_named_as_such(tmp_path, capsys, recording):
+    (tmp_path / "c.toml").write_text("size = [16]\n")
+    rc, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--config", tmp_path / "c.toml")
+    assert rc == EXIT_USAGE and "key 'size': expected an integer, got a list" in err
