@@ -24,6 +24,25 @@ def _inputs(manifest: dict) -> list[tuple[str, str, None]]:
     return provenance_inputs(manifest, ("dataset", None))
 
 
+def _rerun_options(manifest: dict) -> tuple[str, ...]:
+    """A merged sweep is merged again; a shard (not in the config: read from the recorded command
+    line) is rerun as the same shard."""
+    import shlex
+
+    if manifest.get("merged_from"):
+        return ("--merge",)
+    try:
+        words = shlex.split(str((manifest.get("provenance") or {}).get("command") or ""))
+    except ValueError:
+        return ()
+    for i, w in enumerate(words):
+        if w == "--shard" and i + 1 < len(words):
+            return ("--shard", words[i + 1])
+        if w.startswith("--shard="):
+            return ("--shard", w.split("=", 1)[1])
+    return ()
+
+
 # the sweep manifest's ``config`` (SweepConfig, resolved) -> ablate's options
 SAVED = Saved(
     kind="sweep", command=("ablate",), section="config",
@@ -40,7 +59,7 @@ SAVED = Saved(
             "device": "device"},
     # settings only the library sets, at these values from the command line
     fixed={"sim_mode": "current", "encoder_options": {}, "neighbour_queries": 4},
-    inputs=_inputs, rerun_options=lambda m: ("--merge",) if m.get("merged_from") else (),
+    inputs=_inputs, rerun_options=_rerun_options,
     deterministic=False)  # every cell records its evaluation time (eval_s)
 
 

@@ -242,3 +242,11 @@ def test_a_list_for_a_single_valued_option_is_named_as_such(tmp_path, capsys, re
     (tmp_path / "c.toml").write_text("size = [16]\n")
     rc, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--config", tmp_path / "c.toml")
     assert rc == EXIT_USAGE and "key 'size': expected an integer, got a list" in err
+
+
+def test_a_sweep_rerun_keeps_its_shard_or_merge():
+    rerun_options = SAVED["sweep"].rerun_options
+    assert rerun_options({"provenance": {"command": "holodex ablate ds --out s --shard 1/4"}}) == ("--shard", "1/4")
+    assert rerun_options({"provenance": {"command": "holodex ablate ds --shard=0/2 --out s"}}) == ("--shard", "0/2")
+    assert rerun_options({"provenance": {"command": "holodex ablate ds --out s"}}) == ()
+    assert rerun_options({"merged_from": ["a", "b"], "provenance": {}}) == ("--merge",)
