@@ -32,7 +32,7 @@ from holodex_cli.errors import HolodexError, Interrupted, LossyResult
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
-    "inspect", "ingest", "train_encoder", "build_index", "export", "act",
+    "inspect", "ingest", "train_encoder", "build_index", "export", "export_dataset", "act",
     "ablate", "report", "quickstart", "sim", "serve",
 ]
 
@@ -114,7 +114,9 @@ _plain_help(app)
 
 
 def _fail(message: str, code: int) -> None:
-    _ui.err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    from rich.markup import escape  # a message is plain text: "holodex[lerobot]" is no markup tag
+
+    _ui.err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     sys.exit(code)
 
 

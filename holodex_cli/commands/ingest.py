@@ -14,7 +14,8 @@ def register(app: typer.Typer) -> None:
     @app.command("ingest")
     def ingest_command(
         sources: List[Path] = typer.Argument(..., help="MCAP files, rosbag2 folders, ROS 1 .bag / ROS 2 .db3 "
-                                                        "files, or folders of them; one episode each."),
+                                                        "files, or folders of them; one episode each; or a "
+                                                        "LeRobot v3 dataset folder (an episode per episode)."),
         out: Path = typer.Option(..., "--out", "-o", help="Dataset directory to create."),
         camera: List[str] = typer.Option([], "--camera", help="Camera topic, TOPIC[=NAME]; repeatable. "
                                          "Default: every colour image topic, named by its first path component."),

@@ -104,7 +104,7 @@ class _Context:
 
     def episode(self, src: Source) -> EpisodeOutcome:
         cfg = self.cfg
-        with src.open(salvage=cfg.salvage, video=cfg.video) as rec:
+        with src.open(salvage=cfg.salvage, video=cfg.video, scratch=self.tmp) as rec:
             hasher = _Hasher(rec.files)
             try:
                 try:

@@ -2,7 +2,8 @@
 
 A source is an MCAP file, a ROS 1 ``.bag``, a ROS 2 ``.db3``, a rosbag2 folder (``metadata.yaml``
 plus its storage files: one episode even when split), or a folder of any of those (one episode
-each, in name order).
+each, in name order). A LeRobot v3 dataset folder (``meta/info.json``) gives one source per
+episode (``holodex_cli.io.lerobot_source``).
 """
 
 from __future__ import annotations
@@ -27,14 +28,21 @@ RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
 @dataclass
 class Source:
     path: Path
-    kind: str  # "mcap", "rosbag2-mcap", "rosbag2-sqlite3", "ros1-bag"
+    kind: str  # "mcap", "rosbag2-mcap", "rosbag2-sqlite3", "ros1-bag", "lerobot"
     files: list[Path] = field(default_factory=list)
     name: str = ""
     compressed: bool = False  # rosbag2 per-file/per-message compression
+    episode: int | None = None  # lerobot: the episode of the dataset at ``path``
 
-    def open(self, *, salvage: bool = False, video: "VideoConfig | None" = None) -> Recording:
+    def open(self, *, salvage: bool = False, video: "VideoConfig | None" = None,
+             scratch: Path | None = None) -> Recording:
         """The recording, with its video streams (CompressedVideo in it, files beside it) read as
-        image topics (see holodex_cli.io.video_recording)."""
+        image topics (see holodex_cli.io.video_recording). ``scratch``: a folder inside the
+        command's output where a reader may keep caches (LeRobot's parquet cache)."""
+        if self.kind == "lerobot":
+            from holodex_cli.io.lerobot_source import LeRobotRecording
+
+            return LeRobotRecording(self.path, self.episode or 0, scratch=scratch, salvage=salvage)
         from holodex_cli.io.video_recording import with_video
 
         return with_video(self._open(salvage), video)
@@ -131,14 +139,27 @@ def source_for(path: str | Path) -> Source:
     return _file_source(path)
 
 
+def lerobot_sources(path: Path) -> list[Source]:
+    """One source per episode of the LeRobot dataset at ``path`` (its meta/info.json checked)."""
+    from holodex_cli.io.lerobot import read_info
+    from holodex_cli.io.lerobot_source import episode_names
+
+    info = read_info(path)
+    return [Source(path, "lerobot", [], name, episode=i) for i, name in enumerate(episode_names(info))]
+
+
 def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:
     """Expand SRC arguments into sources (folders of recordings become one source per entry)."""
     out: list[Source] = []
-    seen: set[Path] = set()
+    seen: set[tuple[Path, int | None]] = set()
     for p in map(Path, paths):
         if not p.exists():
             raise InputError("no such file or directory", path=p)
-        if p.is_dir() and not (p / "metadata.yaml").exists():
+        from holodex_cli.io.lerobot import is_lerobot_dir
+
+        if is_lerobot_dir(p):
+            found = lerobot_sources(p)
+        elif p.is_dir() and not (p / "metadata.yaml").exists():
             entries = sorted((c for c in p.iterdir()
                               if (c.is_file() and c.suffix.lower() in RECORDING_SUFFIXES)
                               or (c.is_dir() and (c / "metadata.yaml").exists())), key=_natural_key)
@@ -148,7 +169,7 @@ def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:
         else:
             found = [source_for(p)]
         for s in found:
-            key = s.path.resolve()
+            key = (s.path.resolve(), s.episode)
             if key in seen:
                 log.warning("%s given twice; ingesting it once", s.path)
                 continue

@@ -66,9 +66,18 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "camera"
 
 
+LEROBOT_IMAGE_PREFIX = "observation.images."  # a LeRobot camera feature: named after the rest
+
+
+def _name_parts(topic: str) -> list[str]:
+    if "/" not in topic and topic.startswith(LEROBOT_IMAGE_PREFIX) and len(topic) > len(LEROBOT_IMAGE_PREFIX):
+        return [_safe(topic[len(LEROBOT_IMAGE_PREFIX):])]
+    return [_safe(p) for p in topic.split("/") if p] or ["camera"]
+
+
 def camera_names(topics: list[str]) -> list[str]:
     """Default names: the first path component, or more components where those clash."""
-    parts = [[_safe(p) for p in t.split("/") if p] or ["camera"] for t in topics]
+    parts = [_name_parts(t) for t in topics]
     names = [p[0] for p in parts]
     for depth in range(2, max((len(p) for p in parts), default=1) + 1):
         clashes = {n for n in names if names.count(n) > 1}
