@@ -8,11 +8,14 @@ from typing import Optional
 
 import typer
 
+from holodex_cli.commands._config import configurable
+
 FORMATS = ("lerobot",)
 
 
 def register(app: typer.Typer) -> None:
     @app.command("export-dataset")
+    @configurable()
     def export_dataset(
         dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
         fmt: str = typer.Option(..., "--format", help="Output format: lerobot (a LeRobot v3 dataset; "

@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
     @sim.command("record")
     @configurable(SAVED_RECORD)
     def record_command(
-        task: str = typer.Option(..., "--task", help="Task name: rotate | spin | touch."),
+        task: str = typer.Option(..., "--task", help="Task name: rotate | can-spin | spin | touch."),
         episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
         seed: int = typer.Option(0, "--seed", help="Base seed; episode i uses (seed, i)."),
         out: Path = typer.Option(..., "--out", "-o", help="Directory to create (one MCAP per episode)."),
@@ -77,7 +77,7 @@ def register(app: typer.Typer) -> None:
                                      "'state-nn' (VINN on the joint state) or 'pose-nn' (VINN "
                                      "retrieving by the object's true pose: a perfect encoder); "
                                      "the last three need --demos."),
-        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
+        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | can-spin | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),

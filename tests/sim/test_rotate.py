@@ -65,6 +65,28 @@ def test_object_rests_on_the_palm_and_stays_out_of_the_state():
     world.close()
 
 
+def test_the_goal_is_a_visible_orientation_reached_from_a_random_start():
+    task = RotateTask()
+    needed = []
+    for episode in range(12):
+        _, start = _episode(seed=5, episode=episode)
+        world = start.world
+        yaw0 = world.rot_start_yaw
+        turn = (task.goal_yaw - yaw0) % (2 * math.pi)  # counter-clockwise turn left to the goal
+        assert task.turn_range[0] - 1e-9 <= turn <= task.turn_range[1] + 1e-9
+        assert math.isclose(world.rot_needed, turn, abs_tol=1e-9)
+        needed.append(turn)
+        # short of the goal direction: not yet; at it: success (the mark points at the fingers)
+        _place(task, world, 0.0, -0.04, PALM_TOP + half_height(world.object),
+               task.goal_yaw - math.radians(3))
+        assert not task.success(world) and 0.5 < task.progress(world) < 1.0
+        _place(task, world, 0.0, -0.04, PALM_TOP + half_height(world.object),
+               task.goal_yaw + math.radians(1))
+        assert task.success(world)
+        world.close()
+    assert max(needed) - min(needed) > math.radians(30)  # how far to turn varies per episode
+
+
 def test_couples_push_counter_clockwise():
     for obj in CATALOGUE:
         for pair in couples(obj):
@@ -100,12 +122,12 @@ def test_object_off_the_palm_is_a_failure_even_when_turned():
     task, start = _episode(episode=3)
     world = start.world
     obj = world.object
-    yaw0 = world.rot_start_yaw
-    # turned 95 degrees and resting on the palm: success
-    _place(task, world, 0.0, -0.04, PALM_TOP + half_height(obj), yaw0 + math.radians(95))
+    goal = task.goal_yaw + math.radians(5)  # the mark just past the goal direction
+    # turned to the goal and resting on the palm: success
+    _place(task, world, 0.0, -0.04, PALM_TOP + half_height(obj), goal)
     assert task.in_hand(world) and task.success(world) and task.progress(world) == 1.0
     # the same turn, but pushed off the palm's free edge: it falls to the table, a failure
-    _place(task, world, -0.085, -0.04, PALM_TOP + half_height(obj), yaw0 + math.radians(95))
+    _place(task, world, -0.085, -0.04, PALM_TOP + half_height(obj), goal)
     world.step(400)
     assert float(task.object_position(world)[2]) < PALM_TOP - 0.02  # on its way down / on the table
     assert task.failed(world) and not task.in_hand(world) and not task.success(world)
@@ -121,7 +143,7 @@ def test_tipped_over_object_does_not_count():
     task, start = _episode(episode=0)
     world = start.world
     adr = world.rot_qadr
-    yaw = world.rot_start_yaw + math.radians(95)
+    yaw = task.goal_yaw + math.radians(5)
     tilt = math.radians(60)  # about x, after the yaw
     qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
     qx = np.array([math.cos(tilt / 2), math.sin(tilt / 2), 0, 0])
@@ -130,7 +152,7 @@ def test_tipped_over_object_does_not_count():
     world.data.qpos[adr:adr + 3] = (0.0, -0.04, PALM_TOP + 0.03)
     world.data.qpos[adr + 3:adr + 7] = quat
     mujoco.mj_forward(world.model, world.data)
-    assert abs(task.rotation(world)) > math.radians(90)  # turned, but on its side
+    assert task.rotation(world) >= world.rot_needed  # turned far enough, but on its side
     assert not task.in_hand(world) and not task.success(world)
     world.close()
 

@@ -6,6 +6,7 @@ from holodex_cli.errors import UsageError
 from holodex_cli.sim.tasks.base import EpisodeSetup, Task
 
 _FACTORIES = {
+    "can-spin": ("holodex_cli.sim.tasks.can_spin", "CanSpinTask"),
     "rotate": ("holodex_cli.sim.tasks.rotate", "RotateTask"),
     "spin": ("holodex_cli.sim.tasks.spin", "SpinTask"),
     "touch": ("holodex_cli.sim.tasks.touch", "TouchTask"),

@@ -1,17 +1,23 @@
-"""In-hand task (the paper's planar rotation): turn a free object on the upturned palm by 90°.
+"""In-hand task (the paper's planar rotation): turn a free object on the upturned palm to a goal.
 
 The hand lies palm up (``scene.PALM_UP``), the wrist fixed. A free object (a bar, a can, a
 cross, a block, a tee; each with a pale mark on top so that its yaw shows in the images)
-rests on the palm at a random position (a 3.6 x 2 cm patch of the palm's front half) and a
-random yaw. Success: it has turned >= 90 degrees counter-clockwise about the palm normal (seen
-from above) from its starting yaw within 30 s and is still in the hand (at palm height and
-upright). An object that falls off the hand is a failure (``failed``), and the teacher stops.
-The teacher (``rotate_teacher``) twists the object between two fingertips.
+rests on the palm at a random position (a 3.6 x 2 cm patch of the palm's front half), its mark
+turned 60-120 degrees clockwise of the goal direction (+y, towards the fingers). Success: it
+has turned counter-clockwise about the palm normal (seen from above) until the mark reaches the
+goal direction, within 30 s, and is still in the hand (at palm height and upright). An object
+that falls off the hand is a failure (``failed``), and the teacher stops. The teacher
+(``rotate_teacher``) twists the object between two fingertips.
 
-Measured when the task was added (``evaluate``, 50-60 episodes): teacher 50/50 (seed 0, all
-objects), 59/60 (seed 1, all), 56/60 (seed 2, train), 48/50 (seed 7000, train), 50/50 (seed
-7000, unseen); random 0/50 (seed 0); with 30 demos recorded on seed 5150, blind replay 14/50
-and state-nn 2/50 (seed 7000, train). The long bar is the hardest object (most failures).
+Why the goal is an orientation and not "90 degrees from wherever it started" (as until this
+release): from one image a memoryless policy cannot tell how far the object has turned since a
+start it never saw, and a demo's last frames (object at rest, hand open) look like another
+demo's first. Traced on the development seeds, VINN re-picked those end frames and stalled
+short of the turn (the 90-degree-symmetric cross at 77-78 degrees, every time). With a goal
+the cameras show, a finished object never looks like one that is about to start.
+
+Measured with this goal (development seeds: demos 5150, eval 2000): teacher 30/30 (all
+objects); with 30 demos blind replay 9/50 and state-nn 2/50 (training objects).
 """
 
 from __future__ import annotations
@@ -29,7 +35,6 @@ from holodex_cli.sim.teacher import TaskTeacher, TeacherParams
 
 mujoco = gl.import_mujoco()
 
-GOAL_RAD = math.pi / 2
 PALM_TOP = PALM_UP.hand_pos[2] + 0.0111  # z of the palm's surface (palm box top in hand x)
 PALM_X = (-0.0565, 0.0565)  # the palm's extent in world x and y
 PALM_Y = (-0.095, 0.0)
@@ -190,11 +195,17 @@ def _geoms(obj: ObjectSpec) -> str:
 
 class RotateTask(Task):
     name = "rotate"
-    description = ("rotate the object on the upturned palm 90 degrees counter-clockwise "
-                   "within 30 s, without dropping it")
+    description = ("rotate the object on the upturned palm counter-clockwise until its mark "
+                   "points towards the fingers (a 60-120 degree turn) within 30 s, without "
+                   "dropping it")
     time_limit_s = 30.0
     catalogue = CATALOGUE
     rig = PALM_UP
+    # The goal is a visible orientation: the mark pointing along +y (towards the fingers). The
+    # start is that far clockwise of it (uniform), so how far to turn depends on what the
+    # cameras show, and a finished object never looks like one that is about to start.
+    goal_yaw = math.pi / 2
+    turn_range = (math.radians(60), math.radians(120))
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
         z = PALM_TOP + half_height(obj)
@@ -202,8 +213,9 @@ class RotateTask(Task):
                 '<freejoint name="rot_free"/>' + _geoms(obj) + '</body>', "")
 
     def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
+        turn = float(rng.uniform(*self.turn_range))
         return {"x": float(rng.uniform(*START_X)), "y": float(rng.uniform(*START_Y)),
-                "yaw": float(rng.uniform(0, 2 * math.pi))}
+                "yaw": float(math.remainder(self.goal_yaw - turn, 2 * math.pi))}
 
     def reset(self, world, setup: EpisodeSetup) -> None:
         world.reset(setup.hand_q)
@@ -217,6 +229,7 @@ class RotateTask(Task):
         d.qpos[world.rot_qadr:world.rot_qadr + 7] = (
             pose["x"], pose["y"], z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         world.rot_start_yaw = float(yaw)
+        world.rot_needed = float(np.mod(self.goal_yaw - yaw, 2 * math.pi))  # the turn to the goal
         world.rot_rest_z = PALM_TOP + half_height(world.object)
         mujoco.mj_forward(m, d)
 
@@ -250,12 +263,12 @@ class RotateTask(Task):
         return self.dropped(world)
 
     def success(self, world) -> bool:
-        return self.in_hand(world) and self.rotation(world) >= GOAL_RAD
+        return self.in_hand(world) and self.rotation(world) >= world.rot_needed
 
     def progress(self, world) -> float:
         if not self.in_hand(world):
             return 0.0
-        return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))
+        return float(np.clip(self.rotation(world) / world.rot_needed, 0.0, 1.0))
 
     def object_pose(self, world) -> dict[str, float]:
         """Privileged: object centre (m), yaw (rad) and the turn since the start (rad)."""
@@ -265,10 +278,12 @@ class RotateTask(Task):
 
     @staticmethod
     def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, float]:
-        """Centre offset on the palm (mm) and difference in how far each has turned (deg)."""
+        """Centre offset on the palm (mm) and yaw difference (deg, by the mark: the goal is an
+        orientation, so the yaw says how far is left to turn)."""
         mm = 1000.0 * np.hypot(np.subtract(a["x"], b["x"]), np.subtract(a["y"], b["y"]))
-        deg = np.abs(np.degrees(np.subtract(a["turned"], b["turned"])))
-        return {"position_mm": mm, "turned_deg": deg, "cost": mm + deg}
+        d = np.mod(np.subtract(a["yaw"], b["yaw"]), 2 * np.pi)
+        deg = np.degrees(np.minimum(d, 2 * np.pi - d))
+        return {"position_mm": mm, "yaw_deg": deg, "cost": mm + deg}
 
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
         from holodex_cli.sim.tasks.rotate_teacher import RotateTeacher

@@ -21,8 +21,7 @@ import numpy as np
 from holodex_cli.sim import gl
 from holodex_cli.sim.hand_mjcf import FINGER_JOINTS, FINGERS, TIP_RADIUS
 from holodex_cli.sim.kinematics import FingerIK
-from holodex_cli.sim.tasks.rotate import (GOAL_RAD, PALM_TOP, couples, half_height, pinches,
-                                          ray_extent)
+from holodex_cli.sim.tasks.rotate import PALM_TOP, couples, half_height, pinches, ray_extent
 from holodex_cli.sim.tasks.rotate_reach import GRID_STEP, GRID_X0, GRID_Y0, REACH_MAP
 from holodex_cli.sim.teacher import REST_POSE, TaskTeacher, TeacherParams, _min_jerk
 
@@ -333,4 +332,4 @@ def _yaw(data, body: int) -> float:
     return math.atan2(r[1, 0], r[0, 0])
 
 
-__all__ = ["GOAL_RAD", "RotateTeacher"]
+__all__ = ["RotateTeacher"]

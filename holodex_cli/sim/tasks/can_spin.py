@@ -1,0 +1,62 @@
+"""In-hand task (the paper's can spinning): spin an upright can on the upturned palm by about half a turn.
+
+The rig, the placement and the teacher are ``rotate``'s (palm up, wrist fixed, a free object at a
+random position on the palm's front half); the objects are cans (upright cylinders of different
+radius, height and colour, each with a pale mark on top: the only thing that shows a can's
+spin), and the goal is the same visible orientation, the mark pointing towards the fingers,
+from a start 150-210 degrees clockwise of it: >= half a turn counter-clockwise about the palm
+normal within 30 s, the can still upright in the hand. A can is turned only by pinching it
+between two digits and sweeping (friction does the turning), several strokes in a row, so a
+blind replay of a demo has to land each pinch on a can that sits elsewhere.
+
+Measured when the task was added (development seeds: demos 5150, eval 2000): teacher 30/30
+(all objects); with 30 demos blind replay 10/50 and state-nn 2/50 (training objects).
+"""
+
+from __future__ import annotations
+
+import math
+
+from holodex_cli.sim.objects import ObjectSpec
+from holodex_cli.sim.tasks.base import EpisodeSetup
+from holodex_cli.sim.tasks.rotate import RotateTask
+
+
+def _can(name, radius, half_height, rgba, split):
+    return ObjectSpec(name=name, shape="disc", size=(radius, half_height), rgba=rgba, split=split)
+
+
+CATALOGUE = (
+    _can("red-can", 0.024, 0.017, (0.85, 0.15, 0.12, 1), "train"),
+    _can("green-can", 0.020, 0.019, (0.2, 0.7, 0.25, 1), "train"),
+    _can("blue-can", 0.026, 0.015, (0.15, 0.3, 0.85, 1), "train"),
+    _can("yellow-can", 0.022, 0.016, (0.92, 0.85, 0.15, 1), "unseen"),
+    _can("purple-can", 0.025, 0.018, (0.55, 0.2, 0.7, 1), "unseen"),
+    _can("teal-can", 0.019, 0.017, (0.1, 0.6, 0.65, 1), "unseen"),
+)
+
+
+class CanSpinTask(RotateTask):
+    name = "can-spin"
+    description = ("spin the can on the upturned palm counter-clockwise until its mark points "
+                   "towards the fingers (a 150-210 degree turn) within 30 s, without dropping "
+                   "or tipping it")
+    catalogue = CATALOGUE
+    turn_range = (math.radians(150), math.radians(210))
+
+    def reset(self, world, setup: EpisodeSetup) -> None:
+        super().reset(world, setup)
+        world.rot_turned = 0.0
+        world.rot_last_yaw = world.rot_start_yaw
+
+    def rotation(self, world) -> float:
+        """Counter-clockwise turn since the start (rad), unwrapped: half a turn and more.
+
+        Every call adds the wrapped yaw change since the previous call; the scoring loop checks
+        every 20 ms and a can cannot turn by half a turn in that time.
+        """
+        yaw = self.object_yaw(world)
+        delta = yaw - world.rot_last_yaw
+        world.rot_turned += math.atan2(math.sin(delta), math.cos(delta))
+        world.rot_last_yaw = yaw
+        return world.rot_turned
