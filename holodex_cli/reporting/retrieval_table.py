@@ -12,7 +12,7 @@ from typing import Any
 from holodex_cli.reporting.tables import Table, method_key, method_label
 
 
-UNITS = {"position_mm": "{:.1f} mm", "angle_deg": "{:.1f}°"}
+UNITS = {"position_mm": "{:.1f} mm", "angle_deg": "{:.1f}°", "yaw_deg": "yaw {:.1f}°"}
 
 
 def _fmt(errors: dict[str, float]) -> str:
