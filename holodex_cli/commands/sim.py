@@ -8,6 +8,24 @@ from typing import Optional
 import typer
 
 from holodex_cli.commands import _ui
+from holodex_cli.commands._config import Saved, configurable, joined
+
+
+def _depth(value, cfg: dict) -> bool:
+    """--depth records cam_1's depth (when cam_1 is recorded)."""
+    return "cam_1" in (value or ())
+
+
+# the sim recording's manifest ``config`` (RecordConfig) -> sim record's options
+SAVED_RECORD = Saved(
+    kind="sim-recording", command=("sim", "record"), section="config",
+    fields={"task": "task", "episodes": "episodes", "seed": "seed", "objects": "objects",
+            "image_size": "size", "cameras": ("cameras", joined), "depth_cameras": ("depth", _depth),
+            "camera_hz": "camera-hz", "joint_state_hz": "joint-state-hz",
+            "command_hz": "command-hz", "jpeg_quality": "jpeg-quality"},
+    # sensor-noise settings only the library sets, at these values from the command line
+    fixed={"camera_jitter_ms": 1.0, "drop_probability": 0.01, "min_duration_s": 0.0, "extra": {}},
+    inputs_required=False)
 
 
 def register(app: typer.Typer) -> None:
@@ -16,8 +34,9 @@ def register(app: typer.Typer) -> None:
     app.add_typer(sim, name="sim")
 
     @sim.command("record")
+    @configurable(SAVED_RECORD)
     def record_command(
-        task: str = typer.Option(..., "--task", help="Task name: rotate | spin | touch."),
+        task: str = typer.Option(..., "--task", help="Task name: rotate | can-spin | spin | touch."),
         episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
         seed: int = typer.Option(0, "--seed", help="Base seed; episode i uses (seed, i)."),
         out: Path = typer.Option(..., "--out", "-o", help="Directory to create (one MCAP per episode)."),
@@ -51,13 +70,14 @@ def register(app: typer.Typer) -> None:
                  + (f"; failed, kept and marked: {failed}" if failed else "") + ")")
 
     @sim.command("eval")
+    @configurable()
     def eval_command(
         policy: str = typer.Argument(..., help="Policy bundle directory, or a reference: 'teacher' "
                                      "(privileged), 'random', 'replay' (a demo played back blind) "
                                      "'state-nn' (VINN on the joint state) or 'pose-nn' (VINN "
                                      "retrieving by the object's true pose: a perfect encoder); "
                                      "the last three need --demos."),
-        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
+        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | can-spin | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),
