@@ -17,7 +17,7 @@ SAVED = Saved(
             "threads": "threads"},
     # FAISS parameters only the library sets, at these values from the command line
     fixed={"hnsw_m": 32, "hnsw_ef_construction": 40, "hnsw_ef_search": 64, "ivf_nlist": None,
-           "ivf_nprobe": 8},
+           "ivf_nprobe": 16},
     inputs=lambda m: provenance_inputs(m, ("dataset", None), ("encoder", "--encoder")))
 
 

@@ -21,7 +21,7 @@ SAVED = Saved(
     fields={"options.k": "k", "options.weighting": "weighting", "options.temperature": "temperature",
             "options.mode": "mode", "options.k_ahead": "k-ahead", "options.buffer": "buffer",
             "options.state_weight": "state-weight", "options.candidates": "candidates",
-            "options.follow": "follow"},
+            "options.follow": "follow", "quantize": "quantize"},
     # index: the argument; min_step: set in code only, 0 from the command line
     ignore=frozenset({"index"}), fixed={"options.min_step": 0.0},
     inputs=_index)

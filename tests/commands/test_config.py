@@ -174,7 +174,8 @@ def _commands(group, prefix=()):
 def test_every_pipeline_command_has_config_and_every_table_names_real_options():
     group = typer.main.get_command(app)
     commands = dict(_commands(group))
-    for name in [("ingest",), ("train-encoder",), ("build-index",), ("export",), ("act",), ("ablate",),
+    for name in [("ingest",), ("train-encoder",), ("build-index",), ("export",), ("export-dataset",),
+                 ("act",), ("ablate",),
                  ("report",), ("quickstart",), ("sim", "record"), ("sim", "eval")]:
         assert any("--config" in p.opts for p in commands[name].params), name
     assert set(SAVED) == {"dataset", "encoder", "index", "policy", "sim-recording", "sweep", "report"}
@@ -183,6 +184,21 @@ def test_every_pipeline_command_has_config_and_every_table_names_real_options():
         targets = {e if isinstance(e, str) else e[0] for e in saved.fields.values()}
         assert targets <= options, (kind, targets - options)
         assert not set(saved.fields) & (set(saved.ignore) | set(saved.fixed)), kind
+
+
+def test_fixed_settings_are_the_library_defaults():
+    """A library default that changes must change the table too, or --config ARTEFACT refuses
+    every artefact made with the new default."""
+    import dataclasses
+
+    from holodex_cli.knn.index_store import IndexConfig
+    from holodex_cli.vinn_core.retrieval import VinnOptions
+
+    defaults = {"index": {f.name: f.default for f in dataclasses.fields(IndexConfig)},
+                "policy": {f"options.{f.name}": f.default for f in dataclasses.fields(VinnOptions)}}
+    for kind, values in defaults.items():
+        for field, value in SAVED[kind].fixed.items():
+            assert values[field] == value, (kind, field)
 
 
 def _read_saved(tmp_path, path, manifest):
