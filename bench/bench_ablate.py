@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from holodex_cli.ablation import SweepConfig, run_sweep  # noqa: E402
 from holodex_cli.ablation.config import head_options  # noqa: E402
-from tests.synthetic import make_dataset  # noqa: E402
+from bench._fixtures import make_dataset  # noqa: E402
 
 
 def main() -> None:

@@ -268,7 +268,7 @@ def bench_build(args, root: Path) -> None:
     from holodex_cli.knn.build import build_index
     from holodex_cli.knn.index_store import IndexConfig
     from holodex_cli.models.encoder_store import camera_preprocess_from_dataset, save_encoder
-    from tests.synthetic import make_dataset
+    from bench._fixtures import make_dataset
 
     ds = make_dataset(root / "ds", episodes=4, frames=64, size=128)
     torch.manual_seed(0)

@@ -185,7 +185,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
 
-    from tests.synthetic import make_dataset
+    from bench._fixtures import make_dataset
 
     work = Path(tempfile.mkdtemp(prefix="holodex_bench_"))
     try:

@@ -112,7 +112,7 @@ def _states(w, duration: float, records: list) -> None:
 
     sys.path.insert(0, str(ROOT))
     from holodex_cli.io.ros2_schemas import SCHEMAS, header
-    from tests.io.recordings import cdr_encode
+    from bench._fixtures import cdr_encode
 
     sid = w.register_schema("sensor_msgs/msg/JointState", "ros2msg", SCHEMAS["sensor_msgs/msg/JointState"].encode())
     cid = w.register_channel("/joint_states", "cdr", sid)

@@ -1,54 +1,13 @@
 """Small synthetic datasets built in code, shared by the tests of every stage.
 
-Each episode is a smooth joint trajectory; each frame draws a bright square whose position is
-a known function of the state, on a background whose colour depends on the episode, so an
-encoder can learn something and nearest neighbours are meaningful.
+One copy, in ``bench/_fixtures.py`` (the benchmarks build the same datasets and may not import
+from ``tests/``): each episode is a smooth joint trajectory; each frame draws a bright square
+whose position is a known function of the state, on a background whose colour depends on the
+episode, so an encoder can learn something and nearest neighbours are meaningful.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from bench._fixtures import JOINTS, make_dataset, render_state
 
-import numpy as np
-
-from holodex_cli.artifacts import atomic_directory
-from holodex_cli.io.dataset import CameraSpec, Dataset, DatasetWriter
-
-JOINTS = [f"joint_{i}.0" for i in range(16)]
-
-
-def render_state(state: np.ndarray, size: int, background: np.ndarray) -> np.ndarray:
-    img = np.empty((size, size, 3), np.uint8)
-    img[:] = background
-    s = max(2, size // 6)
-    cy = int((np.tanh(state[0]) * 0.5 + 0.5) * (size - s))
-    cx = int((np.tanh(state[1]) * 0.5 + 0.5) * (size - s))
-    img[cy:cy + s, cx:cx + s] = (255, 255, 255)
-    img[:2, :2] = (255, 0, 0)  # a red corner: channel order can be checked
-    return img
-
-
-def make_dataset(path: str | Path, *, episodes: int = 3, frames: int = 20,
-                 cameras: tuple[str, ...] = ("cam_1",), size: int = 32, state_dim: int = 16,
-                 skip: int = 1, seed: int = 0, depth: bool = False) -> Dataset:
-    rng = np.random.default_rng(seed)
-    specs = [CameraSpec(name=c, topic=f"/{c}/image", height=size, width=size,
-                        source_height=size, source_width=size,
-                        depth_topic=f"/{c}/depth" if depth else None) for c in cameras]
-    with atomic_directory(path) as tmp:
-        w = DatasetWriter(tmp, specs, JOINTS[:state_dim] if state_dim <= 16 else
-                          [f"j{i}" for i in range(state_dim)], skip=skip, hz=5.0)
-        for e in range(episodes):
-            w.begin_episode(f"episode_{e}", source=f"synthetic://{e}", metadata={"seed": seed})
-            t = np.arange(frames) / 5.0
-            phase = rng.uniform(0, 2 * np.pi, state_dim)
-            states = (np.sin(t[:, None] * 0.8 + phase[None]) * 1.5).astype(np.float32)
-            bg = rng.integers(0, 120, 3)
-            imgs = np.stack([render_state(s, size, bg) for s in states])
-            w.append(images={c: imgs for c in cameras}, states=states,
-                     timestamps=(1_000_000_000 * (e * 1000 + t)).astype(np.int64),
-                     tick_index=np.arange(frames),
-                     depth={c: (imgs[..., 0].astype(np.uint16) * 4) for c in cameras} if depth else None)
-            w.end_episode()
-        w.close(source="synthetic")
-    return Dataset.open(path)
+__all__ = ["JOINTS", "make_dataset", "render_state"]

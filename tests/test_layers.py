@@ -140,3 +140,33 @@ def test_the_checker_sees_function_local_and_relative_imports(tmp_path):
         assert _imports(pkg / "__init__.py") == {"holodex_cli.demo", "holodex_cli.demo.a"}
     finally:
         PACKAGE = saved
+
+
+BENCH = PACKAGE.parent / "bench"
+
+
+def _top_level_imports(path: Path) -> set[str]:
+    """Absolute modules ``path`` imports, anywhere in it (a relative import names no package)."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.add(node.module)
+    return found
+
+
+def test_bench_does_not_import_from_tests():
+    scripts = sorted(BENCH.glob("*.py"))
+    assert scripts, f"no scripts under {BENCH}"
+    bad = sorted(f"{p.name} -> {m}" for p in scripts for m in _top_level_imports(p)
+                 if m == "tests" or m.startswith("tests."))
+    assert not bad, "bench/ imports from tests/ (give bench its own helper, e.g. bench/_fixtures.py):\n" + \
+        "\n".join(bad)
+
+
+def test_the_bench_checker_sees_function_local_imports(tmp_path):
+    script = tmp_path / "bench_x.py"
+    script.write_text("import os\n\ndef f():\n    from tests.synthetic import make_dataset\n"
+                      "    import tests.io.recordings\n")
+    assert _top_level_imports(script) == {"os", "tests.synthetic", "tests.io.recordings"}

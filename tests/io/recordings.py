@@ -14,18 +14,17 @@ JSON channels.
 from __future__ import annotations
 
 import base64
-import io
 import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
-from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
 
+from bench._fixtures import cdr_encode
 from holodex_cli.io.ros2_schemas import SCHEMAS, header
 
 T0 = 1_700_000_000 * 1_000_000_000  # ns
@@ -125,20 +124,6 @@ def _compressed_payload(i: int, cam: Cam) -> tuple[str, bytes]:
 
 
 COMPRESSED = ("jpeg", "png", "cdepth16", "cdepth32")
-
-
-def cdr_encode(schema_name: str, messages: Sequence[dict]) -> list[bytes]:
-    """CDR bytes of ROS 2 messages, encoded by mcap_ros2's writer (public API, via a scratch file)."""
-    from mcap_ros2.writer import Writer as Ros2Writer
-
-    buf = io.BytesIO()
-    w = Ros2Writer(buf, compression=CompressionType.NONE)
-    schema = w.register_msgdef(schema_name, SCHEMAS[schema_name])
-    for k, m in enumerate(messages):
-        w.write_message("/x", schema, m, log_time=k)
-    w.finish()
-    buf.seek(0)
-    return [m.data for _, _, m in make_reader(buf).iter_messages(log_time_order=False)]
 
 
 def _stamp(ns: int) -> dict:
