@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from holodex_cli.ablation import SweepConfig, run_sweep  # noqa: E402
 from holodex_cli.ablation.config import head_options  # noqa: E402
+from holodex_cli.threads import set_threads  # noqa: E402
 from bench._fixtures import make_dataset  # noqa: E402
 
 
@@ -42,11 +43,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch/FAISS threads (default: all)")
     args = ap.parse_args()
     if args.threads:
-        import faiss
-        import torch
-
-        torch.set_num_threads(args.threads)
-        faiss.omp_set_num_threads(args.threads)
+        set_threads(args.threads)
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-ablate-"))
     work.mkdir(parents=True, exist_ok=True)

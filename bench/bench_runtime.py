@@ -36,11 +36,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from holodex_cli.imageops import crop_resize, to_model_input  # noqa: E402
 from holodex_cli.bundle.vinn import write_vinn_bundle  # noqa: E402
-from holodex_cli.vinn_core.faiss_index import make_faiss_index, set_faiss_threads  # noqa: E402
+from holodex_cli.vinn_core.faiss_index import make_faiss_index  # noqa: E402
 from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows  # noqa: E402
 from holodex_cli.models.backbones import build_backbone  # noqa: E402
 from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
 from holodex_cli.runtime import Policy  # noqa: E402
+from holodex_cli.threads import set_threads  # noqa: E402
 
 RAW = (240, 320)
 CROP = (40, 0, 240, 240)
@@ -107,8 +108,7 @@ class OriginalApproach:
 
 
 def bench_latency(args, root: Path) -> None:
-    torch.set_num_threads(1)
-    set_faiss_threads(1)
+    set_threads(1)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     backbone = build_backbone("resnet18").eval()

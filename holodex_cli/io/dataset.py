@@ -29,6 +29,7 @@ import numpy as np
 
 from holodex_cli.artifacts import artefact_file, read_manifest, write_manifest
 from holodex_cli.errors import InputError, UsageError
+from holodex_cli.vinn_core.vinn import next_rows
 
 KIND = "dataset"
 FORMAT_VERSION = 1
@@ -74,15 +75,18 @@ class EpisodeInfo:
 
 
 def next_indices(episodes: Sequence[EpisodeInfo], k: int, n: int | None = None) -> np.ndarray:
-    """Row index ``k`` steps ahead of every row, clamped at its own episode's last row."""
+    """Row index ``k`` steps ahead of every row, clamped at its own episode's last row.
+
+    Computed by ``vinn_core.vinn.next_rows`` (the one k-ahead function) over each row's episode
+    position; a row outside every episode is a run of its own, so it maps to itself.
+    """
     if k < 0:
         raise UsageError(f"k must be >= 0, got {k}")
     n = n if n is not None else (episodes[-1].stop if episodes else 0)
-    out = np.arange(n, dtype=np.int64)
-    for ep in episodes:
-        rows = out[ep.start:ep.stop]
-        np.minimum(rows + k, ep.stop - 1, out=rows)
-    return out
+    run = -1 - np.arange(n, dtype=np.int64)  # rows outside every episode: one run each
+    for i, ep in enumerate(episodes):
+        run[ep.start:ep.stop] = i
+    return next_rows(run, k)
 
 
 def parse_index_list(text: str | None, option: str = "--episodes") -> list[int] | None:

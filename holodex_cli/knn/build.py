@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
                                    refuse_output_over_inputs, sha256_file, write_manifest)
@@ -20,10 +19,12 @@ from holodex_cli.knn import index_store as store
 from holodex_cli.knn.index_store import IndexConfig
 from holodex_cli.knn.embedding import embed_dataset
 from holodex_cli.vinn_core.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
-                                         set_faiss_threads, write_index)
+                                               write_index)
+from holodex_cli.models.device import resolve_device
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
 from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.threads import set_threads
 
 log = logging.getLogger(__name__)
 
@@ -48,16 +49,6 @@ def resolve_cameras(requested: list[str] | None, spec: EncoderSpec, dataset: Dat
     return dataset.cameras
 
 
-def _resolve_device(device: str) -> torch.device:
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise UsageError(f"unknown device {device!r}; use cpu or cuda") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise UsageError(f"device {device!r} asked for but CUDA is not available; use --device cpu")
-    return dev
-
-
 def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | Path,
                 config: IndexConfig | None = None, *, overwrite: bool = False,
                 progress: ProgressFactory = null_progress, command: str | None = None) -> dict[str, Any]:
@@ -67,7 +58,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
         raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of auto, {', '.join(INDEX_TYPES)}")
     if cfg.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
-    device = _resolve_device(cfg.device)
+    device = resolve_device(cfg.device)
     refuse_output_over_inputs(out, [dataset_path, encoder_path])  # before the work, not only at the end
     dataset = Dataset.open(dataset_path)
     encoder_path = Path(encoder_path)
@@ -90,8 +81,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     if cfg.index_type == "ivf" and cfg.ivf_nlist and cfg.ivf_nlist > len(rows):
         raise UsageError(f"--ivf-nlist {cfg.ivf_nlist} exceeds the {len(rows)} frames to index")
     if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-        set_faiss_threads(cfg.threads)
+        set_threads(cfg.threads)
 
     preprocess = camera_preprocess_from_dataset(dataset, cfg.cameras)
     for cam in cfg.cameras:

@@ -19,6 +19,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -28,6 +29,7 @@ from torch import nn
 from holodex_cli.errors import TrainingError, UsageError
 from holodex_cli.imageops import to_model_input
 from holodex_cli.models.backbones import build_backbone
+from holodex_cli.models.embed import embed
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
@@ -187,7 +189,12 @@ class BCModel:
 
 def image_stats(images: Mapping[str, Any], limit: int = 512, seed: int = 0
                 ) -> tuple[list[float], list[float]]:
-    """Per-channel mean/std on [0, 1] pixels over (a sample of) the frames of all cameras."""
+    """Per-channel mean/std on [0, 1] pixels over (a sample of) the frames of all cameras.
+
+    End-to-end BC's statistics, deliberately not ``models.frames.channel_stats`` (the encoder's:
+    every frame, float64, std floor 1/255): BC's published baselines were measured with this
+    float32 sample (std floor 1e-3), and one function would move them.
+    """
     rng = np.random.default_rng(seed)
     chunks = []
     for imgs in images.values():
@@ -297,21 +304,16 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
                    arch=arch, encoder_algo=algo, config=config, curve=curve)
 
 
-@torch.inference_mode()
 def embed_frames(net: BCNet, images: Mapping[str, Any], cameras: Sequence[str],
                  image_size: int, mean: Sequence[float], std: Sequence[float],
                  batch_size: int = 64, device: torch.device | str = "cpu") -> np.ndarray:
-    """Raw (un-standardised) encoder features of frames, in eval mode."""
-    was_training = net.training
-    net.eval()
-    n = len(next(iter(images.values())))
-    out = []
-    for s in range(0, n, batch_size):
-        idx = np.arange(s, min(n, s + batch_size))
-        x = _model_input(images, cameras, idx, image_size, mean, std, torch.device(device))
-        out.append(net.features(x).float().cpu().numpy())
-    net.train(was_training)
-    return np.concatenate(out) if out else np.zeros((0, net.feature_dim * len(cameras)), np.float32)
+    """Raw (un-standardised) encoder features of frames, in eval mode: each camera's embeddings
+    from ``models.embed.embed`` (the one batched inference loop), concatenated in camera order
+    (the layout of ``BCNet.features``)."""
+    spec = SimpleNamespace(image_size=image_size, mean=list(mean), std=list(std),
+                           feature_dim=net.feature_dim)
+    parts = [embed(net.encoder, spec, images[c], batch_size, device) for c in cameras]
+    return np.concatenate(parts, axis=1) if parts else np.zeros((0, 0), np.float32)
 
 
 @torch.inference_mode()

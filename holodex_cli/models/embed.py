@@ -30,7 +30,7 @@ def embed(backbone: nn.Module, spec: Any, images: np.ndarray | torch.Tensor, bat
     in its previous mode afterwards; it must already be on ``device``.
     """
     device = torch.device(device)
-    n = int(images.shape[0])
+    n = len(images)  # an array, a memmap, a tensor or a RowView
     dim = int(getattr(spec, "feature_dim", 0) or getattr(backbone, "feature_dim"))
     out = np.empty((n, dim), dtype=np.float32)
     was_training = backbone.training

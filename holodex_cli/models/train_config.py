@@ -20,7 +20,6 @@ log = logging.getLogger(__name__)
 
 OPTIMIZERS = ("adam", "sgd", "lars")
 PRECISIONS = ("auto", "fp32", "bf16", "fp16")
-DEVICES = ("auto", "cpu", "cuda", "mps")
 SCHEDULES = ("cosine", "constant")
 
 # lr for adam is absolute; for sgd / lars it is per 256 images of global batch (linear scaling)
@@ -73,22 +72,6 @@ class TrainConfig:
     overwrite: bool = False
     num_threads: int | None = None  # torch / FAISS CPU threads; None: all cores
     method_options: dict[str, Any] = field(default_factory=dict)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name not in DEVICES:
-        raise UsageError(f"unknown device {name!r}; choose one of {', '.join(DEVICES)}")
-    if name == "auto":
-        if torch.cuda.is_available():
-            return torch.device("cuda")
-        if getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
-            return torch.device("mps")
-        return torch.device("cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError("--device cuda: no CUDA device is available; use --device cpu")
-    if name == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
-        raise UsageError("--device mps: MPS is not available; use --device cpu")
-    return torch.device(name)
 
 
 def cpu_has_fast_bf16() -> bool:

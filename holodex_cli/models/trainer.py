@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -35,7 +34,8 @@ from holodex_cli.models.embed import autocast_dtype
 from holodex_cli.models.encoder_store import EncoderSpec
 from holodex_cli.models.optim import build_optimizer, lr_at
 from holodex_cli.models.ssl import SSLMethod, build_method
-from holodex_cli.models.train_config import TrainConfig, fingerprint, resolve_device
+from holodex_cli.models.device import resolve_device
+from holodex_cli.models.train_config import TrainConfig, fingerprint
 from holodex_cli.models.train_output import write_encoder
 from holodex_cli.models.train_setup import Prepared, prepare
 from holodex_cli.models.validation import MEASURE, Validator
@@ -66,10 +66,6 @@ def epoch_permutation(seed: int, epoch: int, n: int) -> torch.Tensor:
     return torch.randperm(n, generator=g)
 
 
-def _set_threads(config: TrainConfig, world_size: int) -> None:
-    set_threads(config.num_threads or max(1, (os.cpu_count() or 1) // world_size))
-
-
 def build_model(p: Prepared, device: torch.device) -> SSLMethod:
     c = p.config
     torch.manual_seed(c.seed)
@@ -88,7 +84,7 @@ class _Run:
                  progress: ProgressFactory, command: str | None):
         self.ctx, self.device, self.command = ctx, device, command
         self.progress = progress if ctx.is_main else null_progress
-        _set_threads(config, ctx.world_size)
+        set_threads(config.num_threads, processes=ctx.world_size)
         self.p = prepare(config, device, ctx.world_size, self.progress, load_validation=ctx.is_main)
         self.c = c = self.p.config
         self.method = build_model(self.p, device)

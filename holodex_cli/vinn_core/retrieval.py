@@ -32,7 +32,8 @@ from typing import Any, NamedTuple
 import faiss
 import numpy as np
 
-from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, true_l2
+# next_rows is also imported from here (the runtime and the export build the k-ahead table)
+from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, next_rows, true_l2
 
 
 @dataclass
@@ -102,22 +103,6 @@ class VinnOptions:
 def last_rows(episode: np.ndarray) -> np.ndarray:
     """The last row of each row's run of equal episode ids (its demo's final frame)."""
     return next_rows(episode, len(episode))
-
-
-def next_rows(episode: np.ndarray, k: int) -> np.ndarray:
-    """Row ``k`` ahead of each row within its run of equal episode ids, clamped at the run's end.
-
-    The index tables keep each episode's frames contiguous and in order, so this recomputes the
-    k-ahead table for any k without the dataset.
-    """
-    episode = np.asarray(episode)
-    n = len(episode)
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    change = np.flatnonzero(episode[1:] != episode[:-1]) + 1
-    ends = np.concatenate([change, [n]]) - 1  # last row of each run
-    run_of_row = np.repeat(np.arange(len(ends)), np.diff(np.concatenate([[0], ends + 1])))
-    return np.minimum(np.arange(n, dtype=np.int64) + int(k), ends[run_of_row]).astype(np.int64)
 
 
 class Neighbours(NamedTuple):

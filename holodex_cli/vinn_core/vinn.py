@@ -18,6 +18,24 @@ WEIGHTINGS = ("softmax", "uniform", "nearest")
 ACTION_MODES = ("current", "relative")
 
 
+def next_rows(episode: np.ndarray, k: int) -> np.ndarray:
+    """Row ``k`` ahead of each row within its run of equal episode ids, clamped at the run's end.
+
+    The one k-ahead function: the dataset's ``next_index`` (``io.dataset.next_indices``), the
+    index's and the bundle's ``next_row`` tables all come from it. The tables keep each
+    episode's frames contiguous and in order, so this recomputes the k-ahead table for any k
+    without the dataset.
+    """
+    episode = np.asarray(episode)
+    n = len(episode)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    change = np.flatnonzero(episode[1:] != episode[:-1]) + 1
+    ends = np.concatenate([change, [n]]) - 1  # last row of each run
+    run_of_row = np.repeat(np.arange(len(ends)), np.diff(np.concatenate([[0], ends + 1])))
+    return np.minimum(np.arange(n, dtype=np.int64) + int(k), ends[run_of_row]).astype(np.int64)
+
+
 def true_l2(squared: np.ndarray) -> np.ndarray:
     """FAISS ``IndexFlatL2`` returns squared distances; VINN's softmax wants true ones."""
     return np.sqrt(np.maximum(squared, 0.0))

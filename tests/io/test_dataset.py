@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from holodex_cli.errors import FormatVersionError, InputError, OutputExistsError, UsageError
-from holodex_cli.io.dataset import Dataset, next_indices
+from holodex_cli.io.dataset import Dataset, EpisodeInfo, next_indices
+from holodex_cli.vinn_core.retrieval import next_rows
 from tests.synthetic import make_dataset
 
 
@@ -27,6 +28,24 @@ def test_next_indices_clamp_within_episode(tmp_path):
     with pytest.raises(UsageError):
         next_indices(ds.episodes, -1)
 
+
+
+def test_the_dataset_and_the_vinn_tables_share_one_k_ahead_function(tmp_path):
+    lengths = [1, 4, 2, 7, 3]  # uneven episodes, one of a single frame
+    starts = np.cumsum([0] + lengths[:-1])
+    eps = [EpisodeInfo(index=i, name=f"e{i}", start=int(a), stop=int(a + n))
+           for i, (a, n) in enumerate(zip(starts, lengths))]
+    episode = np.repeat(np.arange(len(lengths)), lengths)
+    for k in range(9):
+        want = [min(r + k, int(starts[e] + lengths[e] - 1)) for r, e in enumerate(episode)]
+        assert next_indices(eps, k).tolist() == want
+        assert next_rows(episode, k).tolist() == want
+    # rows past the last episode map to themselves
+    assert next_indices(eps, 3, n=19).tolist()[-2:] == [17, 18]
+    ds = make_dataset(tmp_path / "ds", episodes=3, frames=6, skip=2)
+    for k in (None, 0, 1, 2, 5):
+        np.testing.assert_array_equal(ds.next_indices(k),
+                                      next_rows(ds.episode_index, ds.skip if k is None else k))
 
 def test_refuses_existing_output(tmp_path):
     make_dataset(tmp_path / "ds")
