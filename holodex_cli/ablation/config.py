@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from holodex_cli.errors import UsageError
+from holodex_cli.models.ssl import method_class, method_names
 
-SSL_ALGOS = ("byol", "simclr", "vicreg", "mocov3")
+SSL_ALGOS = tuple(method_names())  # the SSL registry's methods, in its order
 POLICIES = ("vinn", "bc", "bc-rep")
 GRID_FIELDS = ("algos", "policies", "demos", "seeds")
 # Execution details that do not change a cell's numbers (not part of the fingerprint).
@@ -165,15 +166,7 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
 def head_options(algos: Sequence[str], dim: int) -> dict[str, dict[str, Any]]:
     """Projector/predictor widths of every method set to ``dim`` (cheap heads for quick sweeps;
     the paper defaults are 4096-8192 wide)."""
-    from holodex_cli.models.ssl import METHODS
-
-    out = {}
-    for algo in algos:
-        opts = METHODS[algo].options()
-        out[algo] = {k: int(dim) for k in opts if k.endswith("hidden_dim")}
-        if algo == "vicreg":
-            out[algo]["proj_dim"] = int(dim)
-    return out
+    return {algo: {k: int(dim) for k in method_class(algo).head_width_options()} for algo in algos}
 
 
 def validate(config: SweepConfig) -> SweepConfig:

@@ -8,6 +8,7 @@ from typing import List, Optional
 import typer
 
 from holodex_cli.commands._config import Saved, configurable, joined, negated, provenance_inputs, whole
+from holodex_cli.models.ssl import method_names
 
 
 def _head_dim(value: dict, cfg: dict):
@@ -69,7 +70,7 @@ def register(app: typer.Typer) -> None:
     def ablate(
         paths: List[Path] = typer.Argument(..., help="DATASET (from ingest); with --merge: the shard sweep directories to combine."),
         out: Path = typer.Option(..., "--out", help="Sweep directory (created, or resumed when it exists)."),
-        algos: str = typer.Option("byol,simclr,vicreg,mocov3", "--algos", help="Self-supervised encoders to compare."),
+        algos: str = typer.Option(",".join(method_names()), "--algos", help="Self-supervised encoders to compare."),
         policies: str = typer.Option("vinn,bc,bc-rep", "--policies", help="Policies: vinn, bc (end to end), bc-rep (head on the frozen encoder)."),
         demos: str = typer.Option("1,2,5,10,all", "--demos", help="Dataset sizes in demos ('all' = every training episode)."),
         seeds: int = typer.Option(3, "--seeds", help="Number of seeds (seed values --seed, --seed+1, ...): split, subsets, training."),

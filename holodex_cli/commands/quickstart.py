@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from holodex_cli.commands._config import configurable
+from holodex_cli.models.ssl import method_names
 
 
 def register(app: typer.Typer) -> None:
@@ -16,7 +17,7 @@ def register(app: typer.Typer) -> None:
     def quickstart(
         out: Path = typer.Option(Path("holodex-quickstart"), "--out", help="Directory for every artefact of the run."),
         data: Optional[Path] = typer.Option(None, "--data", help="Recordings to use instead of the bundled data_samples/."),
-        algo: str = typer.Option("byol", "--algo", help="Self-supervised method: byol, simclr, vicreg, mocov3."),
+        algo: str = typer.Option("byol", "--algo", help=f"Self-supervised method: {', '.join(method_names())}."),
         backbone: Optional[str] = typer.Option(None, "--backbone", help="small-spatial (default), small or resnet18/34/50."),
         steps: Optional[int] = typer.Option(None, "--steps", help="Encoder training steps (default 300)."),
         sim_episodes: Optional[int] = typer.Option(None, "--sim-episodes", help="Closed-loop episodes per policy and object set (default 20; 0: none)."),

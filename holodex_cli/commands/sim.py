@@ -9,6 +9,9 @@ import typer
 
 from holodex_cli.commands import _ui
 from holodex_cli.commands._config import Saved, configurable, joined
+from holodex_cli.sim.tasks import task_names
+
+_TASKS = " | ".join(task_names())
 
 
 def _depth(value, cfg: dict) -> bool:
@@ -36,7 +39,7 @@ def register(app: typer.Typer) -> None:
     @sim.command("record")
     @configurable(SAVED_RECORD)
     def record_command(
-        task: str = typer.Option(..., "--task", help="Task name: rotate | can-spin | spin | touch."),
+        task: str = typer.Option(..., "--task", help=f"Task name: {_TASKS}."),
         episodes: int = typer.Option(..., "--episodes", "-n", help="Number of teacher episodes."),
         seed: int = typer.Option(0, "--seed", help="Base seed; episode i uses (seed, i)."),
         out: Path = typer.Option(..., "--out", "-o", help="Directory to create (one MCAP per episode)."),
@@ -77,7 +80,7 @@ def register(app: typer.Typer) -> None:
                                      "'state-nn' (VINN on the joint state) or 'pose-nn' (VINN "
                                      "retrieving by the object's true pose: a perfect encoder); "
                                      "the last three need --demos."),
-        task: Optional[str] = typer.Option(None, "--task", help="Task name: rotate | can-spin | spin | touch (default: the task the policy's or --demos' dataset was recorded on)."),
+        task: Optional[str] = typer.Option(None, "--task", help=f"Task name: {_TASKS} (default: the task the policy's or --demos' dataset was recorded on)."),
         episodes: int = typer.Option(10, "--episodes", "-n", help="Number of episodes."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (use one not used for recording)."),
         objects: str = typer.Option("train", "--objects", help="train | unseen | all | name,name,..."),

@@ -8,6 +8,9 @@ from typing import List, Optional
 import typer
 
 from holodex_cli.commands._config import Saved, configurable, index_list, pairs, provenance_inputs
+from holodex_cli.models.ssl import method_names
+
+_ALGOS = ", ".join(method_names()[:-1]) + " or " + method_names()[-1]  # byol, ... or mocov3
 
 
 def _steps(value, cfg: dict):
@@ -64,7 +67,7 @@ def register(app: typer.Typer) -> None:
     @configurable(SAVED)
     def train_encoder(
         dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
-        algo: str = typer.Option("byol", "--algo", help="byol, simclr, vicreg or mocov3."),
+        algo: str = typer.Option("byol", "--algo", help=f"{_ALGOS}."),
         out: Path = typer.Option(..., "--out", help="Encoder directory to write."),
         camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s) to train on, repeatable; every camera's frames are samples (default: all)."),
         backbone: str = typer.Option("small-spatial", "--backbone", help="small-spatial (default: a small CNN pooled to a 2x2 grid, CPU-sized), small (globally pooled), resnet18, resnet34 or resnet50."),

@@ -21,7 +21,7 @@ import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Collection, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Collection, Iterator
 
 import numpy as np
 
@@ -29,6 +29,10 @@ from holodex_cli.errors import InputError
 from holodex_cli.io.lerobot import IMAGE_PREFIX, REPO_ID, LeRobotInfo, lerobot_scratch, read_info
 from holodex_cli.io.messages import JOINT_STATE, RAW_IMAGE
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, UndecodableTopic
+
+if TYPE_CHECKING:
+    from holodex_cli.io.sources import Source
+    from holodex_cli.io.video_config import VideoConfig
 
 TOLERANCE_S = 1e-4  # lerobot's own tolerance between a timestamp and frame_index / fps
 _ORDINAL = struct.Struct("<q")
@@ -237,3 +241,10 @@ class LeRobotRecording(Recording):
 
     def close(self) -> None:
         self._stack.close()
+
+
+def open_source(source: "Source", *, salvage: bool = False, video: "VideoConfig | None" = None,
+                scratch: Path | None = None) -> Recording:
+    """The reader registry's opener (``io.sources.READERS``): one episode of a LeRobot v3 dataset
+    (its videos are its own image topics; ``video`` does not apply)."""
+    return LeRobotRecording(source.path, source.episode or 0, scratch=scratch, salvage=salvage)

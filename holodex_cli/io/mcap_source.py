@@ -18,7 +18,7 @@ import logging
 import os
 import struct
 from pathlib import Path
-from typing import Any, Callable, Collection, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Collection, Iterator
 
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import SeekingReader
@@ -29,6 +29,10 @@ from mcap.stream_reader import StreamReader
 
 from holodex_cli.errors import InputError
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, Truncation, UndecodableTopic
+
+if TYPE_CHECKING:
+    from holodex_cli.io.sources import Source
+    from holodex_cli.io.video_config import VideoConfig
 
 log = logging.getLogger(__name__)
 
@@ -283,3 +287,19 @@ def _describe(e: BaseException) -> str:
     if name == "EndOfFile" or not text:
         return "unexpected end of file" if name == "EndOfFile" else name
     return f"{name}: {text}"
+
+
+def open_source(source: "Source", *, salvage: bool = False, video: "VideoConfig | None" = None,
+                scratch: Path | None = None) -> Recording:
+    """The reader registry's opener (``io.sources.READERS``): an MCAP file, or a rosbag2 folder's
+    MCAP files as one recording; video streams read as image topics."""
+    from holodex_cli.io.recording import ConcatRecording
+    from holodex_cli.io.video_recording import with_video
+
+    if source.kind == "rosbag2-mcap":
+        parts: list[Recording] = [McapRecording(f, salvage=salvage) for f in source.files]
+        rec = parts[0] if len(parts) == 1 else ConcatRecording(source.path, parts, "rosbag2-mcap",
+                                                                salvage=salvage)
+    else:
+        rec = McapRecording(source.path, salvage=salvage)
+    return with_video(rec, video)

@@ -12,10 +12,14 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any, Callable, Collection, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Collection, Iterator
 
 from holodex_cli.errors import InputError
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, UndecodableTopic
+
+if TYPE_CHECKING:
+    from holodex_cli.io.sources import Source
+    from holodex_cli.io.video_config import VideoConfig
 
 log = logging.getLogger(__name__)
 
@@ -168,3 +172,17 @@ class Rosbag2SqliteRecording(_RosbagsRecording):
                     return
                 except Exception as e:  # partial or IDL definitions
                     log.debug("cannot register %s from the bag: %s", msgtype, e)
+
+
+def open_source(source: "Source", *, salvage: bool = False, video: "VideoConfig | None" = None,
+                scratch: Path | None = None) -> Recording:
+    """The reader registry's opener (``io.sources.READERS``): a ROS 1 bag or a rosbag2 SQLite
+    recording; video streams read as image topics."""
+    from holodex_cli.io.video_recording import with_video
+
+    if source.kind == "ros1-bag":
+        rec: Recording = Ros1BagRecording(source.path, salvage=salvage)
+    else:
+        rec = Rosbag2SqliteRecording(source.path, source.files, compressed=source.compressed,
+                                     salvage=salvage)
+    return with_video(rec, video)

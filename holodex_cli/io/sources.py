@@ -8,6 +8,7 @@ episode (``holodex_cli.io.lerobot_source``).
 
 from __future__ import annotations
 
+import importlib
 import logging
 import re
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Iterable
 
 from holodex_cli.errors import InputError
-from holodex_cli.io.recording import ConcatRecording, Recording
+from holodex_cli.io.recording import Recording
 
 if TYPE_CHECKING:
     from holodex_cli.io.video_config import VideoConfig
@@ -23,6 +24,17 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
+
+# The readers, by Source.kind: a lazy kind -> "module:function" map. Each function opens a Source
+# as a Recording: ``open_source(source, *, salvage, video, scratch)``. A new format is a reader
+# module, a line here and its detection (``_file_source`` / ``source_for`` / ``resolve_sources``).
+READERS = {
+    "mcap": "holodex_cli.io.mcap_source:open_source",
+    "rosbag2-mcap": "holodex_cli.io.mcap_source:open_source",
+    "ros1-bag": "holodex_cli.io.rosbags_source:open_source",
+    "rosbag2-sqlite3": "holodex_cli.io.rosbags_source:open_source",
+    "lerobot": "holodex_cli.io.lerobot_source:open_source",
+}
 
 
 @dataclass
@@ -36,31 +48,13 @@ class Source:
 
     def open(self, *, salvage: bool = False, video: "VideoConfig | None" = None,
              scratch: Path | None = None) -> Recording:
-        """The recording, with its video streams (CompressedVideo in it, files beside it) read as
-        image topics (see holodex_cli.io.video_recording). ``scratch``: a folder inside the
-        command's output where a reader may keep caches (LeRobot's parquet cache)."""
-        if self.kind == "lerobot":
-            from holodex_cli.io.lerobot_source import LeRobotRecording
-
-            return LeRobotRecording(self.path, self.episode or 0, scratch=scratch, salvage=salvage)
-        from holodex_cli.io.video_recording import with_video
-
-        return with_video(self._open(salvage), video)
-
-    def _open(self, salvage: bool) -> Recording:
-        from holodex_cli.io.mcap_source import McapRecording
-
-        if self.kind == "mcap":
-            return McapRecording(self.path, salvage=salvage)
-        if self.kind == "rosbag2-mcap":
-            parts: list[Recording] = [McapRecording(f, salvage=salvage) for f in self.files]
-            return parts[0] if len(parts) == 1 else ConcatRecording(self.path, parts, "rosbag2-mcap",
-                                                                     salvage=salvage)
-        from holodex_cli.io.rosbags_source import Ros1BagRecording, Rosbag2SqliteRecording
-
-        if self.kind == "ros1-bag":
-            return Ros1BagRecording(self.path, salvage=salvage)
-        return Rosbag2SqliteRecording(self.path, self.files, compressed=self.compressed, salvage=salvage)
+        """The recording, by the reader registered for this source's kind (``READERS``), with
+        its video streams (CompressedVideo in it, files beside it) read as image topics (see
+        holodex_cli.io.video_recording). ``scratch``: a folder inside the command's output where
+        a reader may keep caches (LeRobot's parquet cache)."""
+        module, attr = READERS[self.kind].split(":")
+        opener = getattr(importlib.import_module(module), attr)
+        return opener(self, salvage=salvage, video=video, scratch=scratch)
 
 
 def _natural_key(p: Path) -> list:

@@ -15,15 +15,15 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
+from holodex_cli.models.ssl import METHODS
 from holodex_cli.stats import wilson_interval as wilson
 
-ALGO_NAMES = {"byol": "BYOL", "simclr": "SimCLR", "vicreg": "VICReg", "mocov3": "MoCo v3",
-              "random": "random-init encoder"}
+ALGO_NAMES = {**{a: m.label for a, m in METHODS.items()}, "random": "random-init encoder"}  # SSL registry's labels
 POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11,
                 "replay": 12, "state-nn": 13}
 # sim-only references, no dataset size (demos 0)
 SIM_REFERENCES = ("teacher", "random-policy", "replay", "state-nn")
-ALGO_ORDER = {"byol": 0, "simclr": 1, "vicreg": 2, "mocov3": 3, "scratch": 4, "random": 5, "none": 6}
+ALGO_ORDER = {a: i for i, a in enumerate([*METHODS, "scratch", "random", "none"])}
 
 
 def method_label(policy: str, algo: str) -> str:

@@ -49,6 +49,11 @@ class SSLMethod(nn.Module):
         return {n: p.default for n, p in sig.parameters.items()
                 if n not in ("self", "backbone") and p.default is not inspect.Parameter.empty}
 
+    @classmethod
+    def head_width_options(cls) -> list[str]:
+        """The options that set a projector/predictor width (a quick sweep sets them all alike)."""
+        return [k for k in cls.options() if k.endswith("hidden_dim")]
+
     def resolved_options(self) -> dict[str, Any]:
         """The options as actually used (defaults filled in), for the manifest."""
         return dict(self._resolved)

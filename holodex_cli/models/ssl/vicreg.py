@@ -44,6 +44,10 @@ def vicreg_loss(x: torch.Tensor, y: torch.Tensor, sim_coeff: float = 25.0,
 class VICReg(SSLMethod):
     name = "vicreg"
 
+    @classmethod
+    def head_width_options(cls) -> list[str]:
+        return super().head_width_options() + ["proj_dim"]  # the expander's output is as wide
+
     def __init__(self, backbone: nn.Module, proj_hidden_dim: int = 8192, proj_dim: int = 8192,
                  sim_coeff: float = 25.0, std_coeff: float = 25.0, cov_coeff: float = 1.0):
         super().__init__()
