@@ -49,6 +49,7 @@ from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows  # noqa: E402
 from holodex_cli.models.backbones import build_backbone  # noqa: E402
 from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
 from holodex_cli.runtime import Policy  # noqa: E402
+from holodex_cli.threads import set_threads  # noqa: E402
 
 RAW = (240, 320)
 CROP = (40, 0, 240, 240)
@@ -158,8 +159,7 @@ class OriginalApproach:
 
 
 def bench_latency(args, root: Path) -> None:
-    torch.set_num_threads(1)
-    set_faiss_threads(1)
+    set_threads(1)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     backbone = build_backbone("resnet18").eval()
@@ -359,7 +359,7 @@ def bench_build(args, root: Path) -> None:
     from holodex_cli.knn.build import build_index
     from holodex_cli.knn.index_store import IndexConfig
     from holodex_cli.models.encoder_store import camera_preprocess_from_dataset, save_encoder
-    from tests.synthetic import make_dataset
+    from bench._fixtures import make_dataset
 
     ds = make_dataset(root / "ds", episodes=4, frames=64, size=128)
     torch.manual_seed(0)
