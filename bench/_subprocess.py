@@ -19,11 +19,12 @@ class Measured(NamedTuple):
     stdout: str
 
 
-def run_python(code: str, *args: str) -> Measured:
-    """Wall seconds, peak RSS, CPU seconds and stdout of ``python -c code args``."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def run_python(code: str, *args: str, root: Path | None = None) -> Measured:
+    """Wall seconds, peak RSS, CPU seconds and stdout of ``python -c code args`` (importing
+    holodex from ``root``, this checkout by default)."""
+    env = {**os.environ, "PYTHONPATH": str(root or ROOT)}
     t = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, env=env, cwd=ROOT)
+    p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, env=env, cwd=root or ROOT)
     out = p.stdout.read().decode()
     _, status, usage = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t

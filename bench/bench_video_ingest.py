@@ -10,18 +10,28 @@ veryfast, CRF 23, keyframe every 30 frames, a moving blurred-noise texture), 16 
   x264's default 3 B-frames.
 
 Baseline: decode every frame of every camera with PyAV (frame+slice threads, as ingest uses)
-and convert it to RGB (``to_ndarray(format="rgb24")``). Ingest: ``holodex_cli.io.ingest.ingest``
-at 5 Hz, full size. Each run is a subprocess so that its wall time and peak RSS (``os.wait4``)
-are its own; the baseline runs once first to warm the page cache.
+and convert it to RGB (``to_ndarray(format="rgb24")``). Also measured, to show where the time
+goes: the same decode without the RGB conversion ("decode only"). Ingest:
+``holodex_cli.io.ingest.ingest`` at 5 Hz, full size; it reports how many packets it fed to the
+decoders (an inter-frame codec must decode every reference frame from the keyframe before a
+kept frame up to it). Each run is a subprocess so that its wall time and peak RSS
+(``os.wait4``) are its own; the baseline runs once first to warm the page cache, then the runs
+are interleaved ``--repeat`` times and medians reported (wall time on a shared machine is
+noisy: the load average is printed, and CPU seconds are steadier). ``--compare-root DIR``
+also runs the ingest of another checkout (e.g. ``git archive`` of main), interleaved, for a
+before/after in one run; ``--reuse`` keeps recordings already generated in ``--workdir``.
 
-    python bench/bench_video_ingest.py [--workdir DIR] [--duration 60] [--forms mcap,mp4]
+    python bench/bench_video_ingest.py [--workdir DIR [--reuse]] [--duration 60] [--forms mcap,mp4]
+                                       [--repeat 3] [--compare-root DIR]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -71,10 +81,26 @@ print(n)
 
 INGEST = r"""
 import sys, json
+from holodex_cli.io import video_decode
 from holodex_cli.io.ingest import IngestConfig, ingest
+counts = [0, 0]  # packets fed to / kept from the decoders (every GopDecoder ends with a flush)
+_flush = video_decode.GopDecoder.flush
+def flush(self):
+    out = _flush(self)
+    counts[0] += self.decoded; counts[1] += self.skipped
+    return out
+video_decode.GopDecoder.flush = flush
 s = ingest([sys.argv[1]], sys.argv[2], IngestConfig(hz=5.0), overwrite=True)
-print(json.dumps({"frames": s["num_frames"], "dropped": s["dropped_ticks"]}))
+print(json.dumps({"frames": s["num_frames"], "dropped": s["dropped_ticks"], "decoded": counts[0],
+                  "skipped": counts[1]}))
 """
+
+
+def decode_only(code: str) -> str:
+    """A baseline without its RGB conversion."""
+    out = code.replace('frame.to_ndarray(format="rgb24"); n += 1', "n += 1")
+    assert out != code
+    return out
 
 
 def _textures(seed: int = 0) -> list:
@@ -180,18 +206,26 @@ def generate(work: Path, duration: float, forms: list[str]) -> dict[str, Path]:
     return out
 
 
-def run(code: str, *args: str) -> tuple[float, float, str]:
+def run(code: str, *args: str, root: Path | None = None) -> tuple[float, float, str]:
     """Wall seconds, peak RSS (MB) and stdout of ``python -c code args`` (CPU seconds in ``CPU``)."""
-    m = run_python(code, *args)
+    m = run_python(code, *args, root=root)
     CPU[0] = m.cpu_s
     return m.wall_s, m.peak_rss_mb, m.stdout
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workdir", type=Path, default=None)
+    ap.add_argument("--reuse", action="store_true", help="use the recordings already in --workdir")
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--forms", default="mcap,mp4", help="mcap (CompressedVideo), mp4 (beside), or both")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (medians are reported)")
+    ap.add_argument("--compare-root", type=Path, default=None,
+                    help="also run the ingest of this checkout (a 'before'), interleaved")
     ap.add_argument("--generate", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     forms = [f for f in args.forms.split(",") if f]
@@ -200,13 +234,23 @@ def main() -> None:
     if args.generate:  # (a child: the parent stays small, so its children's peak RSS is their own)
         print(json.dumps({k: str(v) for k, v in generate(work, args.duration, forms).items()}))
         return
-    t = time.perf_counter()
-    _, _, text = run("import runpy, sys; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
-                     str(Path(__file__).resolve()), "--generate", "--workdir", str(work),
-                     "--duration", str(args.duration), "--forms", ",".join(forms))
-    recs = {k: Path(v) for k, v in json.loads(text.splitlines()[-1]).items()}
-    print(f"generated {', '.join(forms)} in {time.perf_counter() - t:.1f} s ({args.duration:.0f} s, {CAMS} x "
-          f"{W}x{H} H.264 @ {FPS} fps, GOP {FPS}, 16 joints @ 300 Hz)")
+    if args.repeat < 1:
+        raise SystemExit("--repeat must be >= 1")
+    if args.compare_root is not None and not (args.compare_root / "holodex_cli").is_dir():
+        raise SystemExit(f"--compare-root {args.compare_root}: no holodex_cli package there")
+    print(f"{_load()} ({os.cpu_count()} CPUs)")
+    paths = {"mcap": work / "bench_video.mcap", "mp4": work / "bench_states.mcap"}
+    if args.reuse and all(paths[f].is_file() for f in forms):
+        recs = {f: paths[f] for f in forms}
+        print(f"reusing {', '.join(str(p) for p in recs.values())}")
+    else:
+        t = time.perf_counter()
+        _, _, text = run("import runpy, sys; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+                         str(Path(__file__).resolve()), "--generate", "--workdir", str(work),
+                         "--duration", str(args.duration), "--forms", ",".join(forms))
+        recs = {k: Path(v) for k, v in json.loads(text.splitlines()[-1]).items()}
+        print(f"generated {', '.join(forms)} in {time.perf_counter() - t:.1f} s ({args.duration:.0f} s, {CAMS} x "
+              f"{W}x{H} H.264 @ {FPS} fps, GOP {FPS}, 16 joints @ 300 Hz)")
     results = {}
     for form, rec in recs.items():
         if form == "mcap":
@@ -216,24 +260,54 @@ def main() -> None:
             files = sorted(str(p) for p in rec.with_suffix("").glob("*.mp4"))
             code, base_args, label = BASELINE_MP4, files, "MP4 beside, 3 B-frames"
             mb = sum(Path(p).stat().st_size for p in files) / 1e6
+        runs: dict[str, list[tuple[float, float, float]]] = {}  # name -> [(wall, cpu, rss)]
+        infos: dict[str, dict] = {}
+        steps = [("baseline", code, base_args, None), ("decode only", decode_only(code), base_args, None),
+                 ("ingest", INGEST, None, None)]
+        if args.compare_root is not None:
+            steps.append(("ingest (compare-root)", INGEST, None, args.compare_root.resolve()))
         run(code, *base_args)  # warm the page cache
-        base_wall, base_rss, n = run(code, *base_args)
-        base_cpu = CPU[0]
-        wall, rss, text = run(INGEST, str(rec), str(work / f"dataset_{form}"))
-        cpu = CPU[0]
-        info = json.loads(text.splitlines()[-1])
-        shutil.rmtree(work / f"dataset_{form}", ignore_errors=True)
-        ratio = wall / base_wall
-        print(f"[{form}] {label}, {mb:.1f} MB of video")
-        print(f"  baseline (decode all {n} frames to RGB): {base_wall:6.2f} s wall  {base_cpu:6.2f} s CPU  "
-              f"peak RSS {base_rss:5.0f} MB")
-        print(f"  ingest 5 Hz ({info['frames']} rows x {CAMS} cams):   {wall:6.2f} s wall  {cpu:6.2f} s CPU  "
-              f"peak RSS {rss:5.0f} MB  ratio {ratio:.2f}x wall, {cpu / base_cpu:.2f}x CPU (target <= 0.70x; "
-              f"RSS <= 500 MB)  dropped {info['dropped'] or 'none'}")
-        results[form] = {"baseline_s": round(base_wall, 3), "ingest_s": round(wall, 3), "ratio": round(ratio, 3),
-                         "baseline_cpu_s": round(base_cpu, 3), "ingest_cpu_s": round(cpu, 3),
-                         "cpu_ratio": round(cpu / base_cpu, 3), "peak_rss_mb": round(rss),
-                         "baseline_rss_mb": round(base_rss), "frames": info["frames"]}
+        for _ in range(args.repeat):
+            for name, c, a, root in steps:
+                out = work / f"dataset_{form}"
+                wall, rss, text = run(c, *(a if a is not None else [str(rec), str(out)]), root=root)
+                shutil.rmtree(out, ignore_errors=True)
+                runs.setdefault(name, []).append((wall, CPU[0], rss))
+                if a is None:
+                    infos[name] = json.loads(text.splitlines()[-1])
+                else:
+                    infos[name] = {"frames": int(text.splitlines()[-1])}
+        med = {k: (statistics.median(r[0] for r in v), statistics.median(r[1] for r in v), max(r[2] for r in v))
+               for k, v in runs.items()}
+        bw, bc, _ = med["baseline"]
+        print(f"[{form}] {label}, {mb:.1f} MB of video; medians of {args.repeat} interleaved rounds; {_load()}")
+        res: dict = {"load_avg": [round(x, 2) for x in os.getloadavg()]}
+        for name, (wall, cpu, rss) in med.items():
+            info = infos[name]
+            if name in ("baseline", "decode only"):
+                rgb = " to RGB" if name == "baseline" else ", no RGB"
+                what = f"{name} (decode all {info['frames']} frames{rgb})"
+            else:
+                dec = info.get("decoded")
+                fed = f", decoded {dec}/{dec + info['skipped']} packets" if dec is not None else ""
+                what = f"{name} 5 Hz ({info['frames']} rows x {CAMS} cams{fed}, dropped {info['dropped'] or 'none'})"
+            per = ", ".join(f"{r[0] / b[0]:.2f}" for r, b in zip(runs[name], runs["baseline"]))
+            print(f"  {what}:\n    {wall:6.2f} s wall  {cpu:6.2f} s CPU  peak RSS {rss:5.0f} MB  "
+                  f"{wall / bw:.2f}x wall (rounds: {per}), {cpu / bc:.2f}x CPU")
+            res[name] = {"wall_s": round(wall, 3), "cpu_s": round(cpu, 3), "peak_rss_mb": round(rss),
+                         "ratio": round(wall / bw, 3), "cpu_ratio": round(cpu / bc, 3),
+                         "rounds_wall_s": [round(r[0], 3) for r in runs[name]], **info}
+        w, c, r = med["ingest"]
+        ok = w / bw <= 0.70 and r <= 500
+        print(f"  target: ingest <= 0.70x the baseline's wall time, peak RSS <= 500 MB: "
+              f"{w / bw:.2f}x wall ({c / bc:.2f}x CPU), {r:.0f} MB: {'met' if ok else 'NOT met'}"
+              f"{' on wall time only (CPU says otherwise: a shared machine?)' if ok and c / bc > 0.70 else ''}")
+        dec, cpu_dec = infos["ingest"].get("decoded"), med["decode only"][1]
+        if dec:  # what decoding alone costs ingest, at the decode-only run's mean CPU per frame
+            floor = cpu_dec * dec / infos["decode only"]["frames"]
+            print(f"  floor: decoding the {dec} packets ingest needs ~ {floor:.2f} s CPU = {floor / bc:.2f}x the "
+                  f"baseline's CPU (at the mean cost per frame; more where the skipped ones are cheap B-frames)")
+        results[form] = res
     print(json.dumps(results))
     if args.workdir is None:
         shutil.rmtree(work, ignore_errors=True)

@@ -105,9 +105,8 @@ def _obus(data: bytes) -> Iterator[int]:
 def frame_flags(data: bytes, codec: str) -> tuple[bool, bool]:
     """(keyframe, disposable) of one access unit (see the module doc)."""
     if codec == "h264":
-        types = [(data[k] & 0x1F, data[k] >> 5 & 3) for k in _annexb_nals(data)]
-        slices = [(t, ref) for t, ref in types if t in (1, 5)]
-        return any(t == 5 for t, _ in slices), bool(slices) and all(ref == 0 for _, ref in slices)
+        key, disposable, _ = h264_flags(data)
+        return key, disposable
     if codec == "h265":
         types = [data[k] >> 1 & 0x3F for k in _annexb_nals(data)]
         slices = [t for t in types if t < 32]
@@ -117,31 +116,45 @@ def frame_flags(data: bytes, codec: str) -> tuple[bool, bool]:
     return False, False
 
 
-def _ue(data: bytes, bit: int) -> tuple[int, int]:
-    """One unsigned Exp-Golomb value at ``bit`` -> (value, next bit)."""
-    zeros = 0
-    while bit < 8 * len(data) and not (data[bit >> 3] >> (7 - (bit & 7))) & 1:
-        zeros += 1
-        bit += 1
-    bit += 1
-    value = 0
-    for _ in range(zeros):
-        if bit >= 8 * len(data):
-            return -1, bit
-        value = value << 1 | (data[bit >> 3] >> (7 - (bit & 7))) & 1
-        bit += 1
-    return (1 << zeros) - 1 + value, bit
+def _ue(word: int, bit: int, nbits: int) -> tuple[int, int]:
+    """One unsigned Exp-Golomb value at ``bit`` of the ``nbits``-bit big-endian ``word`` ->
+    (value, next bit); value -1 when the code runs past the end."""
+    rest = nbits - bit
+    tail = word & ((1 << rest) - 1) if rest > 0 else 0
+    zeros = rest - tail.bit_length()  # leading zero bits (all of them when tail is 0)
+    end = bit + 2 * zeros + 1
+    if tail == 0 or end > nbits:
+        return -1, nbits
+    return (tail >> (nbits - end)) - 1, end
+
+
+def _h264_slice_type(data: bytes, k: int) -> int:
+    """``slice_type`` of the slice NAL whose header byte is at ``k`` (-1 when unreadable)."""
+    head = data[k + 1:k + 9]
+    nbits = 8 * len(head)
+    word = int.from_bytes(head, "big")
+    _, bit = _ue(word, 0, nbits)  # first_mb_in_slice
+    return _ue(word, bit, nbits)[0]
+
+
+def h264_flags(data: bytes) -> tuple[bool, bool, bool]:
+    """(keyframe, disposable, holds a B slice) of one H.264 access unit, in one pass."""
+    key, refs, slices, b = False, False, False, False
+    for k in _annexb_nals(data):
+        head = data[k]
+        t = head & 0x1F
+        if t != 1 and t != 5:
+            continue
+        slices = True
+        key = key or t == 5
+        refs = refs or bool(head >> 5 & 3)
+        b = b or _h264_slice_type(data, k) % 5 == 1
+    return key, slices and not refs, b
 
 
 def h264_has_b_slice(data: bytes) -> bool:
     """Whether an H.264 access unit holds a B slice (``slice_type`` 1 or 6)."""
-    for k in _annexb_nals(data):
-        if data[k] & 0x1F in (1, 5):
-            _, bit = _ue(data[k + 1:k + 9], 0)  # first_mb_in_slice
-            slice_type, _ = _ue(data[k + 1:k + 9], bit)
-            if slice_type % 5 == 1:
-                return True
-    return False
+    return h264_flags(data)[2]
 
 
 def avcc_disposable(data: bytes, codec: str, length_size: int = 4) -> bool:

@@ -27,7 +27,7 @@ from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.images import ImageDecodeError
 from holodex_cli.io.messages import RAW_IMAGE, normalise_type
 from holodex_cli.io.recording import RawMessage, Recording, ReadStats, TopicInfo, Truncation, UndecodableTopic
-from holodex_cli.io.video_codec import codec_of, frame_flags, h264_has_b_slice, open_decoder, to_rgb
+from holodex_cli.io.video_codec import codec_of, frame_flags, h264_flags, open_decoder, to_rgb
 from holodex_cli.io.video_config import METADATA_RECORD, VideoConfig
 from holodex_cli.io.video_decode import GopDecoder, Packet
 from holodex_cli.io.video_files import VideoTrack, find_videos
@@ -233,8 +233,11 @@ class VideoRecording(Recording):
                 dec = decoders[m.topic] = GopDecoder(open_decoder(codec, self.path, threads=self.cfg.threads),
                                                      wanted)
             data = _payload(msg)
-            key, disposable = frame_flags(data, codec)
-            if codec == "h264" and not key and h264_has_b_slice(data):
+            if codec == "h264":  # (one pass over the NAL units: flags and the B-slice check)
+                key, disposable, b_slice = h264_flags(data)
+            else:
+                (key, disposable), b_slice = frame_flags(data, codec), False
+            if b_slice and not key:
                 raise InputError(f"topic {m.topic}: message {m.ordinal} holds a B-frame; CompressedVideo "
                                  f"cannot carry B-frames (one frame per message, in display order): "
                                  f"re-encode without them (x264: bframes=0)", path=self.path)

@@ -68,6 +68,22 @@ def test_only_the_frames_kept_ticks_need_are_decoded():
     assert dec.decoded == 4 + 7 and dec.skipped == len(packets) - 11  # frames 0-3 and 20-26 only
 
 
+@pytest.mark.parametrize("bframes", [0, 2])
+def test_h264_access_unit_flags_in_one_pass(bframes):
+    """Keyframes as the encoder marks them; B slices found exactly when the encoder makes them;
+    a disposable access unit (no frame references it) is never a keyframe."""
+    from holodex_cli.io.video_codec import frame_flags, h264_flags, h264_has_b_slice
+
+    packets = encode(VideoCam(gop=10, bframes=bframes), 1.5)
+    flags = [h264_flags(data) for _, _, data, _ in packets]
+    assert [k for k, _, _ in flags] == [key for _, _, _, key in packets]
+    assert [f[:2] for f in flags] == [frame_flags(data, "h264") for _, _, data, _ in packets]
+    assert [f[2] for f in flags] == [h264_has_b_slice(data) for _, _, data, _ in packets]
+    assert any(b for _, _, b in flags) == (bframes > 0)
+    assert not any(k and d for k, d, _ in flags)
+    assert not any(h264_flags(bad) != (False, False, False) for bad in (b"", b"\x00\x00\x01", b"\x00\x00\x01\x41"))
+
+
 @pytest.mark.parametrize("suffix,bframes", [(".mp4", 0), (".mp4", 3), (".mkv", 2)])
 def test_video_beside_the_recording_frame_exact(tmp_path, suffix, bframes):
     """A folder named after the recording with <topic with dots>.mp4; time = recording start + pts."""
