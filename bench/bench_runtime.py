@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from holodex_cli.imageops import crop_resize, to_model_input  # noqa: E402
 from holodex_cli.bundle.vinn import Int8Request, write_vinn_bundle  # noqa: E402
 from holodex_cli.vinn_core.faiss_index import (AUTO_FLAT_MAX, index_type_of, make_faiss_index,  # noqa: E402
-                                               resolve_index_type, search_params, set_faiss_threads)
+                                               resolve_index_type, search_params)
 from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows  # noqa: E402
 from holodex_cli.models.backbones import build_backbone  # noqa: E402
 from holodex_cli.models.encoder_store import EncoderSpec  # noqa: E402
