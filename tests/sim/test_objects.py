@@ -5,7 +5,7 @@ from holodex_cli.sim.objects import ObjectSpec, select_objects
 from holodex_cli.sim.tasks import get_task, task_names
 
 
-@pytest.mark.parametrize("name", ["rotate", "spin", "touch"])
+@pytest.mark.parametrize("name", task_names())
 def test_catalogues_have_train_and_new_objects(name):
     cat = get_task(name).catalogue
     train = select_objects(cat, "train", name)
@@ -34,6 +34,6 @@ def test_object_json_round_trip():
 
 
 def test_unknown_task():
-    assert task_names() == ["rotate", "spin", "touch"]
-    with pytest.raises(UsageError, match="unknown task 'juggle'; tasks: rotate, spin, touch"):
+    assert task_names() == ["can-spin", "rotate", "spin", "touch"]
+    with pytest.raises(UsageError, match="unknown task 'juggle'; tasks: can-spin, rotate, spin, touch"):
         get_task("juggle")
