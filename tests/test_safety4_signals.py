@@ -94,6 +94,16 @@ def _run(argv: list[str], started: Callable[[], bool], signum: int | None = None
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
 
+def _tree(root: Path) -> set[Path]:
+    """Every path under ``root`` while a command is writing there: a directory it renames or
+    removes mid-walk (a ``.partial`` becoming the output) makes the walk start again."""
+    while True:
+        try:
+            return set(root.rglob("*"))
+        except FileNotFoundError:
+            continue
+
+
 def _snapshot(path: Path) -> dict[str, tuple[str, int]] | None:
     if not path.exists():
         return None
@@ -160,8 +170,8 @@ def test_a_signal_leaves_a_resumable_sweep(inputs, tmp_path):
     for signum, delay in POINTS:
         # shards share a sweep, so ablate holds no output lock: it has started once it wrote
         # something new (the sweep's manifest, a cell, a cache entry)
-        before = set(tmp_path.rglob("*"))
-        r = _run(argv, lambda: bool(set(tmp_path.rglob("*")) - before), signum, delay)
+        before = _tree(tmp_path)
+        r = _run(argv, lambda: bool(_tree(tmp_path) - before), signum, delay)
         if r.returncode in (0, -signum):  # finished first (-signum: the signal came as it exited)
             assert _kind(out) == "sweep" and _leftovers(tmp_path, out) == []
             break
