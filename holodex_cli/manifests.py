@@ -132,19 +132,28 @@ def write_manifest(directory: str | os.PathLike, kind: str, format_version: int,
     return manifest
 
 
-def read_manifest(directory: str | os.PathLike, kind: str,
-                  supported_versions: tuple[int, ...]) -> dict[str, Any]:
-    """Read and check an artefact's manifest: right kind, a version this code can load."""
+def load_manifest(directory: str | os.PathLike, what: str = "artefact") -> dict[str, Any]:
+    """An artefact directory's manifest as JSON, unchecked; ``what`` names it in errors."""
     directory = Path(directory)
     path = directory / MANIFEST
     if not directory.exists():
-        raise InputError(f"no such {kind}", path=directory)
+        raise InputError(f"no such {what}", path=directory)
     if not path.is_file():
-        raise InputError(f"not a holodex {kind} (no {MANIFEST})", path=directory)
+        raise InputError(f"not a holodex {what} (no {MANIFEST})", path=directory)
     try:
         manifest = json.loads(path.read_text())
     except (OSError, ValueError) as e:
         raise InputError(f"unreadable manifest: {e}", path=path) from None
+    if not isinstance(manifest, dict):
+        raise InputError("unreadable manifest: not a JSON object", path=path)
+    return manifest
+
+
+def read_manifest(directory: str | os.PathLike, kind: str,
+                  supported_versions: tuple[int, ...]) -> dict[str, Any]:
+    """Read and check an artefact's manifest: right kind, a version this code can load."""
+    directory = Path(directory)
+    manifest = load_manifest(directory, kind)
     if manifest.get("kind") != kind:
         raise InputError(f"is a holodex {manifest.get('kind')!r}, expected a {kind}", path=directory)
     version = manifest.get("format_version")

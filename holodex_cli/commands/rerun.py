@@ -70,22 +70,12 @@ def register(app: typer.Typer) -> None:
 
 def _artefact(artefact: Path):
     """(manifest, the Saved table of the stage that made it); InputError for anything else."""
-    import json
-
-    from holodex_cli.artifacts import MANIFEST
     from holodex_cli.commands._config import SAVED
     from holodex_cli.errors import InputError
+    from holodex_cli.manifests import load_manifest
 
-    path = artefact / MANIFEST
-    if not artefact.exists():
-        raise InputError("no such artefact", path=artefact)
-    if not path.is_file():
-        raise InputError(f"not a holodex artefact (no {MANIFEST})", path=artefact)
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise InputError(f"unreadable manifest: {e}", path=path) from None
-    kind = manifest.get("kind") if isinstance(manifest, dict) else None
+    manifest = load_manifest(artefact)
+    kind = manifest.get("kind")
     saved = SAVED.get(kind) if isinstance(kind, str) else None
     if saved is None:
         can = ", ".join(sorted(SAVED))

@@ -3,9 +3,11 @@
 Privileged, like the teacher, and only possible in the sim: at every tick the demo frame t* is
 the one whose recorded object pose (``sim.privileged``, the task's own ``pose_error`` cost: mm
 and degrees) plus ``JOINT_WEIGHT`` x the joint-state distance (rad) is smallest, with the image
-policy's rule around it (k = 1, the recency buffer, ``a_t = s_{t*+k} - s_t``). It is the ceiling
-of nearest-neighbour retrieval on those demos: an image policy below it has an encoder problem,
-one level with it is limited by the demos and the action rule, not by what the encoder sees.
+policy's rule around it (k = 1, the recency buffer, ``a_t = s_{t*+k} - s_t``). It shows what
+retrieval by the true pose does with those demos: an image policy well below it has an encoder
+problem, one level with it is limited by the demos and the action rule. It is not a strict
+ceiling (the image policy scored above it on can-spin: the images also show where the fingers
+touch the object, which the pose cost leaves out).
 """
 
 from __future__ import annotations

@@ -7,22 +7,16 @@ from typing import List, Optional
 import pytest
 import typer
 
-from holodex_cli.cli import app, main
+from holodex_cli.cli import app
 from holodex_cli.commands._config import SAVED, configurable
 from holodex_cli.errors import EXIT_INPUT, EXIT_USAGE
 from tests.io.recordings import Cam, Spec, write_recording
+from tests.commands.cli import run
 
 try:
     from typer._click.core import ParameterSource
 except ImportError:  # older typer on top of click
     from click.core import ParameterSource
-
-
-def run(capsys, *argv, quiet=True):
-    with pytest.raises(SystemExit) as e:
-        main(["-q"] * quiet + [str(a) for a in argv])
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
 
 
 @pytest.fixture

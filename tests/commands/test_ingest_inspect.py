@@ -6,16 +6,9 @@ import sys
 
 import pytest
 
-from holodex_cli.cli import main
 from holodex_cli.errors import EXIT_EXISTS, EXIT_INPUT, EXIT_LOSSY, EXIT_USAGE
 from tests.io.recordings import Cam, Spec, truncate, write_recording
-
-
-def run(capsys, *argv, quiet=True):
-    with pytest.raises(SystemExit) as e:
-        main(["-q"] * quiet + [str(a) for a in argv])
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
+from tests.commands.cli import run
 
 
 @pytest.fixture

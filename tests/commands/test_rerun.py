@@ -9,24 +9,8 @@ import pytest
 from holodex_cli.cli import main
 from holodex_cli.errors import EXIT_EXISTS, EXIT_INPUT, EXIT_INTEGRITY, EXIT_USAGE
 from tests.io.recordings import Cam, Spec, write_recording
-
-
-def run(capsys, *argv, quiet=True):
-    with pytest.raises(SystemExit) as e:
-        main(["-q"] * quiet + [str(a) for a in argv])
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
-
-
-@pytest.fixture(autouse=True)
-def _restore_thread_counts():
-    import faiss
-    import torch
-
-    counts = torch.get_num_threads(), faiss.omp_get_max_threads()
-    yield
-    torch.set_num_threads(counts[0])
-    faiss.omp_set_num_threads(counts[1])
+from tests.commands.cli import run
+from tests.thread_counts import _restore_thread_counts  # noqa: F401 (autouse fixture)
 
 
 @pytest.fixture(scope="module")

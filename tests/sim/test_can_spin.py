@@ -4,27 +4,16 @@ import math
 
 import numpy as np
 
-from holodex_cli.sim import gl, scene
+from holodex_cli.sim import scene
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.can_spin import CATALOGUE, CanSpinTask
-from holodex_cli.sim.tasks.rotate import PALM_TOP, half_height
-from holodex_cli.sim.teacher import sample_params
-
-mujoco = gl.import_mujoco()
+from tests.sim.palm_up import place, teacher_run
 
 
 def _episode(seed=3, episode=0, size=32):
     task = CanSpinTask()
     return task, start_episode(task, list(CATALOGUE), seed, episode, size)
-
-
-def _set_yaw(world, yaw, x=0.0, y=-0.04):
-    adr = world.rot_qadr
-    z = PALM_TOP + half_height(world.object)
-    world.data.qpos[adr:adr + 7] = (x, y, z, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))
-    world.data.qvel[:] = 0
-    mujoco.mj_forward(world.model, world.data)
 
 
 def test_registered_with_cans_of_both_splits():
@@ -47,16 +36,16 @@ def test_more_than_half_a_turn_counts_unwrapped():
         assert task.turn_range[0] - 1e-9 <= needed <= task.turn_range[1] + 1e-9
         # turned in steps, as the scoring loop sees it (it checks every 20 ms)
         for turned in np.linspace(0.0, needed - math.radians(2), 8):
-            _set_yaw(world, yaw0 + turned)
+            place(world, yaw0 + turned)
             assert math.isclose(task.rotation(world), turned, abs_tol=1e-6)
             assert not task.success(world)
-        _set_yaw(world, yaw0 + needed + math.radians(1))
+        place(world, yaw0 + needed + math.radians(1))
         # past half a turn: wrapped into (-180, 180] the turn would read negative, never a success
         assert task.rotation(world) > math.pi * 0.8 and task.success(world)
         assert task.progress(world) == 1.0
         # turning back clockwise takes the count back down
         for turned in (needed - math.radians(60), math.radians(20)):
-            _set_yaw(world, yaw0 + turned)
+            place(world, yaw0 + turned)
             task.rotation(world)
         assert math.isclose(task.rotation(world), math.radians(20), abs_tol=1e-6)
         world.close()
@@ -65,7 +54,7 @@ def test_more_than_half_a_turn_counts_unwrapped():
 def test_a_new_episode_starts_counting_from_zero():
     task, start = _episode(episode=2)
     world = start.world
-    _set_yaw(world, world.rot_start_yaw + math.radians(120))
+    place(world, world.rot_start_yaw + math.radians(120))
     task.rotation(world)
     task.reset(world, start.setup)
     assert abs(task.rotation(world)) < 1e-6
@@ -75,24 +64,14 @@ def test_a_new_episode_starts_counting_from_zero():
 def test_can_off_the_palm_is_a_failure():
     task, start = _episode(episode=3)
     world = start.world
-    _set_yaw(world, world.rot_start_yaw, x=-0.085)
+    place(world, world.rot_start_yaw, x=-0.085)
     world.step(400)
     assert task.failed(world) and not task.success(world) and task.progress(world) == 0.0
     world.close()
 
 
 def _teacher_run(seed, episode, seconds=3.0):
-    task, start = _episode(seed, episode)
-    world = start.world
-    teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
-    commands = []
-    while world.time < seconds:
-        commands.append(world.set_target(teacher.command(world.time)))
-        world.step(10)
-    pose = world.data.qpos[world.rot_qadr:world.rot_qadr + 7].copy()
-    turned = task.rotation(world)
-    world.close()
-    return start.setup.object_pose, np.array(commands), pose, turned
+    return teacher_run(CanSpinTask(), CATALOGUE, seed, episode, seconds)
 
 
 def test_same_seed_same_start_and_same_teacher_trajectory():

@@ -1,4 +1,4 @@
-"""The planar-rotation task (palm up, a free object on the palm, turn it 90 degrees CCW)."""
+"""The planar-rotation task (palm up, a free object on the palm, turned CCW to a visible goal)."""
 
 import json
 import math
@@ -9,9 +9,10 @@ import pytest
 from holodex_cli.sim import gl, scene
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks import get_task, task_names
-from holodex_cli.sim.tasks.rotate import CATALOGUE, PALM_TOP, RotateTask, couples, half_height
+from holodex_cli.sim.tasks.rotate import CATALOGUE, PALM_TOP, RotateTask, couples
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
+from tests.sim.palm_up import place, teacher_run
 
 mujoco = gl.import_mujoco()
 
@@ -20,13 +21,6 @@ def _episode(seed=3, episode=0, objects=CATALOGUE, size=64):
     task = RotateTask()
     start = start_episode(task, list(objects), seed, episode, size)
     return task, start
-
-
-def _place(task, world, x, y, z, yaw):
-    adr = world.rot_qadr
-    world.data.qpos[adr:adr + 7] = (x, y, z, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))
-    world.data.qvel[:] = 0
-    mujoco.mj_forward(world.model, world.data)
 
 
 def test_registered_with_both_object_splits():
@@ -77,11 +71,9 @@ def test_the_goal_is_a_visible_orientation_reached_from_a_random_start():
         assert math.isclose(world.rot_needed, turn, abs_tol=1e-9)
         needed.append(turn)
         # short of the goal direction: not yet; at it: success (the mark points at the fingers)
-        _place(task, world, 0.0, -0.04, PALM_TOP + half_height(world.object),
-               task.goal_yaw - math.radians(3))
+        place(world, task.goal_yaw - math.radians(3))
         assert not task.success(world) and 0.5 < task.progress(world) < 1.0
-        _place(task, world, 0.0, -0.04, PALM_TOP + half_height(world.object),
-               task.goal_yaw + math.radians(1))
+        place(world, task.goal_yaw + math.radians(1))
         assert task.success(world)
         world.close()
     assert max(needed) - min(needed) > math.radians(30)  # how far to turn varies per episode
@@ -96,16 +88,7 @@ def test_couples_push_counter_clockwise():
 
 
 def _teacher_run(seed, episode, seconds=4.0):
-    task, start = _episode(seed, episode)
-    world = start.world
-    teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
-    commands = []
-    while world.time < seconds:
-        commands.append(world.set_target(teacher.command(world.time)))
-        world.step(10)
-    pose = world.data.qpos[world.rot_qadr:world.rot_qadr + 7].copy()
-    world.close()
-    return start.setup.object_pose, np.array(commands), pose
+    return teacher_run(RotateTask(), CATALOGUE, seed, episode, seconds, size=64)
 
 
 def test_same_seed_same_start_and_same_teacher_trajectory():
@@ -121,13 +104,12 @@ def test_same_seed_same_start_and_same_teacher_trajectory():
 def test_object_off_the_palm_is_a_failure_even_when_turned():
     task, start = _episode(episode=3)
     world = start.world
-    obj = world.object
     goal = task.goal_yaw + math.radians(5)  # the mark just past the goal direction
     # turned to the goal and resting on the palm: success
-    _place(task, world, 0.0, -0.04, PALM_TOP + half_height(obj), goal)
+    place(world, goal)
     assert task.in_hand(world) and task.success(world) and task.progress(world) == 1.0
     # the same turn, but pushed off the palm's free edge: it falls to the table, a failure
-    _place(task, world, -0.085, -0.04, PALM_TOP + half_height(obj), goal)
+    place(world, goal, x=-0.085)
     world.step(400)
     assert float(task.object_position(world)[2]) < PALM_TOP - 0.02  # on its way down / on the table
     assert task.failed(world) and not task.in_hand(world) and not task.success(world)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 from holodex_cli.sim.objects import ObjectSpec
-from holodex_cli.sim.tasks.base import EpisodeSetup
 from holodex_cli.sim.tasks.rotate import RotateTask
 
 
@@ -43,20 +42,3 @@ class CanSpinTask(RotateTask):
                    "or tipping it")
     catalogue = CATALOGUE
     turn_range = (math.radians(150), math.radians(210))
-
-    def reset(self, world, setup: EpisodeSetup) -> None:
-        super().reset(world, setup)
-        world.rot_turned = 0.0
-        world.rot_last_yaw = world.rot_start_yaw
-
-    def rotation(self, world) -> float:
-        """Counter-clockwise turn since the start (rad), unwrapped: half a turn and more.
-
-        Every call adds the wrapped yaw change since the previous call; the scoring loop checks
-        every 20 ms and a can cannot turn by half a turn in that time.
-        """
-        yaw = self.object_yaw(world)
-        delta = yaw - world.rot_last_yaw
-        world.rot_turned += math.atan2(math.sin(delta), math.cos(delta))
-        world.rot_last_yaw = yaw
-        return world.rot_turned

@@ -201,9 +201,7 @@ class RotateTask(Task):
     time_limit_s = 30.0
     catalogue = CATALOGUE
     rig = PALM_UP
-    # The goal is a visible orientation: the mark pointing along +y (towards the fingers). The
-    # start is that far clockwise of it (uniform), so how far to turn depends on what the
-    # cameras show, and a finished object never looks like one that is about to start.
+    # the goal: the mark pointing along +y (towards the fingers), from a start this far clockwise
     goal_yaw = math.pi / 2
     turn_range = (math.radians(60), math.radians(120))
 
@@ -230,6 +228,7 @@ class RotateTask(Task):
             pose["x"], pose["y"], z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         world.rot_start_yaw = float(yaw)
         world.rot_needed = float(np.mod(self.goal_yaw - yaw, 2 * math.pi))  # the turn to the goal
+        world.rot_turned, world.rot_last_yaw = 0.0, float(yaw)
         world.rot_rest_z = PALM_TOP + half_height(world.object)
         mujoco.mj_forward(m, d)
 
@@ -246,9 +245,16 @@ class RotateTask(Task):
         return math.acos(float(np.clip(r[2, 2], -1.0, 1.0)))
 
     def rotation(self, world) -> float:
-        """Counter-clockwise yaw since the start, in (-pi, pi] (rad)."""
-        delta = self.object_yaw(world) - world.rot_start_yaw
-        return math.atan2(math.sin(delta), math.cos(delta))
+        """Counter-clockwise turn since the start (rad), unwrapped (can-spin turns past 180°).
+
+        Every call adds the wrapped yaw change since the previous call; the scoring loop checks
+        every 20 ms, and no object here turns by half a turn in that time.
+        """
+        yaw = self.object_yaw(world)
+        delta = yaw - world.rot_last_yaw
+        world.rot_turned += math.atan2(math.sin(delta), math.cos(delta))
+        world.rot_last_yaw = yaw
+        return world.rot_turned
 
     def in_hand(self, world) -> bool:
         """Still held: resting at palm height (not fallen towards the table) and upright."""

@@ -1,0 +1,35 @@
+"""Helpers for the palm-up tasks' tests (rotate, can-spin): place the object, run the teacher."""
+
+import math
+
+import numpy as np
+
+from holodex_cli.sim import gl
+from holodex_cli.sim.episodes import start_episode
+from holodex_cli.sim.tasks.rotate import PALM_TOP, half_height
+from holodex_cli.sim.teacher import sample_params
+
+mujoco = gl.import_mujoco()
+
+
+def place(world, yaw, x=0.0, y=-0.04, z=None):
+    """Put the free object at (x, y), resting on the palm unless ``z`` is given, at ``yaw``."""
+    z = PALM_TOP + half_height(world.object) if z is None else z
+    adr = world.rot_qadr
+    world.data.qpos[adr:adr + 7] = (x, y, z, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))
+    world.data.qvel[:] = 0
+    mujoco.mj_forward(world.model, world.data)
+
+
+def teacher_run(task, objects, seed, episode, seconds, size=32):
+    """(sampled start pose, the teacher's commands, the object's final qpos) of a short run."""
+    start = start_episode(task, list(objects), seed, episode, size)
+    world = start.world
+    teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
+    commands = []
+    while world.time < seconds:
+        commands.append(world.set_target(teacher.command(world.time)))
+        world.step(10)
+    pose = world.data.qpos[world.rot_qadr:world.rot_qadr + 7].copy()
+    world.close()
+    return start.setup.object_pose, np.array(commands), pose
