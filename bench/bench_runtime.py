@@ -334,7 +334,8 @@ def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
     t = time.perf_counter()
     ivf = make_faiss_index(emb, "ivf", ivf_nprobe=8)
     build_s = time.perf_counter() - t
-    search = NeighbourSearch(ivf, flat_policy.tables["state"], flat_policy.vinn_options)
+    search = NeighbourSearch(ivf, flat_policy.tables["state"], flat_policy.vinn_options,
+                            episode=flat_policy.tables["episode"], next_row=flat_policy.next_row)
     pick = rng.integers(0, flat.ntotal, 256)
     queries = emb[pick] + 0.3 * float(emb.std()) * rng.standard_normal(emb[pick].shape).astype(np.float32)
     state = np.zeros(STATE_DIM)
@@ -347,7 +348,8 @@ def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
     t = time.perf_counter()
     hnsw = make_faiss_index(emb, "hnsw")
     build_s = time.perf_counter() - t
-    search = NeighbourSearch(hnsw, flat_policy.tables["state"], flat_policy.vinn_options)
+    search = NeighbourSearch(hnsw, flat_policy.tables["state"], flat_policy.vinn_options,
+                            episode=flat_policy.tables["episode"], next_row=flat_policy.next_row)
     times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
     found = hnsw.search(queries, 1)[1][:, 0]
     row(flat.ntotal, "search", "HNSW M 32, efSearch 64", times,

@@ -74,7 +74,7 @@ def test_a_first_recording_without_the_named_topic_stays_an_options_error(tmp_pa
     assert code == 0 and f"skipped {a}: no messages on {CAM_2.topic} (camera cam_2)" in err
     assert [e.name for e in Dataset.open(tmp_path / "ds").episodes] == ["b"]
     # when the first is unusable too, today's error names both
-    short = write_recording(tmp_path / "short.mcap", Spec(cams=[CAM_2], duration=0.2))
-    code, _, err = run(capsys, "ingest", short, a, "--out", tmp_path / "none")
+    short = write_recording(tmp_path / "short.mcap", Spec(cams=[CAM_2], duration=0.2))  # 2 frames: too short for --skip 2
+    code, _, err = run(capsys, "ingest", short, a, "--out", tmp_path / "none", "--skip", "2")
     assert code == EXIT_INPUT and "no episode produced frames" in err
     assert f"{a}: no messages on {CAM_2.topic}" in err and not (tmp_path / "none").exists()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -47,7 +48,8 @@ class SweepConfig:
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10, 20])
     policy_k: int | None = None  # k of the VINN policy in tables and the sim (default: 1 or nearest)
     weighting: str = "nearest"  # the deployed rule's (VinnOptions' defaults)
-    buffer: int = 20  # recency buffer of the VINN policy scored in the sim
+    buffer: int = 40  # recency buffer of the VINN policy scored in the sim (VinnOptions.buffer)
+    min_step: float = 0.1  # its movable-frame filter and dynamic k (VinnOptions.min_step)
     temperature: float = 1.0
     # offline VINN prediction: "relative" = weighted neighbours' own actions s_{t*+k} - s_{t*}
     # (VINN's offline protocol); "current" = sum w s_{t*+k} - s_t (the deployed rule)
@@ -189,4 +191,6 @@ def validate(config: SweepConfig) -> SweepConfig:
         raise UsageError(f"unknown weighting {config.weighting!r}; choose softmax, uniform or nearest")
     if config.buffer < 0:
         raise UsageError(f"--buffer must be >= 0, got {config.buffer}")
+    if not (math.isfinite(config.min_step) and config.min_step >= 0):
+        raise UsageError(f"--min-step must be >= 0, got {config.min_step}")
     return config

@@ -114,7 +114,7 @@ def _vinn_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, sp
     _policy_and_sim(ctx, cell, rec, lambda d, src: adapters.write_vinn_policy(
         d, backbone, spec, ctx.dataset, ctx.cameras, db_rows, emb[db_rows], k=k,
         weighting=cfg.weighting, temperature=cfg.temperature, mode=cfg.sim_mode,
-        buffer=cfg.buffer, source=src))
+        buffer=cfg.buffer, min_step=cfg.min_step, source=src))
     return rec
 
 

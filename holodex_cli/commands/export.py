@@ -21,9 +21,8 @@ SAVED = Saved(
     fields={"options.k": "k", "options.weighting": "weighting", "options.temperature": "temperature",
             "options.mode": "mode", "options.k_ahead": "k-ahead", "options.buffer": "buffer",
             "options.state_weight": "state-weight", "options.candidates": "candidates",
-            "options.follow": "follow", "quantize": "quantize"},
-    # index: the argument; min_step: set in code only, 0 from the command line
-    ignore=frozenset({"index"}), fixed={"options.min_step": 0.0},
+            "options.follow": "follow", "options.min_step": "min-step", "quantize": "quantize"},
+    ignore=frozenset({"index"}),  # the argument
     inputs=_index)
 
 
@@ -38,9 +37,10 @@ def register(app: typer.Typer) -> None:
         temperature: Optional[float] = typer.Option(None, "--temperature", help="Softmax temperature T (default 1.0)."),
         mode: Optional[str] = typer.Option(None, "--mode", help=r"current: sum w s\[t*+k] - s_t (default); relative: sum w (s\[t*+k] - s\[t*])."),
         k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead in the neighbour's episode (default: the index's)."),
-        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (default 20; Holo-Dex used 10; 0 = off)."),
+        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (default 40; Holo-Dex used 10; 0 = off)."),
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
         candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
+        min_step: Optional[float] = typer.Option(None, "--min-step", help="Skip demo frames whose demo never moves the hand this far again, and move the target on past pauses until it is this far (L2 over the state, rad for joints; default 0.1; 0 = off)."),
         follow: Optional[int] = typer.Option(None, "--follow", help="Follow the chosen demo for F ticks before the next search (default 0: search every tick)."),
         quantize: Optional[str] = typer.Option(None, "--quantize", help="int8: also write an int8 encoder (~2x faster on CPU), kept only if it finds the same nearest frame as float for >= 99% of the index's own frames; used when loaded with precision int8."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
@@ -52,7 +52,7 @@ def register(app: typer.Typer) -> None:
 
         options = {"k": k, "weighting": weighting, "temperature": temperature, "mode": mode,
                    "k_ahead": k_ahead, "buffer": buffer, "state_weight": state_weight,
-                   "candidates": candidates, "follow": follow}
+                   "candidates": candidates, "follow": follow, "min_step": min_step}
         summary = export_policy(index, out, options, overwrite=overwrite, quantize=quantize,
                                 progress=_ui.rich_progress)
         if as_json:
@@ -61,7 +61,8 @@ def register(app: typer.Typer) -> None:
             o = summary["options"]
             _ui.result(f"wrote {out}: vinn policy over {summary['rows']} frames ({summary['index_type']}), "
                      f"k={o['k']} {o['weighting']} T={o['temperature']} mode={o['mode']} "
-                     f"k_ahead={o['k_ahead']} buffer={o['buffer']} state_weight={o['state_weight']}, "
+                     f"k_ahead={o['k_ahead']} buffer={o['buffer']} min_step={o['min_step']} "
+                     f"state_weight={o['state_weight']}, "
                      f"{summary['size_bytes'] / 1e6:.1f} MB")
             if "int8_check" in summary:
                 c = summary["int8_check"]

@@ -60,7 +60,7 @@ def register(app: typer.Typer) -> None:
                                                   "(default: 3 frame periods); older ticks are dropped."),
         min_motion: float = typer.Option(0.0, "--min-motion", help="Keep a tick only if the joints moved this "
                                          "much (L2, rad) since the last kept one."),
-        skip: int = typer.Option(2, "--skip", help="Frame-skip k stored as the policies' default (a_t = s[t*+k] - s_t)."),
+        skip: int = typer.Option(1, "--skip", help="Frame-skip k stored as the policies' default (a_t = s[t*+k] - s_t)."),
         crop: List[str] = typer.Option([], "--crop", help="x,y,w,h for every camera or CAMERA=x,y,w,h; repeatable."),
         size: Optional[int] = typer.Option(None, "--size", help="Store images at S x S."),
         time_source: str = typer.Option("auto", "--time-source", help="Message time: auto (header.stamp when "

@@ -20,7 +20,7 @@ table says which are) are held out: for them the held-out action error is report
 per joint by the std of the indexed frames' actions ``s_{t+k} - s_t`` (the report's measure,
 ``holodex_cli.vinn_core.metrics``: the mean-action predictor scores about 1.0), both for the
 actions as replayed (the bundle's options) and with the report's offline protocol (the
-neighbours' own actions ``s[t*+k] - s[t*]``, no recency buffer or state term), beside the
+neighbours' own actions ``s[t*+k] - s[t*]``, no recency buffer, state term or ``min_step``), beside the
 mean-action predictor's.
 """
 
@@ -109,7 +109,8 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     elif lookup is None:
         notes.append("frames are not from the dataset this bundle was built from: no self-retrieval "
                      "check and no held-out action error")
-    probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current") \
+    probe = policy.variant(k=1, weighting="nearest", buffer=0, state_weight=0.0, mode="current",
+                           min_step=0.0) \
         if lookup is not None and check else None
     precision = getattr(getattr(policy, "runtime", None), "precision", "float32")
     int8 = precision == "int8"
@@ -117,7 +118,8 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     k_ahead = policy.vinn_options.k_ahead if is_vinn else None
     expected_next = np.asarray(dataset.next_indices(k_ahead)) if lookup is not None else None
     held = lookup[rows] < 0 if lookup is not None else np.zeros(len(rows), bool)
-    protocol = policy.variant(mode="relative", buffer=0, state_weight=0.0) if held.any() else None
+    protocol = (policy.variant(mode="relative", buffer=0, state_weight=0.0, min_step=0.0)
+                if held.any() else None)
 
     n, d = len(rows), len(policy.joint_names)
     actions = np.zeros((n, d), dtype=np.float64)

@@ -52,7 +52,7 @@ class VinnPolicy(Policy):
         self.next_row = (self.tables["next_row"] if opts.k_ahead == self._export_k_ahead
                          else next_rows(self.tables["episode"], opts.k_ahead))
         self.search = NeighbourSearch(self.index, self.tables["state"], opts,
-                                     episode=self.tables["episode"])
+                                     episode=self.tables["episode"], next_row=self.next_row)
         self._last: list[dict[str, Any]] = []
 
     def variant(self, **overrides: Any) -> "VinnPolicy":

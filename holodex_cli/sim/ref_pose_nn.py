@@ -3,7 +3,8 @@
 Privileged, like the teacher, and only possible in the sim: at every tick the demo frame t* is
 the one whose recorded object pose (``sim.privileged``, the task's own ``pose_error`` cost: mm
 and degrees) plus ``JOINT_WEIGHT`` x the joint-state distance (rad) is smallest, with the image
-policy's rule around it (k = 1, the recency buffer, ``a_t = s_{t*+k} - s_t``). It shows what
+policy's rule around it (k = 1, the recency buffer, the default ``min_step``,
+``a_t = s_{t*+k} - s_t``). It shows what
 retrieval by the true pose does with those demos: an image policy well below it has an encoder
 problem, one level with it is limited by the demos and the action rule. It is not a strict
 ceiling (the image policy scored above it on can-spin: the images also show where the fingers
@@ -17,8 +18,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions
-from holodex_cli.vinn_core.vinn import vinn_actions
+from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions, last_rows
+from holodex_cli.vinn_core.vinn import movable_rows, vinn_actions
 from holodex_cli.sim import privileged
 from holodex_cli.sim.references import open_demos
 
@@ -56,6 +57,7 @@ class PoseNNPolicy:
         self.row_states = self.states[self.rows]  # the candidates' states, gathered once
         self.next_row = np.asarray(ds.next_indices(self.options.k_ahead), dtype=np.int64)
         self.episode = np.asarray(ds.episode_index, dtype=np.int64)
+        self.last_row = last_rows(self.episode)
         self.joint_weight = float(joint_weight)
         self.buffer = RecencyBuffer(self.options.buffer)
         self._sim: tuple[Any, Any, Any] | None = None
@@ -77,6 +79,11 @@ class PoseNNPolicy:
         cost = np.asarray(privileged.pose_error(task, live, self.table, world.object,
                                                 self.table_objects)["cost"], dtype=np.float64)
         cost = cost + self.joint_weight * np.linalg.norm(self.row_states - s, axis=1)
+        if self.options.min_step > 0:  # the image policy's filter: pass over finished demos
+            alive = movable_rows(self.next_row[self.rows], np.broadcast_to(s, (len(self.rows), len(s))),
+                                 self.states, self.last_row, self.options.min_step)
+            if alive.any():
+                cost = np.where(alive, cost, np.inf)
         if len(self.buffer):
             held = self.buffer.contains(self.rows)
             if not held.all():
@@ -84,7 +91,8 @@ class PoseNNPolicy:
         i = int(np.argmin(cost))
         row = int(self.rows[i])
         action = vinn_actions(np.array([[row]]), np.ones((1, 1)), self.states, self.next_row,
-                              current=s[None], mode="current")[0]
+                              current=s[None], mode="current", last_row=self.last_row,
+                              min_step=self.options.min_step)[0]
         self.buffer.add(np.array([row]))
         self._last = [{"policy": "pose-nn", "row": row, "dataset_row": row,
                        "episode": int(self.episode[row]), "next_row": int(self.next_row[row]),

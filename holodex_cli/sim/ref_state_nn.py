@@ -6,7 +6,9 @@ frame t* to the current joint state ``s_t`` (Euclidean over the 16 joints, a FAI
 recency buffer (the first of the B + 1 nearest that is not among the last B picks), and the action
 ``a_t = s_{t*+k} - s_t`` with k the dataset's default skip, ``t*+k`` clamped at the end of the
 neighbour's own demo (``Dataset.next_indices``). The search and the buffer are
-``holodex_cli.vinn_core.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)``; the action
+``holodex_cli.vinn_core.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)`` (so also its
+default ``min_step``: frames from which the demo never moves the hand again are passed over,
+and the target moves on past pauses); the action
 is ``holodex_cli.vinn_core.vinn.vinn_actions``: the same code as the image policy, with the state as
 its "embedding". It shows whether images add anything over proprioception.
 """
@@ -19,7 +21,7 @@ import faiss
 import numpy as np
 
 from holodex_cli.vinn_core.faiss_index import set_faiss_threads
-from holodex_cli.vinn_core.retrieval import NeighbourSearch, VinnOptions
+from holodex_cli.vinn_core.retrieval import NeighbourSearch, VinnOptions, last_rows
 from holodex_cli.vinn_core.vinn import neighbour_weights, vinn_actions
 from holodex_cli.sim.references import open_demos
 
@@ -44,10 +46,12 @@ class StateNNPolicy:
         self.states = np.ascontiguousarray(ds.states, dtype=np.float32)
         self.next_row = np.asarray(ds.next_indices(self.options.k_ahead), dtype=np.int64)
         self.episode = np.asarray(ds.episode_index, dtype=np.int64)
+        self.last_row = last_rows(self.episode)
         set_faiss_threads(threads)
         index = faiss.IndexFlatL2(self.states.shape[1])
         index.add(self.states)
-        self.search = NeighbourSearch(index, self.states, self.options)
+        self.search = NeighbourSearch(index, self.states, self.options, episode=self.episode,
+                                      next_row=self.next_row)
         self._last: list[dict[str, Any]] = []
 
     def reset(self) -> None:
@@ -59,7 +63,8 @@ class StateNNPolicy:
         nb = self.search.search(s.astype(np.float32), s)
         w = neighbour_weights(nb.distances[None], self.options.weighting)[0]
         action = vinn_actions(nb.ids[None], w[None], self.states, self.next_row, current=s[None],
-                              mode=self.options.mode)[0]
+                              mode=self.options.mode, last_row=self.last_row,
+                              min_step=self.options.min_step)[0]
         self.search.remember(nb.ids, w)
         self._last = [{"policy": "state-nn", "row": int(i), "episode": int(self.episode[i]),
                        "next_row": int(self.next_row[i]), "state_distance": float(nb.distances[r]),

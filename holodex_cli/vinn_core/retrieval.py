@@ -10,10 +10,12 @@ One query goes through three steps:
    ``‖e − e_i‖ + λ ‖s − s_i‖`` (both true Euclidean), and candidates are re-sorted by it. Only
    the fetched candidates are re-ranked, so a frame whose image is far but whose state is very
    close can be missed; raise ``candidates`` to widen the net (``candidates >= N`` is exact).
-3. **Filter** (only with ``buffer`` B > 0, Holo-Dex's): drop the ids among the last B
-   neighbours that contributed to an action (weight > 0), then keep the best ``k``. With k = 1
-   this is "do not re-pick the last B picks". If everything fetched is in the buffer (an index
-   of at most B frames), the buffer is ignored for that query rather than returning nothing.
+3. **Filter.** With ``min_step`` > 0, drop the frames whose own demo never gets ``min_step``
+   from the current state again (``vinn.movable_rows``: the still tail after a demonstrator
+   finished, which would command a zero action for ever). With ``buffer`` B > 0 (Holo-Dex's),
+   drop the ids among the last B neighbours that contributed to an action (weight > 0). Then
+   keep the best ``k``. With k = 1 the buffer means "do not re-pick the last B picks". A filter
+   that would leave nothing is ignored for that query rather than returning nothing.
 
 With ``follow`` F > 0 (T-Dex's open-loop idea, bounded) a query only happens every F + 1 ticks:
 in between, the last neighbours move on by one row each in their own demos (stopping at a
@@ -33,7 +35,7 @@ import faiss
 import numpy as np
 
 # next_rows is also imported from here (the runtime and the export build the k-ahead table)
-from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, next_rows, true_l2
+from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, movable_rows, next_rows, true_l2
 
 
 @dataclass
@@ -41,7 +43,7 @@ class VinnOptions:
     """The VINN policy's options; set at export, overridable at load.
 
     The defaults are Holo-Dex's deployed rule: the single nearest frame that is not among the
-    last picks (Holo-Dex skipped 10; 20 did better in the rig's spin task at 5 Hz). Measured in the rig (``bench/vinn_closed_loop.py``, README "Results"), VINN's own
+    last picks (Holo-Dex skipped 10; here 40, with the movable-frame filter of ``min_step``). Measured in the rig (``bench/vinn_closed_loop.py``, README "Results"), VINN's own
     k = 5 softmax average stalls: neighbours from different phases of the demos average to a
     small action, the hand barely moves, the image stays the same and so do the neighbours.
     """
@@ -51,12 +53,16 @@ class VinnOptions:
     temperature: float = 1.0  # softmax temperature T, in embedding-distance units
     mode: str = "current"  # current: sum w s_{t*+k} - s_t; relative: sum w (s_{t*+k} - s_{t*})
     k_ahead: int | None = None  # steps ahead in the neighbour's episode; None = dataset skip
-    buffer: int = 20  # recency buffer size B (Holo-Dex used 10; 20 measured better); 0 = off
+    # recency buffer size B (Holo-Dex used 10); 0 = off. 40 with min_step 0.1 and frame-skip 1
+    # beat 20 with frame-skip 2 on every sim task (development seeds; README "Results")
+    buffer: int = 40
     state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
-    # dynamic k: move on in the neighbour's demo until the target is at least this far (L2 in
-    # state units, rad for joints) from the current state; 0 = off (see vinn_core.vinn.advance_rows)
-    min_step: float = 0.0
+    # L2 in state units (rad for joints). Frames whose own demo never gets this far from the
+    # current state again are passed over (the still tail after a demo finished: picked, they
+    # stall the hand for good), and the target moves on in the neighbour's demo until it is this
+    # far (Holo-Dex's dynamic k). 0 = off. 0.1 measured in the rig (README "Results").
+    min_step: float = 0.1
     # follow the chosen demo for this many ticks before the next query; 0 = query every tick
     follow: int = 0
 
@@ -95,7 +101,7 @@ class VinnOptions:
 
     def fetch_count(self) -> int:
         base = self.k + self.buffer
-        if self.state_weight > 0:
+        if self.state_weight > 0 or self.min_step > 0:
             return max(base, self.candidates or max(64, 4 * base))
         return base
 
@@ -137,10 +143,15 @@ class NeighbourSearch:
     """Steps 1-3 above for one query at a time, over a FAISS index and its state table."""
 
     def __init__(self, index: faiss.Index, states: np.ndarray, options: VinnOptions,
-                 episode: np.ndarray | None = None):
+                 episode: np.ndarray | None = None, next_row: np.ndarray | None = None):
         self.index = index
         self.states = np.asarray(states, dtype=np.float32)
         self.options = options
+        if options.min_step > 0 and (episode is None or next_row is None):
+            raise ValueError("min_step needs each row's episode and k-ahead row (the tables' "
+                             "episode and next_row columns)")
+        self._next_row = None if next_row is None else np.asarray(next_row, dtype=np.int64)
+        self._last_row = None if episode is None else next_rows(episode, len(episode))
         self.buffer = RecencyBuffer(options.buffer)
         if options.follow > 0 and episode is None:
             raise ValueError("follow needs each row's episode (the tables' episode column)")
@@ -178,6 +189,13 @@ class NeighbourSearch:
         if opts.state_weight > 0:
             order = np.argsort(dist, kind="stable")
             ids, dist, image_d, state_d = ids[order], dist[order], image_d[order], state_d[order]
+        if opts.min_step > 0 and len(ids):
+            ref = (np.broadcast_to(np.asarray(state, np.float64), (len(ids), len(state)))
+                   if opts.mode == "current" else self.states[ids].astype(np.float64))
+            alive = movable_rows(self._next_row[ids], ref, self.states, self._last_row,
+                                 opts.min_step)
+            if alive.any():
+                ids, dist, image_d, state_d = ids[alive], dist[alive], image_d[alive], state_d[alive]
         if len(self.buffer):
             fresh = ~self.buffer.contains(ids)
             if fresh.any():

@@ -94,6 +94,23 @@ def advance_rows(rows: np.ndarray, reference: np.ndarray, states: np.ndarray,
         rows[move] += 1
 
 
+def movable_rows(rows: np.ndarray, reference: np.ndarray, states: np.ndarray,
+                 last_row: np.ndarray, min_distance: float) -> np.ndarray:
+    """Whether each row's demo, from that row on, ever gets ``min_distance`` from ``reference``.
+
+    rows: (Q,) future rows; reference: (Q, D). False marks a neighbour whose demo has nothing
+    left to do from here: a frame in the still tail after the demonstrator finished (hand open,
+    object at rest), whose action would be zero however far ``advance_rows`` moves on. Such
+    frames look like any paused state, so a policy that keeps picking them never moves again.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    if min_distance <= 0 or rows.size == 0:
+        return np.ones(rows.shape, dtype=bool)
+    ref = np.asarray(reference, dtype=np.float64)
+    far = advance_rows(rows[:, None], ref[:, None, :], states, last_row, min_distance)[:, 0]
+    return np.linalg.norm(states[far] - ref, axis=-1) >= min_distance
+
+
 def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray,
                  next_index: np.ndarray, current: np.ndarray | None = None,
                  mode: str = "current", *, last_row: np.ndarray | None = None,

@@ -39,9 +39,10 @@ def test_int8_bundle_carries_a_checked_int8_encoder(built):
 
 def test_float_stays_the_default_and_int8_finds_the_same_frames(built):
     root, ds, plain, path, _ = built
-    default = Policy.load(path)
+    # the plain nearest-frame rule: min_step's filter depends on the state as well as the image
+    default = Policy.load(path, min_step=0.0)
     assert default.runtime.precision == "float32" and default._encoder.graph == "encoder/encoder.onnx"
-    int8 = Policy.load(path, precision="int8")
+    int8 = Policy.load(path, precision="int8", min_step=0.0)
     assert int8.runtime.backend == "onnx" and int8._encoder.graph == "encoder/encoder.int8.onnx"
     same = 0
     for r in range(ds.num_frames):

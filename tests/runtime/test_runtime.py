@@ -35,7 +35,7 @@ def test_policy_like_attributes(built):
 
 def test_nearest_self_retrieval_gives_exactly_the_demo_step(built):
     ds, path = built
-    p = Policy.load(path, k=1, weighting="nearest")
+    p = Policy.load(path, k=1, weighting="nearest", min_step=0.0)  # the plain rule: s[t+k] - s[t]
     nxt = ds.next_indices()
     for row in (0, 9, 14, 29):
         a = p.act(frame(ds, row), ds.states[row])

@@ -40,4 +40,36 @@ def test_min_step_needs_the_last_rows_and_is_validated():
 
 def test_defaults_are_the_nearest_frame_with_a_recency_buffer():
     o = VinnOptions()
-    assert (o.k, o.weighting, o.buffer, o.min_step) == (1, "nearest", 20, 0.0)
+    assert (o.k, o.weighting, o.buffer, o.min_step) == (1, "nearest", 40, 0.1)
+
+
+def test_movable_rows_marks_a_demos_still_tail():
+    from holodex_cli.vinn_core.vinn import movable_rows
+
+    ok = movable_rows(np.array([0, 3, 6]), np.array([[0.0], [0.0], [2.0]]), STATES,
+                      last_rows(EPISODE), 0.4)
+    # demo 0 moves on from rows 0 and 3; demo 1 ends still at 2.0, where the hand already is
+    assert ok.tolist() == [True, True, False]
+    assert movable_rows(np.array([6]), np.array([[0.0]]), STATES, last_rows(EPISODE), 0.4).tolist() == [True]
+    assert movable_rows(np.array([6]), np.array([[2.0]]), STATES, last_rows(EPISODE), 0.0).tolist() == [True]
+
+
+def test_search_with_min_step_passes_over_a_finished_demos_tail():
+    from holodex_cli.vinn_core.faiss_index import make_faiss_index
+    from holodex_cli.vinn_core.retrieval import NeighbourSearch
+
+    # the query's best match is row 6 (demo 1's still end), then row 1 (demo 0's pause)
+    emb = np.array([[9, 0], [1, 0], [9, 1], [9, 2], [9, 3], [8, 0], [0, 0], [8, 1]], np.float32)
+    q, hand = np.zeros(2, np.float32), np.array([2.0])
+    nxt = next_rows(EPISODE, 1)
+    plain = NeighbourSearch(make_faiss_index(emb, "flat"), STATES, VinnOptions(buffer=0, min_step=0.0).validate())
+    assert plain.search(q, hand).ids.tolist() == [6]
+    opts = VinnOptions(buffer=0, min_step=0.4).validate()
+    s = NeighbourSearch(make_faiss_index(emb, "flat"), STATES, opts, episode=EPISODE, next_row=nxt)
+    assert s.search(q, hand).ids.tolist() == [1]  # demo 0 still has moves left from there
+    # where no fetched frame can move the hand, the filter steps aside rather than return nothing
+    still = np.array([[2.0]] * 8)
+    s2 = NeighbourSearch(make_faiss_index(emb, "flat"), still, opts, episode=EPISODE, next_row=nxt)
+    assert s2.search(q, hand).ids.tolist() == [6]
+    with pytest.raises(ValueError, match="min_step needs each row's episode and k-ahead row"):
+        NeighbourSearch(make_faiss_index(emb, "flat"), STATES, opts)
