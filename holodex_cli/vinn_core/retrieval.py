@@ -54,7 +54,8 @@ class VinnOptions:
     mode: str = "current"  # current: sum w s_{t*+k} - s_t; relative: sum w (s_{t*+k} - s_{t*})
     k_ahead: int | None = None  # steps ahead in the neighbour's episode; None = dataset skip
     # recency buffer size B (Holo-Dex used 10); 0 = off. 40 with min_step 0.1 and frame-skip 1
-    # beat 20 with frame-skip 2 on every sim task (development seeds; README "Results")
+    # beat 20 with frame-skip 2 summed over rotate, can-spin and spin (development seeds; README
+    # "Results"), most on the palm-up tasks
     buffer: int = 40
     state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
