@@ -115,7 +115,7 @@ def embed_rows(backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any, camer
 def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any,
                       cameras: list[str], rows: np.ndarray, embeddings: np.ndarray, *, k: int,
                       weighting: str, temperature: float, mode: str, source: dict[str, Any],
-                      buffer: int = 40, min_step: float = 0.1) -> None:
+                      buffer: int | None = None, min_step: float | None = None) -> None:
     """A VINN bundle over ``rows`` (whole episodes) into ``directory`` (made atomic by the caller)."""
     from holodex_cli.bundle.vinn import write_vinn_bundle
     from holodex_cli.vinn_core.faiss_index import make_faiss_index
@@ -135,7 +135,8 @@ def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderS
         "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
     }
     options = VinnOptions(k=int(k), weighting=weighting, temperature=float(temperature), mode=mode,
-                          buffer=int(buffer), min_step=float(min_step),
+                          buffer=VinnOptions.buffer if buffer is None else int(buffer),
+                          min_step=VinnOptions.min_step if min_step is None else float(min_step),
                           k_ahead=int(dataset.skip)).validate()
     write_vinn_bundle(directory, backbone=backbone, spec=spec, cameras=list(cameras),
                       camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)),

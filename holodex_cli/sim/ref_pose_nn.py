@@ -18,8 +18,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions, last_rows
-from holodex_cli.vinn_core.vinn import movable_rows, vinn_actions
+from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions, last_rows, unfinished
+from holodex_cli.vinn_core.vinn import vinn_actions
 from holodex_cli.sim import privileged
 from holodex_cli.sim.references import open_demos
 
@@ -80,10 +80,8 @@ class PoseNNPolicy:
                                                 self.table_objects)["cost"], dtype=np.float64)
         cost = cost + self.joint_weight * np.linalg.norm(self.row_states - s, axis=1)
         if self.options.min_step > 0:  # the image policy's filter: pass over finished demos
-            alive = movable_rows(self.next_row[self.rows], np.broadcast_to(s, (len(self.rows), len(s))),
-                                 self.states, self.last_row, self.options.min_step)
-            if alive.any():
-                cost = np.where(alive, cost, np.inf)
+            alive = unfinished(self.rows, s, self.states, self.next_row, self.last_row, self.options)
+            cost = np.where(alive, cost, np.inf)
         if len(self.buffer):
             held = self.buffer.contains(self.rows)
             if not held.all():

@@ -112,6 +112,20 @@ def last_rows(episode: np.ndarray) -> np.ndarray:
     return next_rows(episode, len(episode))
 
 
+def unfinished(ids: np.ndarray, state: np.ndarray, states: np.ndarray, next_row: np.ndarray,
+               last_row: np.ndarray, options: VinnOptions) -> np.ndarray:
+    """(len(ids),) bool: the candidates ``min_step``'s filter keeps (all of them when it is off,
+    or when it would keep none). The distance is from the current state in mode ``current`` and
+    from the neighbour's own state in mode ``relative``, as the action is."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if options.min_step <= 0 or not len(ids):
+        return np.ones(len(ids), dtype=bool)
+    ref = (np.broadcast_to(np.asarray(state, np.float64), (len(ids), len(state)))
+           if options.mode == "current" else states[ids].astype(np.float64))
+    alive = movable_rows(next_row[ids], ref, states, last_row, options.min_step)
+    return alive if alive.any() else np.ones(len(ids), dtype=bool)
+
+
 class Neighbours(NamedTuple):
     ids: np.ndarray  # (k,) rows into the tables, best first
     distances: np.ndarray  # (k,) the ranking distance (image + λ·state), true Euclidean
@@ -152,7 +166,7 @@ class NeighbourSearch:
             raise ValueError("min_step needs each row's episode and k-ahead row (the tables' "
                              "episode and next_row columns)")
         self._next_row = None if next_row is None else np.asarray(next_row, dtype=np.int64)
-        self._last_row = None if episode is None else next_rows(episode, len(episode))
+        self._last_row = None if episode is None else last_rows(episode)
         self.buffer = RecencyBuffer(options.buffer)
         if options.follow > 0 and episode is None:
             raise ValueError("follow needs each row's episode (the tables' episode column)")
@@ -190,13 +204,9 @@ class NeighbourSearch:
         if opts.state_weight > 0:
             order = np.argsort(dist, kind="stable")
             ids, dist, image_d, state_d = ids[order], dist[order], image_d[order], state_d[order]
-        if opts.min_step > 0 and len(ids):
-            ref = (np.broadcast_to(np.asarray(state, np.float64), (len(ids), len(state)))
-                   if opts.mode == "current" else self.states[ids].astype(np.float64))
-            alive = movable_rows(self._next_row[ids], ref, self.states, self._last_row,
-                                 opts.min_step)
-            if alive.any():
-                ids, dist, image_d, state_d = ids[alive], dist[alive], image_d[alive], state_d[alive]
+        if opts.min_step > 0:
+            alive = unfinished(ids, state, self.states, self._next_row, self._last_row, opts)
+            ids, dist, image_d, state_d = ids[alive], dist[alive], image_d[alive], state_d[alive]
         if len(self.buffer):
             fresh = ~self.buffer.contains(ids)
             if fresh.any():

@@ -195,6 +195,17 @@ def test_fixed_settings_are_the_library_defaults():
             assert values[field] == value, (kind, field)
 
 
+def test_the_sweeps_vinn_rule_defaults_are_the_policys():
+    """ablate scores the policy a user would export: the same rule by default."""
+    from holodex_cli.ablation.config import SweepConfig
+    from holodex_cli.vinn_core.retrieval import VinnOptions
+
+    ablate = dict(_commands(typer.main.get_command(app)))[("ablate",)]
+    flags = {p.name: p.default for p in ablate.params if p.param_type_name == "option"}
+    for name in ("weighting", "buffer", "min_step", "temperature"):
+        assert getattr(SweepConfig(), name) == getattr(VinnOptions, name) == flags[name], name
+
+
 def _read_saved(tmp_path, path, manifest):
     """What --config MANIFEST gives each option of the command that made it (no run)."""
     import typing

@@ -33,3 +33,12 @@ def teacher_run(task, objects, seed, episode, seconds, size=32):
     pose = world.data.qpos[world.rot_qadr:world.rot_qadr + 7].copy()
     world.close()
     return start.setup.object_pose, np.array(commands), pose
+
+
+def assert_reproducible(run, seed, episode):
+    """``run(seed, episode)`` (a ``teacher_run``) repeats exactly; the next seed starts elsewhere."""
+    a, b = run(seed, episode), run(seed, episode)
+    assert a[0] == b[0]
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2], b[2])
+    assert run(seed + 1, episode)[0] != a[0]

@@ -8,7 +8,7 @@ from holodex_cli.sim import scene
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.can_spin import CATALOGUE, CanSpinTask
-from tests.sim.palm_up import place, teacher_run
+from tests.sim.palm_up import assert_reproducible, place, teacher_run
 
 
 def _episode(seed=3, episode=0, size=32):
@@ -75,9 +75,4 @@ def _teacher_run(seed, episode, seconds=3.0):
 
 
 def test_same_seed_same_start_and_same_teacher_trajectory():
-    a = _teacher_run(11, 0)
-    b = _teacher_run(11, 0)
-    assert a[0] == b[0]
-    np.testing.assert_array_equal(a[1], b[1])
-    np.testing.assert_array_equal(a[2], b[2])
-    assert _teacher_run(12, 0)[0] != a[0]
+    assert_reproducible(_teacher_run, 11, 0)

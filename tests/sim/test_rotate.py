@@ -12,7 +12,7 @@ from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.rotate import CATALOGUE, PALM_TOP, RotateTask, couples
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
-from tests.sim.palm_up import place, teacher_run
+from tests.sim.palm_up import assert_reproducible, place, teacher_run
 
 mujoco = gl.import_mujoco()
 
@@ -92,13 +92,7 @@ def _teacher_run(seed, episode, seconds=4.0):
 
 
 def test_same_seed_same_start_and_same_teacher_trajectory():
-    a = _teacher_run(7, 2)
-    b = _teacher_run(7, 2)
-    assert a[0] == b[0]
-    np.testing.assert_array_equal(a[1], b[1])
-    np.testing.assert_array_equal(a[2], b[2])
-    c = _teacher_run(8, 2)
-    assert c[0] != a[0]
+    assert_reproducible(_teacher_run, 7, 2)
 
 
 def test_object_off_the_palm_is_a_failure_even_when_turned():

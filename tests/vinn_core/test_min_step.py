@@ -73,3 +73,18 @@ def test_search_with_min_step_passes_over_a_finished_demos_tail():
     assert s2.search(q, hand).ids.tolist() == [6]
     with pytest.raises(ValueError, match="min_step needs each row's episode and k-ahead row"):
         NeighbourSearch(make_faiss_index(emb, "flat"), STATES, opts)
+
+
+def test_the_filter_measures_from_what_the_action_moves_from():
+    from holodex_cli.vinn_core.retrieval import unfinished
+
+    ids, nxt, last = np.array([0, 6]), next_rows(EPISODE, 1), last_rows(EPISODE)
+    here = np.array([2.0])  # demo 1's still tail is where the hand is; demo 0 still has moves
+    current = VinnOptions(min_step=0.4, mode="current").validate()
+    assert unfinished(ids, here, STATES, nxt, last, current).tolist() == [True, False]
+    # relative: from the neighbour's own state, so demo 1's tail is finished wherever the hand is
+    relative = current.replace(mode="relative")
+    assert unfinished(ids, np.array([0.0]), STATES, nxt, last, relative).tolist() == [True, False]
+    # off, or nothing left: every candidate is kept
+    assert unfinished(ids, here, STATES, nxt, last, current.replace(min_step=0.0)).tolist() == [True, True]
+    assert unfinished(np.array([6, 7]), here, STATES, nxt, last, current).tolist() == [True, True]
