@@ -42,7 +42,7 @@ def test_every_ssl_method_resolves_to_its_class_and_feeds_the_other_stages():
 
 
 def test_every_sim_task_and_reader_and_policy_type_resolves():
-    from holodex_cli.io.sources import READERS
+    from holodex_cli.io.sources import DETECTORS, READERS
     from holodex_cli.runtime.base import POLICY_TYPES, Policy
     from holodex_cli.sim.tasks import _FACTORIES, Task, task_names
 
@@ -50,7 +50,7 @@ def test_every_sim_task_and_reader_and_policy_type_resolves():
     for target in _FACTORIES.values():
         assert issubclass(_load(target), Task)
     assert set(READERS) == {"mcap", "rosbag2-mcap", "ros1-bag", "rosbag2-sqlite3", "lerobot"}
-    for target in READERS.values():
+    for target in (*READERS.values(), *DETECTORS):
         assert callable(_load(target))
     for name, target in POLICY_TYPES.items():
         cls = _load(target)
@@ -63,8 +63,9 @@ import json, sys
 import holodex_cli.cli, holodex_cli.models.ssl, holodex_cli.sim.tasks, holodex_cli.io.sources
 from holodex_cli.models.ssl import METHODS
 from holodex_cli.sim.tasks import _FACTORIES
-from holodex_cli.io.sources import READERS
-entries = [e.target for e in METHODS.values()] + list(_FACTORIES.values()) + list(READERS.values())
+from holodex_cli.io.sources import DETECTORS, READERS
+entries = ([e.target for e in METHODS.values()] + list(_FACTORIES.values()) + list(READERS.values())
+           + [t for t in DETECTORS if not t.startswith("holodex_cli.io.sources:")])
 print(json.dumps(sorted({t.split(":")[0] for t in entries} & set(sys.modules))
                  + [m for m in ("torch", "mujoco", "faiss") if m in sys.modules]))
 """

@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING, Any, Callable, Collection, Iterator
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.io.lerobot import IMAGE_PREFIX, REPO_ID, LeRobotInfo, lerobot_scratch, read_info
+from holodex_cli.io.lerobot import (IMAGE_PREFIX, REPO_ID, LeRobotInfo, is_lerobot_dir, lerobot_scratch,
+                                    read_info)
 from holodex_cli.io.messages import JOINT_STATE, RAW_IMAGE
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, UndecodableTopic
 
@@ -248,3 +249,17 @@ def open_source(source: "Source", *, salvage: bool = False, video: "VideoConfig 
     """The reader registry's opener (``io.sources.READERS``): one episode of a LeRobot v3 dataset
     (its videos are its own image topics; ``video`` does not apply)."""
     return LeRobotRecording(source.path, source.episode or 0, scratch=scratch, salvage=salvage)
+
+
+def detect(path: Path, *, entry: bool = False) -> "list[Source] | None":
+    """A LeRobot v3 dataset folder (``meta/``): one source per episode, its meta/info.json checked.
+
+    Named on the command line only; a dataset inside a folder of recordings is not one of them.
+    """
+    from holodex_cli.io.sources import Source
+
+    if entry or not is_lerobot_dir(path):
+        return None
+    info = read_info(path)
+    return [Source(path, "lerobot", [], name, episode=i) for i, name in enumerate(episode_names(info))]
+

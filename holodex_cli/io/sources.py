@@ -26,8 +26,7 @@ log = logging.getLogger(__name__)
 RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
 
 # The readers, by Source.kind: a lazy kind -> "module:function" map. Each function opens a Source
-# as a Recording: ``open_source(source, *, salvage, video, scratch)``. A new format is a reader
-# module, a line here and its detection (``_file_source`` / ``source_for`` / ``resolve_sources``).
+# as a Recording: ``open_source(source, *, salvage, video, scratch)``.
 READERS = {
     "mcap": "holodex_cli.io.mcap_source:open_source",
     "rosbag2-mcap": "holodex_cli.io.mcap_source:open_source",
@@ -35,6 +34,21 @@ READERS = {
     "rosbag2-sqlite3": "holodex_cli.io.rosbags_source:open_source",
     "lerobot": "holodex_cli.io.lerobot_source:open_source",
 }
+
+# What a SRC path is, asked in this order: lazy "module:function" detectors, each
+# ``detect(path, *, entry) -> list[Source] | None``, the sources at ``path`` if it is that format
+# and None if it is not. ``entry``: ``path`` is an entry of a folder of recordings, where only what
+# its name or a metadata file shows counts. A detector raises InputError for a path that is its
+# format but unusable. A new format is a reader module (``open_source`` and ``detect``) and a line
+# in each map.
+DETECTORS = (
+    "holodex_cli.io.lerobot_source:detect",  # a LeRobot v3 dataset folder: one source per episode
+    "holodex_cli.io.sources:detect_rosbag2_folder",  # a folder with metadata.yaml
+    "holodex_cli.io.sources:detect_recording_file",  # .mcap, .bag, .db3 (or their magic bytes)
+)
+
+UNSUPPORTED = ("unsupported recording type (expected .mcap, .bag, .db3 or a rosbag2 folder "
+               "with metadata.yaml)")
 
 
 @dataclass
@@ -100,9 +114,9 @@ def _rosbag2_source(folder: Path) -> Source:
     raise InputError(f"rosbag2 storage {storage!r} is not supported (mcap or sqlite3)", path=folder)
 
 
-def _file_source(path: Path) -> Source:
+def _recording_file(path: Path, sniff: bool) -> Source | None:
     suffix = path.suffix.lower()
-    if suffix not in RECORDING_SUFFIXES:
+    if suffix not in RECORDING_SUFFIXES and sniff:
         with open(path, "rb") as f:
             head = f.read(13)
         suffix = ".mcap" if head.startswith(b"\x89MCAP") else ".bag" if head.startswith(b"#ROSBAG") else suffix
@@ -116,8 +130,39 @@ def _file_source(path: Path) -> Source:
             compressed = _rosbag2_info(path.parent)[2]
         return Source(path.parent if compressed else path, "rosbag2-sqlite3", [path], path.stem,
                       compressed=compressed)
-    raise InputError("unsupported recording type (expected .mcap, .bag, .db3 or a rosbag2 folder "
-                     "with metadata.yaml)", path=path)
+    return None
+
+
+def _file_source(path: Path) -> Source:
+    source = _recording_file(path, sniff=True)
+    if source is None:
+        raise InputError(UNSUPPORTED, path=path)
+    return source
+
+
+def detect_recording_file(path: Path, *, entry: bool = False) -> list[Source] | None:
+    """A recording file, by its suffix; a file named on the command line also by its magic bytes."""
+    if not path.is_file():
+        return None
+    source = _recording_file(path, sniff=not entry)
+    return None if source is None else [source]
+
+
+def detect_rosbag2_folder(path: Path, *, entry: bool = False) -> list[Source] | None:
+    """A rosbag2 folder: ``metadata.yaml`` and its storage files, one episode even when split."""
+    if path.is_dir() and (path / "metadata.yaml").exists():
+        return [_rosbag2_source(path)]
+    return None
+
+
+def detect(path: Path, *, entry: bool = False) -> list[Source] | None:
+    """The sources at ``path`` by the first detector in ``DETECTORS`` that knows it, else None."""
+    for target in DETECTORS:
+        module, attr = target.split(":")
+        found = getattr(importlib.import_module(module), attr)(path, entry=entry)
+        if found is not None:
+            return found
+    return None
 
 
 def source_for(path: str | Path) -> Source:
@@ -133,15 +178,6 @@ def source_for(path: str | Path) -> Source:
     return _file_source(path)
 
 
-def lerobot_sources(path: Path) -> list[Source]:
-    """One source per episode of the LeRobot dataset at ``path`` (its meta/info.json checked)."""
-    from holodex_cli.io.lerobot import read_info
-    from holodex_cli.io.lerobot_source import episode_names
-
-    info = read_info(path)
-    return [Source(path, "lerobot", [], name, episode=i) for i, name in enumerate(episode_names(info))]
-
-
 def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:
     """Expand SRC arguments into sources (folders of recordings become one source per entry)."""
     out: list[Source] = []
@@ -149,19 +185,13 @@ def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:
     for p in map(Path, paths):
         if not p.exists():
             raise InputError("no such file or directory", path=p)
-        from holodex_cli.io.lerobot import is_lerobot_dir
-
-        if is_lerobot_dir(p):
-            found = lerobot_sources(p)
-        elif p.is_dir() and not (p / "metadata.yaml").exists():
-            entries = sorted((c for c in p.iterdir()
-                              if (c.is_file() and c.suffix.lower() in RECORDING_SUFFIXES)
-                              or (c.is_dir() and (c / "metadata.yaml").exists())), key=_natural_key)
-            if not entries:
+        found = detect(p)
+        if found is None and p.is_dir():
+            found = [s for c in sorted(p.iterdir(), key=_natural_key) for s in detect(c, entry=True) or ()]
+            if not found:
                 raise InputError("no recordings here (.mcap, .bag, .db3 files or rosbag2 folders)", path=p)
-            found = [source_for(c) for c in entries]
-        else:
-            found = [source_for(p)]
+        elif found is None:
+            raise InputError(UNSUPPORTED, path=p)
         for s in found:
             key = (s.path.resolve(), s.episode)
             if key in seen:
