@@ -133,13 +133,6 @@ def _recording_file(path: Path, sniff: bool) -> Source | None:
     return None
 
 
-def _file_source(path: Path) -> Source:
-    source = _recording_file(path, sniff=True)
-    if source is None:
-        raise InputError(UNSUPPORTED, path=path)
-    return source
-
-
 def detect_recording_file(path: Path, *, entry: bool = False) -> list[Source] | None:
     """A recording file, by its suffix; a file named on the command line also by its magic bytes."""
     if not path.is_file():
@@ -163,19 +156,6 @@ def detect(path: Path, *, entry: bool = False) -> list[Source] | None:
         if found is not None:
             return found
     return None
-
-
-def source_for(path: str | Path) -> Source:
-    """One path that is a single recording (a file or a rosbag2 folder)."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError("no such file or directory", path=path)
-    if path.is_dir():
-        if (path / "metadata.yaml").exists():
-            return _rosbag2_source(path)
-        raise InputError("not a recording: a folder needs a metadata.yaml (rosbag2) to be one; "
-                         "pass the files inside it", path=path)
-    return _file_source(path)
 
 
 def resolve_sources(paths: Iterable[str | Path]) -> list[Source]:

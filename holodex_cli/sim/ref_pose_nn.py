@@ -82,9 +82,9 @@ class PoseNNPolicy:
         if self.options.min_step > 0:  # the image policy's filter: pass over finished demos
             alive = unfinished(self.rows, s, self.states, self.next_row, self.last_row, self.options)
             cost = np.where(alive, cost, np.inf)
-        if len(self.buffer):
+        if len(self.buffer):  # as the search: a buffer that would leave no movable frame is ignored
             held = self.buffer.contains(self.rows)
-            if not held.all():
+            if (~held & np.isfinite(cost)).any():
                 cost = np.where(held, np.inf, cost)
         i = int(np.argmin(cost))
         row = int(self.rows[i])

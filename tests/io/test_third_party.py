@@ -7,7 +7,12 @@ import pytest
 from holodex_cli.errors import InputError
 from holodex_cli.io.ingest import IngestConfig, ingest
 from holodex_cli.io.inspect import inspect_path
-from holodex_cli.io.sources import source_for
+from holodex_cli.io.sources import resolve_sources
+
+
+def source_for(path):
+    (source,) = resolve_sources([path])
+    return source
 
 
 def _topics(report):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -60,3 +62,31 @@ def test_pose_nn_needs_tracks_and_the_sim(spin_demos, monkeypatch):
     monkeypatch.setattr(privileged, "dataset_poses", lambda ds: [None] * ds.num_frames)
     with pytest.raises(InputError, match="pose-nn needs demos recorded in this sim"):
         reference_policy("pose-nn", demos=spin_demos)
+
+
+def test_pose_nn_ignores_a_buffer_that_holds_every_movable_frame(spin_demos):
+    from holodex_cli.sim.evaluate import evaluate
+    from holodex_cli.sim.ref_pose_nn import PoseNNPolicy
+    from holodex_cli.vinn_core.retrieval import unfinished
+
+    # every frame the movable filter keeps is in the buffer: the buffer is then ignored, as in the
+    # image search, rather than leaving only passed-over frames (all at cost inf, argmin row 0)
+    policy = PoseNNPolicy(spin_demos, buffer=100_000)
+    # a min_step these short demos often cannot reach again, so that some frames are passed over
+    policy.options = dataclasses.replace(policy.options, min_step=0.6)
+    costs, passed_over = [], []
+    act = policy.act
+
+    def spy(images, state):
+        alive = unfinished(policy.rows, state, policy.states, policy.next_row, policy.last_row,
+                           policy.options)
+        passed_over.append(int((~alive).sum()))
+        policy.buffer.clear()
+        policy.buffer.add(policy.rows[alive])
+        out = act(images, state)
+        costs.append(policy.explain()[0]["cost"])
+        return out
+
+    policy.act = spy
+    evaluate(policy, "spin", episodes=1, seed=21, objects="all", demos=spin_demos)
+    assert max(passed_over) > 0 and np.isfinite(costs).all()
