@@ -18,7 +18,6 @@ import logging
 import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -26,8 +25,8 @@ from holodex_cli.errors import OutputBusyError, OutputExistsError, UsageError
 from holodex_cli.manifests import (MANIFEST, MANIFEST_SEAL, _publish_mode, artefact_file,  # noqa: F401
                                    atomic_file, check_manifest_seal, content_digest, hash_tree,
                                    manifest_digest, provenance, read_manifest, seal_manifest,
-                                   sha256_file, to_jsonable, verify_files, versions, write_json,
-                                   write_manifest)
+                                   sha256_file, temp_sibling, to_jsonable, verify_files, versions,
+                                   write_json, write_manifest)
 
 try:
     import fcntl
@@ -224,8 +223,9 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
         if out.exists() and not overwrite:
             raise OutputExistsError(out)
         tag = f".{out.name}.{os.getpid()}."
-        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".partial"))
-        try:
+        tmp = temp_sibling(out.parent, tag, ".partial")
+        try:  # created inside the try: a signal just after mkdir still removes it
+            os.mkdir(tmp, 0o700)
             yield tmp
             _publish_mode(tmp, directory=True)
             if _identity(out) != before:
@@ -233,8 +233,9 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
                                              "process wrote it); it was not replaced: check it, "
                                              "then rerun")
             if before is not None:
-                trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=tag, suffix=".old"))
+                trash = temp_sibling(out.parent, tag, ".old")
                 try:
+                    os.mkdir(trash, 0o700)
                     os.replace(out, trash / "old")
                     os.replace(tmp, out)
                 except BaseException:  # e.g. a signal between the two renames: put the old back

@@ -17,8 +17,8 @@ import hashlib
 import json
 import os
 import platform
+import secrets
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Iterator
@@ -37,8 +37,17 @@ def _umask() -> int:
 
 
 def _publish_mode(path: Path, directory: bool) -> None:
-    """mkstemp/mkdtemp create 0600/0700 entries; give artefacts the usual umask-based modes."""
+    """Temporary entries are created 0600/0700; give artefacts the usual umask-based modes."""
     os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
+
+
+def temp_sibling(parent: Path, prefix: str, suffix: str) -> Path:
+    """A fresh name for a temporary entry in ``parent``; nothing is created.
+
+    Callers create it inside their ``try`` so that a signal arriving just after the creation
+    still finds the name to remove (``tempfile.mkdtemp`` returns it only after creating it,
+    leaving a window where an interrupt leaks the entry)."""
+    return parent / f"{prefix}{secrets.token_hex(4)}{suffix}"
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -106,11 +115,12 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[Any]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = temp_sibling(path.parent, f".{path.name}.", ".tmp")
     try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, mode) as f:
             yield f
-        _publish_mode(Path(tmp), directory=False)
+        _publish_mode(tmp, directory=False)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

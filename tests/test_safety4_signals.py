@@ -240,3 +240,46 @@ def test_a_signal_between_the_renames_of_a_replace_puts_the_old_artefact_back(tm
     monkeypatch.setattr(os, "replace", real)
     assert [p.name for p in tmp_path.iterdir()] == ["out"] and (out / "old.txt").read_text() == "old"
     assert [p.name for p in out.iterdir()] == ["old.txt"]
+
+
+def test_a_signal_just_after_a_temporary_entry_is_created_leaves_nothing(tmp_path, monkeypatch):
+    """The ``.partial``/``.old`` directory and an atomic file's ``.tmp`` are created inside the
+    try that removes them: a signal right after the creation leaves no leftover (stop 19's CI
+    caught export leaving ``.out.PID.XXXX.partial`` after a SIGINT at +0 s)."""
+    import holodex_cli.artifacts as artifacts
+    import holodex_cli.manifests as manifests
+
+    out = tmp_path / "out"
+    real_mkdir, real_open = os.mkdir, os.open
+
+    def mkdir_then_signal(suffix):
+        def mkdir(path, mode=0o777):
+            real_mkdir(path, mode)
+            if str(path).endswith(suffix):
+                raise KeyboardInterrupt
+        return mkdir
+
+    monkeypatch.setattr(artifacts.os, "mkdir", mkdir_then_signal(".partial"))
+    with pytest.raises(KeyboardInterrupt):
+        with artifacts.atomic_directory(out):
+            pass
+    assert list(tmp_path.iterdir()) == []
+
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    monkeypatch.setattr(artifacts.os, "mkdir", mkdir_then_signal(".old"))
+    with pytest.raises(KeyboardInterrupt):
+        with artifacts.atomic_directory(out, overwrite=True) as tmp:
+            (tmp / "new.txt").write_text("new")
+    assert [p.name for p in tmp_path.iterdir()] == ["out"] and (out / "old.txt").read_text() == "old"
+    monkeypatch.setattr(artifacts.os, "mkdir", real_mkdir)
+
+    def open_then_signal(path, flags, mode=0o777):
+        real_open(path, flags, mode)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(manifests.os, "open", open_then_signal)
+    with pytest.raises(KeyboardInterrupt):
+        manifests.write_json(out / "old.txt", {"new": 1})
+    monkeypatch.setattr(manifests.os, "open", real_open)
+    assert [p.name for p in out.iterdir()] == ["old.txt"] and (out / "old.txt").read_text() == "old"
