@@ -11,13 +11,17 @@ demo's (privileged) object pose is from the episode's (``holodex_cli.sim.retriev
         --rule k=1,buffer=10 --rule k=5 --rule k=1,buffer=10,mode=relative
 
 ``--encoder`` is an encoder directory or ``random:ARCH:SIZE`` (random init, the reference a
-trained encoder must beat). ``--rule`` takes VINN options as ``name=value`` pairs.
+trained encoder must beat). ``--rule`` takes VINN options as ``name=value`` pairs. With several
+encoders (e.g. the same recipe trained with different seeds) or several ``--seed``, the last
+lines sum each rule over all of them: a rule compared on one trained encoder decides little
+(README "Results": the encoder's training seed moves unseen objects as much as a lever does).
 Development seeds are < 9000 by convention here; report seeds are 9000 and above.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import tempfile
@@ -64,7 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--encoder", action="append", required=True)
     ap.add_argument("--rule", action="append", default=None)
     ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=2000)
+    ap.add_argument("--seed", type=int, action="append", default=None,
+                    help="eval seed (repeatable; default 2000)")
     ap.add_argument("--objects", default="train")
     ap.add_argument("--camera", action="append", default=None)
     ap.add_argument("--train-episodes", default=None, help="e.g. 0-23 (default: all)")
@@ -76,6 +81,7 @@ def main(argv=None) -> int:
     from holodex_cli.io.dataset import Dataset
     from holodex_cli.runtime import Policy
     from holodex_cli.sim.evaluate import evaluate
+    from holodex_cli.stats import wilson_interval
 
     ds = Dataset.open(args.dataset)
     cameras = args.camera or list(ds.cameras)  # all of them, as train-encoder's default
@@ -96,13 +102,13 @@ def main(argv=None) -> int:
                                        weighting="nearest", temperature=1.0, mode="current",
                                        source={"bench": enc})
             base = Policy.load(path)
-            for rule in rules:
+            for rule, seed in itertools.product(rules, args.seed or [2000]):
                 policy = base.variant(**rule)
                 t0 = time.perf_counter()
-                r = evaluate(policy, args.task, episodes=args.episodes, seed=args.seed,
+                r = evaluate(policy, args.task, episodes=args.episodes, seed=seed,
                              objects=args.objects, demos=args.dataset,
                              video=args.video if not results else None)
-                row = {"encoder": enc, "rule": rule, "successes": r.successes,
+                row = {"encoder": enc, "rule": rule, "seed": seed, "successes": r.successes,
                        "episodes": r.episodes, "ci95": [round(v, 3) for v in r.ci95],
                        "retrieval": getattr(r, "retrieval", None),
                        "failed": [[o.episode, o.object, o.progress] for o in r.outcomes if not o.success],
@@ -110,6 +116,13 @@ def main(argv=None) -> int:
                        "wall_s": round(time.perf_counter() - t0, 1)}
                 results.append(row)
                 print(json.dumps(row), flush=True)
+    if len(results) > len(rules):
+        for rule in rules:
+            mine = [row for row in results if row["rule"] == rule]
+            wins, n = sum(row["successes"] for row in mine), sum(row["episodes"] for row in mine)
+            print(json.dumps({"sum_over": f"{len(args.encoder)} encoder(s) x {len(args.seed or [2000])} seed(s)",
+                              "rule": rule, "successes": wins, "episodes": n,
+                              "ci95": [round(v, 3) for v in wilson_interval(wins, n)]}), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
     return 0
