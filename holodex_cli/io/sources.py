@@ -8,7 +8,6 @@ episode (``holodex_cli.io.lerobot_source``).
 
 from __future__ import annotations
 
-import importlib
 import logging
 import re
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Iterable
 
 from holodex_cli.errors import InputError
+from holodex_cli.registry import load
 from holodex_cli.io.recording import Recording
 
 if TYPE_CHECKING:
@@ -66,9 +66,7 @@ class Source:
         its video streams (CompressedVideo in it, files beside it) read as image topics (see
         holodex_cli.io.video_recording). ``scratch``: a folder inside the command's output where
         a reader may keep caches (LeRobot's parquet cache)."""
-        module, attr = READERS[self.kind].split(":")
-        opener = getattr(importlib.import_module(module), attr)
-        return opener(self, salvage=salvage, video=video, scratch=scratch)
+        return load(READERS[self.kind])(self, salvage=salvage, video=video, scratch=scratch)
 
 
 def _natural_key(p: Path) -> list:
@@ -151,8 +149,7 @@ def detect_rosbag2_folder(path: Path, *, entry: bool = False) -> list[Source] | 
 def detect(path: Path, *, entry: bool = False) -> list[Source] | None:
     """The sources at ``path`` by the first detector in ``DETECTORS`` that knows it, else None."""
     for target in DETECTORS:
-        module, attr = target.split(":")
-        found = getattr(importlib.import_module(module), attr)(path, entry=entry)
+        found = load(target)(path, entry=entry)
         if found is not None:
             return found
     return None

@@ -24,7 +24,6 @@ the bundle (``Bundle.file``), and the manifest itself is checked against ``manif
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
@@ -32,6 +31,7 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from holodex_cli.bundle.format import Bundle, BundleError, read_bundle
+from holodex_cli.registry import load
 from holodex_cli.runtime.encoders import BACKENDS, OnnxEncoder, TorchEncoder, choose_backend
 
 # policy.type -> "module:Class"; a new type (e.g. "bc") is one line here plus its module.
@@ -83,8 +83,7 @@ def policy_class(policy_type: str) -> type["Policy"]:
     if policy_type not in POLICY_TYPES:
         raise BundleError(f"policy type {policy_type!r} is not supported by this runtime "
                           f"(supported: {', '.join(POLICY_TYPES)}); update holodex")
-    module, name = POLICY_TYPES[policy_type].split(":")
-    return getattr(importlib.import_module(module), name)
+    return load(POLICY_TYPES[policy_type])
 
 
 class Policy:

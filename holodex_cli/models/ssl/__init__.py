@@ -8,10 +8,10 @@ when the method is asked for.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from holodex_cli.errors import UsageError
+from holodex_cli.registry import load
 
 if TYPE_CHECKING:
     from torch import nn
@@ -45,8 +45,7 @@ def method_class(name: str) -> type["SSLMethod"]:
     """The class registered as ``name`` (its module is imported now)."""
     if name not in METHODS:
         raise UsageError(f"unknown algorithm {name!r}; choose one of {', '.join(METHODS)}")
-    module, attr = METHODS[name].target.split(":")
-    return getattr(importlib.import_module(module), attr)
+    return load(METHODS[name].target)
 
 
 def build_method(name: str, backbone: "nn.Module", options: dict[str, Any] | None = None) -> "SSLMethod":

@@ -7,10 +7,10 @@ package imports no task module (nor numpy): a task's module is imported when it 
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
 
 from holodex_cli.errors import UsageError
+from holodex_cli.registry import load
 
 if TYPE_CHECKING:
     from holodex_cli.sim.tasks.base import Task
@@ -30,8 +30,7 @@ def task_names() -> list[str]:
 def get_task(name: str) -> "Task":
     if name not in _FACTORIES:
         raise UsageError(f"unknown task {name!r}; tasks: {', '.join(task_names())}")
-    module, cls = _FACTORIES[name].split(":")
-    return getattr(importlib.import_module(module), cls)()
+    return load(_FACTORIES[name])()
 
 
 def __getattr__(name: str) -> Any:
