@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 def refuse_output_over_inputs(out: str | os.PathLike, inputs: Iterable[Any],
-                              option: str = "--out", folders: Iterable[Any] = ()) -> None:
+                              option: str = "`out`", folders: Iterable[Any] = ()) -> None:
     """UsageError when ``out`` is, contains or lies inside one of ``inputs`` (None skipped), or
     is or contains one of ``folders`` (folders of inputs: ``out`` may lie inside those, as long
     as it overlaps no input in them). Call it before anything is written or deleted."""
@@ -57,7 +57,7 @@ def refuse_output_over_inputs(out: str | os.PathLike, inputs: Iterable[Any],
                              f"the command's inputs (nothing was changed)")
 
 
-def check_output_path(out: str | os.PathLike, option: str = "--out") -> Path:
+def check_output_path(out: str | os.PathLike, option: str = "`out`") -> Path:
     """UsageError for an ``out`` that can never be written: a file as parent, an over-long name."""
     out = Path(out)
     if out.name in ("", ".", ".."):
@@ -110,7 +110,7 @@ def output_lock(out: str | os.PathLike) -> Iterator[None]:
         out.parent.mkdir(parents=True, exist_ok=True)
         fd = _acquire(out, lock)
     except PermissionError as e:
-        raise UsageError(f"--out {out}: cannot create files in {out.parent} ({e.strerror}); "
+        raise UsageError(f"`out` {out}: cannot create files in {out.parent} ({e.strerror}); "
                          f"choose a writable place") from None
     try:  # from here on any exit, a signal's included, removes the lock file
         remove_stale_partials(out)

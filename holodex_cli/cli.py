@@ -28,6 +28,7 @@ except ImportError:  # older typer on top of click
 
 from holodex_cli import __version__
 from holodex_cli.commands import _ui
+from holodex_cli.commands._flags import FlagFilter
 from holodex_cli.errors import HolodexError, Interrupted, LossyResult
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
@@ -71,9 +72,10 @@ def _global_options(
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     from rich.logging import RichHandler
 
+    handler = RichHandler(console=_ui.err_console, show_path=False, show_time=verbose > 0)
+    handler.addFilter(FlagFilter())  # library warnings name the running command's flags
     logging.basicConfig(level=level, format="%(message)s", datefmt="[%X]", force=True,
-                        handlers=[RichHandler(console=_ui.err_console, show_path=False,
-                                              show_time=verbose > 0)])
+                        handlers=[handler])
 
 
 def _register_commands() -> None:

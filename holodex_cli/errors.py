@@ -2,6 +2,8 @@
 
 Library code raises these; the CLI prints ``str(error)`` as one line and exits with
 ``error.exit_code`` (a traceback only with ``--debug``). Messages name the file and the fix.
+A message names a setting by its field in backticks (`batch_size`), never by a flag: the command
+layer shows it as that command's flag (``--batch-size``; ``commands/_flags.py``).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ class OutputExistsError(HolodexError, FileExistsError):
 
     exit_code = EXIT_EXISTS
 
-    def __init__(self, path: object, message: str = "already exists; pass --overwrite to replace it"):
+    def __init__(self, path: object, message: str = "already exists; pass `overwrite` to replace it"):
         super().__init__(message, path=path)
 
 
@@ -52,7 +54,7 @@ class OutputBusyError(OutputExistsError):
     def __init__(self, path: object, pid: int | None = None, lock: object = None):
         who = f"another holodex process (pid {pid})" if pid else "another holodex process"
         super().__init__(path, f"is being written by {who} (lock {lock}); wait for it to finish "
-                               f"or choose another --out")
+                               f"or choose another `out`")
 
 
 class Interrupted(KeyboardInterrupt):

@@ -85,7 +85,7 @@ def find_data_samples(data: str | Path | None = None) -> Path:
         if found is not None:
             return found
     raise InputError(f"no {DATA_DIR}/ with recordings found (looked in "
-                     f"{', '.join(str(c) for c in candidates)}); pass --data DIR, or regenerate the "
+                     f"{', '.join(str(c) for c in candidates)}); pass `data` DIR, or regenerate the "
                      f"samples with data_samples/regenerate.sh")
 
 

@@ -47,7 +47,7 @@ def test_quickstart_runs_the_whole_pipeline(recordings, tmp_path):
 
 def test_quickstart_refuses_an_existing_output(recordings, tmp_path):
     (tmp_path / "qs").mkdir()
-    with pytest.raises(OutputExistsError, match="--overwrite"):
+    with pytest.raises(OutputExistsError, match="`overwrite`"):
         run_quickstart(tmp_path / "qs", tiny(recordings))
 
 

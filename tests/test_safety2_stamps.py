@@ -136,8 +136,8 @@ def test_a_camera_drifting_ahead_late_in_the_recording_falls_back(tmp_path, clea
     assert _frames_ok(ds, spec) and ds.num_frames == 16
     # what the stamps would have given: wrong frames after 2 s (the user asked for them, warned)
     forced, source, log = _ingest(bad, tmp_path / "forced", caplog, time_source="header")
-    assert source[CAM].startswith("header.stamp (implausible, kept by --time-source header")
-    assert "kept header.stamp as --time-source header asks" in log and not _frames_ok(forced, spec)
+    assert source[CAM].startswith("header.stamp (implausible, kept by `time_source` header")
+    assert "kept header.stamp as `time_source` header asks" in log and not _frames_ok(forced, spec)
 
 
 def test_a_clock_reset_mid_recording_falls_back_per_stream(tmp_path, clean, caplog):

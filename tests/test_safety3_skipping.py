@@ -52,7 +52,7 @@ def test_an_episode_of_another_image_size_is_skipped_without_size_and_kept_with_
     b = write_recording(tmp_path / "b.mcap", Spec(cams=[Cam(width=40, height=30)], duration=0.6))
     c = write_recording(tmp_path / "c.mcap", Spec(cams=[Cam(width=32, height=24)], duration=0.6))
     code, out, err = run(capsys, "ingest", a, b, c, "--out", tmp_path / "ds", "--json")
-    reason = ("camera cam_1 is 40x30 here but 32x24 in the first recording; pass --size S to store "
+    reason = ("camera cam_1 is 40x30 here but 32x24 in the first recording; pass `size` S to store "
               "every episode at S x S")
     assert code == 0 and json.loads(out)["skipped_episodes"] == [{"source": str(b), "reason": reason}]
     assert manifest(tmp_path / "ds")["skipped_episodes"] == [{"source": str(b), "reason": reason}]
@@ -89,7 +89,7 @@ def test_an_image_that_changes_size_mid_recording_skips_the_episode_unless_resiz
     with resized_midway():
         b = write_recording(tmp_path / "b.mcap", Spec(duration=1.0))
     reason = ("/cam_1/color/image_raw/compressed: image size changed from 32x24 to 40x30 within the "
-              "recording; pass --size S to store every frame at S x S")
+              "recording; pass `size` S to store every frame at S x S")
     ingest([a], tmp_path / "ref", IngestConfig())
     ref = Dataset.open(tmp_path / "ref")
     for order in ([a, b], [b, a]):  # also when the unusable episode had started the dataset

@@ -43,7 +43,7 @@ def test_refuse_output_equal_containing_or_inside_inputs(tmp_path):
     (tmp_path / "a" / "b").mkdir(parents=True)
     (tmp_path / "f.mcap").write_bytes(b"x")
     for out, how in ((tmp_path / "a", "is"), (tmp_path, "contains"), (tmp_path / "a" / "b" / "c", "lies inside")):
-        with pytest.raises(UsageError, match=f"--out .* {how} the input .*choose an --out outside"):
+        with pytest.raises(UsageError, match=f"`out` .* {how} the input .*choose an `out` outside"):
             refuse_output_over_inputs(out, [tmp_path / "a"])
         if how != "lies inside":
             with pytest.raises(UsageError, match=f"{how} the input"):

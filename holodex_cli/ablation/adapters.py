@@ -183,7 +183,7 @@ def dataset_sim_task(dataset: Any) -> str | None:
 
     tasks = recorded_tasks(dataset)
     if len(tasks) > 1:
-        log.warning("dataset mixes sim tasks %s; pass --sim-task", sorted(tasks))
+        log.warning("dataset mixes sim tasks %s; pass `sim_task`", sorted(tasks))
         return None
     return next(iter(tasks), None)
 
@@ -197,12 +197,12 @@ def check_sim_task(task: str, cameras: Sequence[str], joint_names: Sequence[str]
     get_task(task)  # UsageError naming the known tasks
     foreign = [c for c in cameras if c not in CAMERAS]
     if foreign:
-        raise UsageError(f"--sim-task {task}: the policies would use camera(s) {', '.join(foreign)}, "
-                         f"the sim renders {', '.join(CAMERAS)}; choose --camera or --sim-episodes 0")
+        raise UsageError(f"`sim_task` {task}: the policies would use camera(s) {', '.join(foreign)}, "
+                         f"the sim renders {', '.join(CAMERAS)}; choose `camera` or `sim_episodes` 0")
     if sorted(joint_names) != sorted(JOINT_NAMES):
-        raise UsageError(f"--sim-task {task}: the dataset's {len(joint_names)} joints are not the "
+        raise UsageError(f"`sim_task` {task}: the dataset's {len(joint_names)} joints are not the "
                          f"sim hand's {len(JOINT_NAMES)} ({JOINT_NAMES[0]} .. {JOINT_NAMES[-1]}); "
-                         f"use --sim-episodes 0")
+                         f"use `sim_episodes` 0")
 
 
 def sim_reference(cell_policy: str, dataset_path: Any) -> Any:

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 
 from holodex_cli.errors import UsageError
 from holodex_cli.models.ssl import method_class, method_names
+from holodex_cli.vinn_core.options import VinnOptions
 
 SSL_ALGOS = tuple(method_names())  # the SSL registry's methods, in its order
 POLICIES = ("vinn", "bc", "bc-rep")
@@ -47,10 +48,11 @@ class SweepConfig:
     seed: int = 0
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10, 20])
     policy_k: int | None = None  # k of the VINN policy in tables and the sim (default: 1 or nearest)
-    weighting: str = "nearest"  # the deployed rule's (VinnOptions' defaults)
-    buffer: int = 40  # recency buffer of the VINN policy scored in the sim (VinnOptions.buffer)
-    min_step: float = 0.1  # its movable-frame filter and dynamic k (VinnOptions.min_step)
-    temperature: float = 1.0
+    # the VINN policy scored in the sim: the deployed rule's defaults (VinnOptions')
+    weighting: str = VinnOptions.weighting
+    buffer: int = VinnOptions.buffer  # its recency buffer
+    min_step: float = VinnOptions.min_step  # its movable-frame filter and dynamic k
+    temperature: float = VinnOptions.temperature
     # offline VINN prediction: "relative" = weighted neighbours' own actions s_{t*+k} - s_{t*}
     # (VINN's offline protocol); "current" = sum w s_{t*+k} - s_t (the deployed rule)
     offline_mode: str = "relative"
@@ -117,11 +119,11 @@ def _parse_choices(text: str | Sequence[str], allowed: Sequence[str], option: st
 
 
 def parse_algos(text: str | Sequence[str]) -> list[str]:
-    return _parse_choices(text, SSL_ALGOS, "--algos", "algorithm(s)")
+    return _parse_choices(text, SSL_ALGOS, "`algos`", "algorithm(s)")
 
 
 def parse_policies(text: str | Sequence[str]) -> list[str]:
-    return _parse_choices(text, POLICIES, "--policies", "policy(ies)")
+    return _parse_choices(text, POLICIES, "`policies`", "policy(ies)")
 
 
 def parse_demos(text: str | Sequence[Any]) -> list[int | str]:
@@ -133,12 +135,12 @@ def parse_demos(text: str | Sequence[Any]) -> list[int | str]:
         try:
             v = int(p)
         except ValueError:
-            raise UsageError(f"--demos entry {p!r} is not a number or 'all'") from None
+            raise UsageError(f"`demos` entry {p!r} is not a number or 'all'") from None
         if v < 1:
-            raise UsageError(f"--demos entries must be >= 1, got {v}")
+            raise UsageError(f"`demos` entries must be >= 1, got {v}")
         out.append(v)
     if not out:
-        raise UsageError("--demos is empty; give e.g. 1,2,5,10,all")
+        raise UsageError("`demos` is empty; give e.g. 1,2,5,10,all")
     return list(dict.fromkeys(out))
 
 
@@ -159,9 +161,9 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     try:
         i, n = (int(p) for p in text.split("/"))
     except ValueError:
-        raise UsageError(f"--shard must look like i/n (e.g. 0/4), got {text!r}") from None
+        raise UsageError(f"`shard` must look like i/n (e.g. 0/4), got {text!r}") from None
     if n < 1 or not 0 <= i < n:
-        raise UsageError(f"--shard {text}: need 0 <= i < n")
+        raise UsageError(f"`shard` {text}: need 0 <= i < n")
     return i, n
 
 
@@ -178,19 +180,19 @@ def validate(config: SweepConfig) -> SweepConfig:
     config.demos = parse_demos(config.demos)
     config.k = parse_ks(config.k)
     if config.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1, got {config.seeds}")
+        raise UsageError(f"`seeds` must be >= 1, got {config.seeds}")
     if config.val_episodes is not None and config.val_episodes < 1:
-        raise UsageError(f"--val-episodes must be >= 1 (held-out episodes are the test set), "
+        raise UsageError(f"`val_episodes` must be >= 1 (held-out episodes are the test set), "
                          f"got {config.val_episodes}")
     if config.sim_episodes < 0:
-        raise UsageError(f"--sim-episodes must be >= 0, got {config.sim_episodes}")
+        raise UsageError(f"`sim_episodes` must be >= 0, got {config.sim_episodes}")
     for name in ("offline_mode", "sim_mode"):
         if getattr(config, name) not in ("current", "relative"):
             raise UsageError(f"{name} must be 'current' or 'relative', got {getattr(config, name)!r}")
     if config.weighting not in ("softmax", "uniform", "nearest"):
         raise UsageError(f"unknown weighting {config.weighting!r}; choose softmax, uniform or nearest")
     if config.buffer < 0:
-        raise UsageError(f"--buffer must be >= 0, got {config.buffer}")
+        raise UsageError(f"`buffer` must be >= 0, got {config.buffer}")
     if not (math.isfinite(config.min_step) and config.min_step >= 0):
-        raise UsageError(f"--min-step must be >= 0, got {config.min_step}")
+        raise UsageError(f"`min_step` must be >= 0, got {config.min_step}")
     return config

@@ -58,16 +58,16 @@ def check_split_sizes(num_episodes: int, val_episodes: int, demos: Sequence[int 
         raise UsageError(f"the dataset has {num_episodes} episode(s); a split by episode needs at "
                          f"least 2 (one to train on, one held out)", path=dataset_path)
     if val_episodes < 1:
-        raise UsageError("--val-episodes must be >= 1: the held-out split would be empty",
+        raise UsageError("`val_episodes` must be >= 1: the held-out split would be empty",
                          path=dataset_path)
     n_train = num_episodes - val_episodes
     if n_train < 1:
-        raise UsageError(f"--val-episodes {val_episodes} leaves no training episodes (the dataset "
+        raise UsageError(f"`val_episodes` {val_episodes} leaves no training episodes (the dataset "
                          f"has {num_episodes}); use at most {num_episodes - 1}", path=dataset_path)
     asked = [d for d in demos if d != "all"]
     too_many = [d for d in asked if int(d) > n_train]
     if too_many:
-        raise UsageError(f"--demos {max(too_many)} asks for more demos than exist: the dataset has "
+        raise UsageError(f"`demos` {max(too_many)} asks for more demos than exist: the dataset has "
                          f"{num_episodes} episodes, {val_episodes} held out, so at most {n_train} "
                          f"training demos (use 'all' for every training episode)",
                          path=dataset_path)

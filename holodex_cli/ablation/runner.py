@@ -29,13 +29,13 @@ def _resolve_sim(config: SweepConfig, dataset: Dataset) -> tuple[str | None, str
     explicit = config.sim_task
     task = explicit or adapters.dataset_sim_task(dataset)
     if task is None:
-        return None, "no sim task (the dataset was not recorded by the sim; see --sim-task)"
+        return None, "no sim task (the dataset was not recorded by the sim; see `sim_task`)"
     if config.sim_episodes == 0:
-        return None, "closed-loop scoring off (--sim-episodes 0)"
+        return None, "closed-loop scoring off (`sim_episodes` 0)"
     reason = adapters.sim_unavailable_reason()
     if reason is not None:
         if explicit:
-            raise UsageError(f"--sim-task {explicit} needs the sim: {reason}")
+            raise UsageError(f"`sim_task` {explicit} needs the sim: {reason}")
         log.warning("dataset was recorded from sim task %s but %s; skipping closed-loop scores",
                     task, reason)
         return None, reason
@@ -56,7 +56,7 @@ def prepare(dataset_path: str | Path, config: SweepConfig) -> tuple[Dataset, Swe
     n_train = check_split_sizes(n_eps, config.val_episodes, config.demos, dataset.path)
     sizes = resolve_demos(config.demos, n_train)
     if config.policy_k is not None and config.policy_k not in config.k:
-        raise UsageError(f"--policy-k {config.policy_k} must be one of --k {config.k}")
+        raise UsageError(f"`policy_k` {config.policy_k} must be one of `k` {config.k}")
     config.sim_task, sim_note = _resolve_sim(config, dataset)
     return dataset, config, sizes, sim_note
 

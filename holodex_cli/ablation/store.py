@@ -90,12 +90,12 @@ class SweepStore:
         if mine != theirs:
             changed = _diff(self.manifest.get("protocol", {}), fields.get("protocol", {}))
             raise UsageError(f"this sweep was run with different protocol settings ({changed}); "
-                             f"use another --out, or --overwrite to start it again", path=self.path)
+                             f"use another `out`, or `overwrite` to start it again", path=self.path)
         a = self.manifest.get("dataset", {}).get("sha256")
         b = fields.get("dataset", {}).get("sha256")
         if a and b and a != b:
             raise UsageError("this sweep was run on a different dataset "
-                             f"({self.manifest['dataset'].get('path')}); use another --out",
+                             f"({self.manifest['dataset'].get('path')}); use another `out`",
                              path=self.path)
 
     # -- cells ---------------------------------------------------------------------------------
@@ -231,7 +231,7 @@ def merge_sweeps(sources: Iterable[str | Path], out: str | Path, *, overwrite: b
     sources = [Path(p) for p in sources]
     out = Path(out)
     if out.resolve() in {p.resolve() for p in sources}:
-        raise UsageError("--out must be a new directory, not one of the shards", path=out)
+        raise UsageError("`out` must be a new directory, not one of the shards", path=out)
     if out.exists() and not overwrite:
         raise OutputExistsError(out)
     merged = load_sweep(sources)

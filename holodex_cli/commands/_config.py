@@ -28,6 +28,7 @@ from typing import Any, Callable, Optional, Union
 
 import typer
 
+from holodex_cli.commands._flags import speaks_flags
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.manifests import MANIFEST
 
@@ -118,6 +119,7 @@ def configurable(saved: Optional[Saved] = None) -> Callable[[Callable], Callable
     def decorate(func: Callable) -> Callable:
         hints = typing.get_type_hints(func)
         signature = inspect.signature(func)
+        func = speaks_flags(saved)(func)  # library messages name this command's flags
 
         def load(ctx: typer.Context, value: Optional[Path]) -> Optional[Path]:
             if value is None or ctx.resilient_parsing:

@@ -8,6 +8,7 @@ from typing import List, Optional
 import typer
 
 from holodex_cli.commands._config import Saved, configurable, joined, negated, provenance_inputs, whole
+from holodex_cli.commands._flags import to_flags
 from holodex_cli.models.ssl import method_names
 
 
@@ -90,10 +91,10 @@ def register(app: typer.Typer) -> None:
         bc_batch_size: int = typer.Option(32, "--bc-batch-size", help="BC batch size."),
         bc_lr: float = typer.Option(3e-4, "--bc-lr", help="BC learning rate (AdamW)."),
         bc_state: bool = typer.Option(False, "--bc-state", help="Also feed the joint state to the BC head."),
-        weighting: str = typer.Option("nearest", "--weighting", help="VINN weighting: nearest (default), softmax or uniform."),
-        temperature: float = typer.Option(1.0, "--temperature", help="VINN softmax temperature."),
-        buffer: int = typer.Option(40, "--buffer", help="Recency buffer of the VINN policy scored in the sim (default 40; Holo-Dex used 10; 0 = off)."),
-        min_step: float = typer.Option(0.1, "--min-step", help="Movable-frame filter and dynamic k of the VINN policy scored in the sim (L2 over the state; 0 = off)."),
+        weighting: Optional[str] = typer.Option(None, "--weighting", help="VINN weighting: nearest (default), softmax or uniform."),
+        temperature: Optional[float] = typer.Option(None, "--temperature", help="VINN softmax temperature (default 1.0)."),
+        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer of the VINN policy scored in the sim (default 40; Holo-Dex used 10; 0 = off)."),
+        min_step: Optional[float] = typer.Option(None, "--min-step", help="Movable-frame filter and dynamic k of the VINN policy scored in the sim (L2 over the state; default 0.1; 0 = off)."),
         offline_mode: str = typer.Option("relative", "--offline-mode", help="Offline VINN prediction: relative (neighbours' own actions, VINN's protocol) or current (sum w s[t*+k] - s_t)."),
         sim_task: Optional[str] = typer.Option(None, "--sim-task", help="Score policies in closed loop on this sim task (default: the task the dataset was recorded from)."),
         sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: no sim)."),
@@ -128,10 +129,12 @@ def register(app: typer.Typer) -> None:
         if epochs is not None:
             steps = None
         algo_list = parse_algos(algos)
+        given = {"weighting": weighting, "temperature": temperature, "buffer": buffer, "min_step": min_step}
+        rule = {name: value for name, value in given.items() if value is not None}  # else VinnOptions'
         cfg = SweepConfig(
             algos=algo_list, policies=parse_policies(policies), demos=parse_demos(demos),
-            seeds=seeds, seed=seed, k=parse_ks(k), policy_k=policy_k, weighting=weighting,
-            temperature=temperature, buffer=buffer, min_step=min_step, offline_mode=offline_mode, val_episodes=val_episodes,
+            seeds=seeds, seed=seed, k=parse_ks(k), policy_k=policy_k, offline_mode=offline_mode,
+            val_episodes=val_episodes, **rule,
             cameras=list(camera) if camera else None, backbone=backbone, image_size=image_size,
             encoder_steps=steps, encoder_epochs=epochs, encoder_batch_size=batch_size,
             method_options=head_options(algo_list, head_dim) if head_dim else {},
@@ -149,5 +152,5 @@ def register(app: typer.Typer) -> None:
                  f"{summary['cells_skipped']} already done; {c['encoder_trainings']} encoder "
                  f"trainings, {c['embedding_passes']} embedding passes, {c['bc_trainings']} BC "
                  f"trainings, {c['sim_evaluations']} sim evaluations in {summary['wall_s']:.0f} s")
-        _ui.info(f"{summary['sim']['note']}")
+        _ui.info(to_flags(summary["sim"]["note"]))
         _ui.info(f"results: {summary['results']}; next: holodex report {out} --out REPORT")

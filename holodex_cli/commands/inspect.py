@@ -8,10 +8,12 @@ from typing import Any
 import typer
 
 from holodex_cli.commands import _ui
+from holodex_cli.commands._flags import speaks_flags
 
 
 def register(app: typer.Typer) -> None:
     @app.command("inspect")
+    @speaks_flags()
     def inspect_command(
         path: Path = typer.Argument(..., help="A recording (.mcap, rosbag2 folder, .bag, .db3), a folder "
                                               "of them, or a holodex dataset."),

@@ -8,9 +8,11 @@ from pathlib import Path
 
 import typer
 
+from holodex_cli.commands._flags import speaks_flags
 
 def register(app: typer.Typer) -> None:
     @app.command("rerun")
+    @speaks_flags()
     def rerun(
         ctx: typer.Context,
         artefact: Path = typer.Argument(..., help="Artefact directory to remake: a dataset, encoder, "

@@ -13,9 +13,11 @@ from pathlib import Path
 
 import typer
 
+from holodex_cli.commands._flags import speaks_flags
 
 def register(app: typer.Typer) -> None:
     @app.command("serve")
+    @speaks_flags()
     def serve(
         policy: Path = typer.Argument(..., help="Policy bundle directory (from export)."),
         host: str = typer.Option("127.0.0.1", "--host", help="Interface to listen on (0.0.0.0: every one)."),

@@ -89,7 +89,7 @@ def next_indices(episodes: Sequence[EpisodeInfo], k: int, n: int | None = None) 
     return next_rows(run, k)
 
 
-def parse_index_list(text: str | None, option: str = "--episodes") -> list[int] | None:
+def parse_index_list(text: str | None, option: str = "`episodes`") -> list[int] | None:
     """``"0-3,7"`` -> [0, 1, 2, 3, 7]; ``"none"`` or ``""`` -> []; None -> None."""
     if text is None:
         return None

@@ -81,7 +81,7 @@ def _drop_nonfinite(al: Alignment, cfg: IngestConfig, rec: Recording) -> Alignme
         if rows.any() and cfg.fail_on_nan:
             i = int(np.flatnonzero(rows)[0])
             raise InputError(f"the {what} at tick {int(al.ticks[al.kept[i]])} ns is not finite as "
-                             f"float32 ({values[i].tolist()[:4]}...); without --fail-on-nan such "
+                             f"float32 ({values[i].tolist()[:4]}...); without `fail_on_nan` such "
                              f"ticks are dropped", path=rec.path)
         if (rows & ~bad).any():
             al.dropped[f"non-finite {what}"] = int((rows & ~bad).sum())
@@ -137,7 +137,7 @@ def read_episode(src: Source, rec: Recording, sel: Selection, cfg: IngestConfig,
                        fail_on_nan=cfg.fail_on_nan, on_progress=on_progress)
     except OverflowError as e:  # a stamp or log time beyond int64 nanoseconds
         raise InputError(f"a message time does not fit in int64 nanoseconds ({e}); the "
-                         f"recording's clock is corrupt: try --time-source log or header",
+                         f"recording's clock is corrupt: try `time_source` log or header",
                          path=rec.path) from None
     state = streams[sel.state]
     outcome = EpisodeOutcome(src, rec.truncation, streams)
@@ -156,7 +156,7 @@ def read_episode(src: Source, rec: Recording, sel: Selection, cfg: IngestConfig,
     if len(al.ticks) == 0:
         return outcome.skip("the streams do not overlap in time"), names
     if len(al.kept) < cfg.skip + 1:
-        return outcome.skip(f"too short for --skip {cfg.skip}: {len(al.kept)} frame(s) kept, "
+        return outcome.skip(f"too short for `skip` {cfg.skip}: {len(al.kept)} frame(s) kept, "
                             f"needs at least {cfg.skip + 1}"), names
     return outcome, names
 

@@ -23,20 +23,20 @@ def check_bounds(cfg: "IngestConfig") -> None:
         return isinstance(x, (int, float)) and math.isfinite(x)
 
     if not (finite(cfg.hz) and 0 < cfg.hz <= MAX_HZ):
-        raise UsageError(f"--hz must be > 0 and at most {MAX_HZ:g} Hz, got {cfg.hz}")
+        raise UsageError(f"`hz` must be > 0 and at most {MAX_HZ:g} Hz, got {cfg.hz}")
     if cfg.skip < 1:
-        raise UsageError(f"--skip must be >= 1, got {cfg.skip}")
+        raise UsageError(f"`skip` must be >= 1, got {cfg.skip}")
     if cfg.state_sync not in ("linear", "nearest"):
-        raise UsageError(f"--state-sync must be linear or nearest, got {cfg.state_sync!r}")
+        raise UsageError(f"`state_sync` must be linear or nearest, got {cfg.state_sync!r}")
     if cfg.time_source not in ("auto", "header", "log"):
-        raise UsageError(f"--time-source must be auto, header or log, got {cfg.time_source!r}")
+        raise UsageError(f"`time_source` must be auto, header or log, got {cfg.time_source!r}")
     if cfg.size is not None and not 0 < cfg.size <= MAX_SIZE:
-        raise UsageError(f"--size must be > 0 and at most {MAX_SIZE}, got {cfg.size}")
+        raise UsageError(f"`size` must be > 0 and at most {MAX_SIZE}, got {cfg.size}")
     if cfg.tolerance is not None and not (finite(cfg.tolerance) and 0 < cfg.tolerance <= MAX_TOLERANCE_S):
-        raise UsageError(f"--tolerance must be > 0 seconds and at most {MAX_TOLERANCE_S:g}, "
+        raise UsageError(f"`tolerance` must be > 0 seconds and at most {MAX_TOLERANCE_S:g}, "
                          f"got {cfg.tolerance}")
     if not (finite(cfg.min_motion) and cfg.min_motion >= 0):
-        raise UsageError(f"--min-motion must be >= 0 (and finite), got {cfg.min_motion}")
+        raise UsageError(f"`min_motion` must be >= 0 (and finite), got {cfg.min_motion}")
 
 
 def check_span(streams: list, hz: float, path: Any) -> None:
@@ -48,7 +48,7 @@ def check_span(streams: list, hz: float, path: Any) -> None:
     if ticks > MAX_TICKS:
         raise InputError(f"the streams overlap for {(end - start) / 1e9:.4g} s, {ticks:.3g} ticks at "
                          f"{hz:g} Hz (more than {MAX_TICKS}); a message time is implausible (a "
-                         f"corrupt clock?): try --time-source log or header", path=path)
+                         f"corrupt clock?): try `time_source` log or header", path=path)
 
 
 def parse_cameras(values: Iterable[str]) -> dict[str, str | None]:
@@ -57,9 +57,9 @@ def parse_cameras(values: Iterable[str]) -> dict[str, str | None]:
     for v in values:
         topic, _, name = v.partition("=")
         if not topic:
-            raise UsageError(f"--camera {v!r}: expected TOPIC or TOPIC=NAME")
+            raise UsageError(f"`camera` {v!r}: expected TOPIC or TOPIC=NAME")
         if topic in out:
-            raise UsageError(f"--camera {topic} given twice")
+            raise UsageError(f"`camera` {topic} given twice")
         out[topic] = name or None
     return out
 
@@ -70,9 +70,9 @@ def parse_depth(values: Iterable[str]) -> dict[str, str]:
     for v in values:
         topic, _, name = v.partition("=")
         if not topic or not name:
-            raise UsageError(f"--depth {v!r}: expected TOPIC=CAMERA (the camera it belongs to)")
+            raise UsageError(f"`depth` {v!r}: expected TOPIC=CAMERA (the camera it belongs to)")
         if name in out.values():
-            raise UsageError(f"--depth: camera {name} given two depth topics")
+            raise UsageError(f"`depth`: camera {name} given two depth topics")
         out[topic] = name
     return out
 
@@ -88,5 +88,5 @@ def parse_crops(values: Iterable[str]) -> dict[str, Crop]:
         try:
             out[key] = parse_crop(box)
         except ValueError as e:
-            raise UsageError(f"--crop {v!r}: {e} (or CAMERA=x,y,w,h)") from None
+            raise UsageError(f"`crop` {v!r}: {e} (or CAMERA=x,y,w,h)") from None
     return out

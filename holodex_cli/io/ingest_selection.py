@@ -21,7 +21,7 @@ def camera_specs(sel: Selection, cfg: IngestConfig) -> list[CameraSpec]:
     """The stored form of each selected camera (crop, then --size)."""
     unknown = [c for c in cfg.crop if c != "*" and c not in {cam.name for cam in sel.cameras}]
     if unknown:
-        raise UsageError(f"--crop for unknown camera {unknown[0]!r}; cameras: "
+        raise UsageError(f"`crop` for unknown camera {unknown[0]!r}; cameras: "
                          f"{', '.join(c.name for c in sel.cameras)}")
     specs = []
     for cam in sel.cameras:
@@ -102,5 +102,5 @@ def select_later(rec: Recording, first: Selection, specs: list[CameraSpec],
         if (stored.height, stored.width) != (spec.height, spec.width):
             raise EpisodeUnusable(f"camera {cam.name} is {p.width}x{p.height} here but "
                                   f"{spec.source_width}x{spec.source_height} in the first recording; "
-                                  f"pass --size S to store every episode at S x S", path=rec.path)
+                                  f"pass `size` S to store every episode at S x S", path=rec.path)
     return sel

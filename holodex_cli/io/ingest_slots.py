@@ -31,7 +31,7 @@ class ResizingSlot(Slot):
         if hw == self.source_hw:
             return super().process(pixels)
         if self.size is None or not _fits(self.crop, hw):
-            hint = ("pass --size S to store every frame at S x S" if self.size is None else
+            hint = ("pass `size` S to store every frame at S x S" if self.size is None else
                     f"the crop {','.join(map(str, self.crop or ()))} does not fit the new size")
             raise EpisodeUnusable(f"{self.topic}: image size changed from {self.source_hw[1]}x"
                                   f"{self.source_hw[0]} to {hw[1]}x{hw[0]} within the recording; {hint}")

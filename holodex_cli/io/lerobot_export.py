@@ -45,14 +45,14 @@ def _fps(hz: float, fps: int | None) -> tuple[int, int]:
     """(fps, step): the LeRobot rate and every how many ticks a frame is kept."""
     if fps is None:
         if abs(hz - round(hz)) > 1e-9 or round(hz) < 1:
-            raise UsageError(f"the dataset runs at {hz:g} Hz and LeRobot needs a whole fps; pass --fps N "
+            raise UsageError(f"the dataset runs at {hz:g} Hz and LeRobot needs a whole fps; pass `fps` N "
                              f"(a divisor of {hz:g})")
         return int(round(hz)), 1
     if fps < 1:
-        raise UsageError(f"--fps must be >= 1, got {fps}")
+        raise UsageError(f"`fps` must be >= 1, got {fps}")
     step = hz / fps
     if abs(step - round(step)) > 1e-9 or round(step) < 1:
-        raise UsageError(f"--fps {fps} does not divide the dataset's {hz:g} Hz; choose {hz:g} or a "
+        raise UsageError(f"`fps` {fps} does not divide the dataset's {hz:g} Hz; choose {hz:g} or a "
                          f"rate that keeps every n-th tick")
     return fps, int(round(step))
 
@@ -87,9 +87,9 @@ def export_lerobot(dataset: str | Path, out: str | Path, *, fps: int | None = No
     """Write the holodex dataset at ``dataset`` as a LeRobot v3 dataset at ``out`` (module doc);
     returns a summary."""
     if action not in ACTIONS:
-        raise UsageError(f"--action must be one of {', '.join(ACTIONS)}, got {action!r}")
+        raise UsageError(f"`action` must be one of {', '.join(ACTIONS)}, got {action!r}")
     if skip is not None and skip < 1:
-        raise UsageError(f"--skip must be >= 1, got {skip}")
+        raise UsageError(f"`skip` must be >= 1, got {skip}")
     out = check_output_path(out)
     ds = Dataset.open(dataset)
     rate, step = _fps(ds.hz, fps)
@@ -107,7 +107,7 @@ def export_lerobot(dataset: str | Path, out: str | Path, *, fps: int | None = No
                                                use_videos=video, vcodec=vcodec, encoder_threads=1,
                                                image_writer_threads=0)
         except ValueError as e:  # e.g. an encoder this lerobot/PyAV does not have
-            raise UsageError(f"lerobot refused the dataset: {str(e).splitlines()[0]} (--vcodec {vcodec})") from None
+            raise UsageError(f"lerobot refused the dataset: {str(e).splitlines()[0]} (`vcodec` {vcodec})") from None
         with lerobot_scratch(tmp):  # (its parquet cache inside --out, removed at the end)
             try:
                 with progress("export", total=len(ds.episodes), unit="episodes") as bar:

@@ -175,10 +175,10 @@ class Recording(abc.ABC):
         first = self.truncation is None
         self.truncation = trunc
         if not self.salvage:
-            raise InputError(f"{trunc.describe()}; pass --salvage to keep the readable prefix",
+            raise InputError(f"{trunc.describe()}; pass `salvage` to keep the readable prefix",
                              path=self.path)
         if first:
-            log.warning("%s: %s; keeping the readable prefix (--salvage)", self.path, trunc.describe())
+            log.warning("%s: %s; keeping the readable prefix (`salvage`)", self.path, trunc.describe())
 
     def close(self) -> None:
         pass

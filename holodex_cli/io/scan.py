@@ -74,7 +74,7 @@ class _JointCollector:
         if not np.isfinite(position).all():
             if self.fail_on_nan:
                 raise InputError(f"{self.topic}: message {ordinal} has non-finite joint positions "
-                                 f"{position.tolist()}; without --fail-on-nan such messages are dropped",
+                                 f"{position.tolist()}; without `fail_on_nan` such messages are dropped",
                                  path=self.path)
             self.nonfinite += 1
             return False
@@ -118,11 +118,11 @@ def _describe_source(rec: Recording, topic: str, source: str, problem: str | Non
         return source
     if source == "log_time":
         log.warning("%s: %s: %s; using log_time for this stream (recorded in the dataset's "
-                    "time_source; --time-source header keeps the stamps)", rec.path, topic, problem)
+                    "time_source; `time_source` header keeps the stamps)", rec.path, topic, problem)
         return f"log_time (header.stamp implausible: {problem})"
-    log.warning("%s: %s: %s; kept header.stamp as --time-source header asks (frames may be "
+    log.warning("%s: %s: %s; kept header.stamp as `time_source` header asks (frames may be "
                 "misaligned)", rec.path, topic, problem)
-    return f"header.stamp (implausible, kept by --time-source header: {problem})"
+    return f"header.stamp (implausible, kept by `time_source` header: {problem})"
 
 
 def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_on_nan: bool = False,

@@ -122,7 +122,7 @@ def _check_topic(topics: Mapping[str, TopicInfo], topic: str, kinds: tuple[str, 
 
 def _joint_topics(topics: Mapping[str, TopicInfo], state: str | None, command: str | None,
                   rec: Recording, auto_command: bool) -> tuple[str, str | None]:
-    for t, what in ((state, "--state"), (command, "--command")):
+    for t, what in ((state, "`state`"), (command, "`command`")):
         if t:
             _check_topic(topics, t, (JOINT_STATE,), "sensor_msgs/JointState", rec)
     cands = [t.name for t in topics.values() if t.kind == JOINT_STATE and t.count > 0]
@@ -139,7 +139,7 @@ def _joint_topics(topics: Mapping[str, TopicInfo], state: str | None, command: s
                              f"topics: {_listing(topics)}", path=rec.path)
         else:
             raise UsageError(f"several joint state topics in {rec.path}: {', '.join(rest)}; "
-                             f"choose one with --state TOPIC (and --command TOPIC)")
+                             f"choose one with `state` TOPIC (and `command` TOPIC)")
     elif command is None and auto_command:
         others = [c for c in cands if c != state]
         if len(others) == 1 and is_cmd(others[0]):
@@ -166,7 +166,7 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
         for t in chosen:
             if probes[t].depth:
                 raise UsageError(f"topic {t} carries depth ({probes[t].encoding}); attach it to a "
-                                 f"camera with --depth {t}=CAMERA")
+                                 f"camera with `depth` {t}=CAMERA")
     else:
         chosen = sorted(t for t in image_topics if not probes[t].depth)
         if not chosen:
@@ -176,7 +176,7 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
         if same:
             a, b = same[0]
             raise UsageError(f"{a} and {b} look like the same camera in two transports; choose with "
-                             f"--camera TOPIC[=NAME] (candidates: {', '.join(chosen)})")
+                             f"`camera` TOPIC[=NAME] (candidates: {', '.join(chosen)})")
     defaults = camera_names(chosen)
     names = [(cameras or {}).get(t) or d for t, d in zip(chosen, defaults)]
     if len(set(names)) != len(names):
@@ -186,7 +186,7 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
     if depth:
         for t, cam in depth.items():
             if cam not in by_name:
-                raise UsageError(f"--depth {t}={cam}: no camera {cam!r}; cameras: {', '.join(by_name)}")
+                raise UsageError(f"`depth` {t}={cam}: no camera {cam!r}; cameras: {', '.join(by_name)}")
             if not probes[t].depth:
                 raise UsageError(f"topic {t} is colour ({probes[t].encoding}), not depth (16UC1/32FC1)")
             by_name[cam].depth_topic = t
@@ -196,7 +196,7 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
             cands = [t for t in depth_topics if first_component(t) == first_component(cam.topic)]
             if len(cands) > 1:
                 raise UsageError(f"camera {cam.name} has several depth topics: {', '.join(cands)}; choose "
-                                 f"with --depth TOPIC={cam.name} or pass --no-depth")
+                                 f"with `depth` TOPIC={cam.name} or pass `no_depth`")
             cam.depth_topic = cands[0] if cands else None
     state, command = _joint_topics(topics, state, command, rec, auto_command)
     return Selection(cams, state, command, probes)

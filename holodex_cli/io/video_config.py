@@ -56,7 +56,7 @@ class VideoConfig:
 def check_single_recording(cfg: VideoConfig, n_recordings: int) -> None:
     """``--video`` names one recording's files: refuse it for several."""
     if cfg.files and n_recordings > 1:
-        raise UsageError(f"--video CAMERA=FILE needs a single recording, got {n_recordings}; for several, "
+        raise UsageError(f"`video` CAMERA=FILE needs a single recording, got {n_recordings}; for several, "
                          f"put each recording's videos in a folder named after it (<recording>/<topic "
                          f"with dots>.mp4)")
 
@@ -67,8 +67,8 @@ def parse_videos(values: Iterable[str]) -> dict[str, str]:
     for v in values:
         camera, sep, path = v.partition("=")
         if not sep or not camera or not path:
-            raise UsageError(f"--video {v!r}: expected CAMERA=FILE (e.g. cam_1=cam_1.mp4)")
+            raise UsageError(f"`video` {v!r}: expected CAMERA=FILE (e.g. cam_1=cam_1.mp4)")
         if camera in out:
-            raise UsageError(f"--video {camera} given twice")
+            raise UsageError(f"`video` {camera} given twice")
         out[camera] = path
     return out

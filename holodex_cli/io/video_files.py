@@ -47,7 +47,7 @@ def find_videos(recording: Path, cfg: VideoConfig) -> dict[str, Path]:
     for camera, file in cfg.files.items():
         p = Path(file)
         if not p.is_file():
-            raise InputError("no such video file (from --video)", path=p)
+            raise InputError("no such video file (from `video`)", path=p)
         out[topic_of_camera(camera)] = p
     return out
 
@@ -127,9 +127,9 @@ class VideoTrack:
                 truncated = f"frames end at {last_s:.3f} s, the header says {header_s:.3f} s"
         if truncated:
             if not salvage:
-                raise InputError(f"video is truncated or damaged: {truncated}; pass --salvage to use "
+                raise InputError(f"video is truncated or damaged: {truncated}; pass `salvage` to use "
                                  f"its readable frames", path=path)
-            log.warning("%s: video truncated: %s; using its readable frames (--salvage)", path, truncated)
+            log.warning("%s: video truncated: %s; using its readable frames (`salvage`)", path, truncated)
             track.truncated = truncated
         track.info = {"frames": int(len(p)), "keyframes": keys, "codec": codec,
                       "fps": round(1e9 / float(np.median(step)), 3) if len(step) else None,

@@ -164,16 +164,16 @@ class VideoRecording(Recording):
             if explicit is not None:
                 ns, relative = explicit
                 if relative and span is None:
-                    raise UsageError(f"--video-offset {self.cfg.offset} is relative to the recording's "
+                    raise UsageError(f"`video_offset` {self.cfg.offset} is relative to the recording's "
                                      f"start, and {self.path} has no messages")
-                offset, rule = (span[0] + ns if relative else ns), "--video-offset"  # type: ignore[index]
+                offset, rule = (span[0] + ns if relative else ns), "`video_offset`"  # type: ignore[index]
             elif track.base_stamp is not None:
                 offset, rule = track.base_stamp[1], f"metadata ({track.base_stamp[0]})"
             elif span is not None:
                 offset, rule = span[0], "recording start"
             else:
                 raise UsageError(f"{track.path}: no time for the video's frames: it has no base-stamp "
-                                 f"tag and the recording no messages; pass --video-offset")
+                                 f"tag and the recording no messages; pass `video_offset`")
             self._offsets[topic] = offset
             r = {"source": "file", "file": str(track.path), "offset_rule": rule, "offset_ns": int(offset),
                  "duration_s": round(track.duration_ns / S, 3), **track.info}

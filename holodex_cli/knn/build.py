@@ -43,7 +43,7 @@ def resolve_cameras(requested: list[str] | None, spec: EncoderSpec, dataset: Dat
         missing = [c for c in spec.cameras if c not in dataset.cameras]
         if missing:
             raise UsageError(f"the encoder was trained on camera(s) {', '.join(spec.cameras)} but the "
-                             f"dataset has {', '.join(dataset.cameras)}; choose with --camera",
+                             f"dataset has {', '.join(dataset.cameras)}; choose with `camera`",
                              path=dataset.path)
         return list(spec.cameras)
     return dataset.cameras
@@ -57,7 +57,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     if cfg.index_type not in INDEX_TYPES + ("auto",):
         raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of auto, {', '.join(INDEX_TYPES)}")
     if cfg.batch_size < 1:
-        raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
+        raise UsageError(f"`batch_size` must be >= 1, got {cfg.batch_size}")
     device = resolve_device(cfg.device)
     refuse_output_over_inputs(out, [dataset_path, encoder_path])  # before the work, not only at the end
     dataset = Dataset.open(dataset_path)
@@ -77,9 +77,9 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     cfg.index_type = resolve_index_type(cfg.index_type, len(rows))
     cfg.k_ahead = dataset.skip if cfg.k_ahead is None else int(cfg.k_ahead)
     if cfg.k_ahead < 0:
-        raise UsageError(f"--k-ahead must be >= 0, got {cfg.k_ahead}")
+        raise UsageError(f"`k_ahead` must be >= 0, got {cfg.k_ahead}")
     if cfg.index_type == "ivf" and cfg.ivf_nlist and cfg.ivf_nlist > len(rows):
-        raise UsageError(f"--ivf-nlist {cfg.ivf_nlist} exceeds the {len(rows)} frames to index")
+        raise UsageError(f"`ivf_nlist` {cfg.ivf_nlist} exceeds the {len(rows)} frames to index")
     if cfg.threads:
         set_threads(cfg.threads)
 

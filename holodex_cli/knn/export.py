@@ -116,8 +116,8 @@ def export_policy(index_path: str | Path, out: str | Path,
     if quantize == "int8":
         found = index_frames(art, spec, list(m["cameras"]), INT8_FRAMES)
         if found is None:
-            raise UsageError("--quantize int8 calibrates and checks on the index's own frames, but "
-                             "its dataset cannot be read; restore it or export without --quantize",
+            raise UsageError("`quantize` int8 calibrates and checks on the index's own frames, but "
+                             "its dataset cannot be read; restore it or export without `quantize`",
                              path=m["dataset"]["path"])
         int8 = Int8Request(frames=found[0].numpy(), rows=found[1])
     with progress("exporting policy", total=1, unit="bundle") as task:
@@ -132,7 +132,7 @@ def export_policy(index_path: str | Path, out: str | Path,
         except OnnxExportError as e:
             if int8 is None:
                 raise
-            raise UsageError(f"--quantize int8: {e}") from None
+            raise UsageError(f"`quantize` int8: {e}") from None
         task.advance(1)
     size = sum(p.stat().st_size for p in Path(out).rglob("*") if p.is_file())
     log.info("exported %s (%d frames, %s index)", out, art.num_rows, m["index"]["type"])

@@ -169,7 +169,7 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
                                    actions[held], protocol_actions, int(k_ahead))
     elif lookup is not None:
         notes.append("every replayed episode is in the bundle's index: no held-out action error "
-                     "(replay episodes it was not built from, e.g. build-index --episodes)")
+                     "(replay episodes it was not built from, e.g. build-index's `episodes`)")
     return ReplayResult(episode, frame, rows.astype(np.int64), actions, nearest_row, nearest_d,
                         list(policy.joint_names), policy.options(), self_check, notes, held_out)
 
@@ -231,7 +231,7 @@ def write_actions(result: ReplayResult, out: str | Path) -> Path:
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".npz", ".csv"):
-        raise UsageError(f"--out must end in .npz or .csv, got {out.name!r}")
+        raise UsageError(f"`out` must end in .npz or .csv, got {out.name!r}")
     if suffix == ".npz":
         with atomic_file(out) as f:
             np.savez(f, episode=result.episode, frame=result.frame, dataset_row=result.dataset_row,

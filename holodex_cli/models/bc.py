@@ -291,7 +291,7 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
             loss = torch.nn.functional.mse_loss(pred, targets[idx.to(device)])
             if not torch.isfinite(loss):
                 raise TrainingError(f"BC loss became {loss.item()} at step {step}; "
-                                    f"lower --bc-lr (now {config.lr})")
+                                    f"lower `bc_lr` (now {config.lr})")
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -29,7 +29,7 @@ def resolve_device(name: str) -> torch.device:
     if dev is None or dev.type not in DEVICES:
         raise UsageError(f"unknown device {name!r}; choose one of {', '.join(DEVICES)} (or cuda:N)")
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise UsageError(f"--device {name}: no CUDA device is available; use --device cpu")
+        raise UsageError(f"`device` {name}: no CUDA device is available; use `device` cpu")
     if dev.type == "mps" and not _mps_available():
-        raise UsageError(f"--device {name}: MPS is not available; use --device cpu")
+        raise UsageError(f"`device` {name}: MPS is not available; use `device` cpu")
     return dev

@@ -95,7 +95,7 @@ def resolve_precision(name: str, device: torch.device) -> str:
             return "bf16" if cpu_has_fast_bf16() else "fp32"
         return "fp32"
     if name == "fp16" and device.type == "cpu":
-        raise UsageError("--precision fp16 needs a GPU; use bf16 (or fp32) on the CPU")
+        raise UsageError("`precision` fp16 needs a GPU; use bf16 (or fp32) on the CPU")
     return name
 
 
@@ -117,10 +117,10 @@ def split_episodes(every: list[int], episodes: list[int] | None,
     episodes, val_episodes = list(dict.fromkeys(episodes)), list(dict.fromkeys(val_episodes))
     overlap = sorted(set(episodes) & set(val_episodes))
     if overlap:
-        raise UsageError(f"episodes {overlap} are in both --episodes and --val-episodes; "
+        raise UsageError(f"episodes {overlap} are in both `episodes` and `val_episodes`; "
                          "held-out episodes must never reach the encoder")
     if not episodes:
-        raise UsageError("no training episodes left; check --episodes / --val-episodes")
+        raise UsageError("no training episodes left; check `episodes` / `val_episodes`")
     return list(episodes), list(val_episodes)
 
 
@@ -131,17 +131,17 @@ def validate(c: TrainConfig) -> None:
     if c.lr_schedule not in SCHEDULES:
         raise UsageError(f"unknown lr schedule {c.lr_schedule!r}; choose one of {', '.join(SCHEDULES)}")
     if c.epochs is not None and c.steps is not None:
-        raise UsageError("give either --epochs or --steps, not both")
+        raise UsageError("give either `epochs` or `steps`, not both")
     for name in ("epochs", "steps"):
         v = getattr(c, name)
         if v is not None and v <= 0:
             raise UsageError(f"--{name} must be > 0, got {v}")
     if c.batch_size < 2:
-        raise UsageError(f"--batch-size must be >= 2 (batch statistics), got {c.batch_size}")
+        raise UsageError(f"`batch_size` must be >= 2 (batch statistics), got {c.batch_size}")
     if c.image_size < 16:
-        raise UsageError(f"--image-size must be >= 16, got {c.image_size}")
+        raise UsageError(f"`image_size` must be >= 16, got {c.image_size}")
     if c.lr is not None and not c.lr > 0:
-        raise UsageError(f"--lr must be > 0, got {c.lr}")
+        raise UsageError(f"`lr` must be > 0, got {c.lr}")
 
 
 def fingerprint(c: TrainConfig) -> dict[str, Any]:

@@ -55,7 +55,7 @@ def check_request(config: TrainConfig) -> None:
     if config.backbone not in BACKBONES:
         raise UsageError(f"unknown backbone {config.backbone!r}; choose one of {', '.join(BACKBONES)}")
     if config.pretrained is not None and not Path(config.pretrained).is_file():
-        raise UsageError("--pretrained: no such file", path=config.pretrained)
+        raise UsageError("`pretrained`: no such file", path=config.pretrained)
     if Path(config.out).exists() and not config.overwrite:
         raise OutputExistsError(config.out)
 
@@ -76,9 +76,9 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     global_batch = config.batch_size * world_size
     if global_batch > n_samples:
         procs = f" x {world_size} processes" if world_size > 1 else ""
-        raise UsageError(f"--batch-size {config.batch_size}{procs} is larger than the "
+        raise UsageError(f"`batch_size` {config.batch_size}{procs} is larger than the "
                          f"{n_samples} training frames (episodes {_span(train_eps)}, "
-                         f"{len(cameras)} camera(s)); lower --batch-size", path=ds.path)
+                         f"{len(cameras)} camera(s)); lower `batch_size`", path=ds.path)
     steps_per_epoch = n_samples // global_batch
     if config.steps is not None:
         epochs, steps = None, int(config.steps)

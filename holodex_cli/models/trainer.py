@@ -125,17 +125,17 @@ class _Run:
     def _resume(self) -> None:
         ckpt = load_latest(self.ckpt_dir)
         if ckpt is None:
-            log.warning("--resume: no checkpoint in %s; starting from scratch", self.ckpt_dir)
+            log.warning("`resume`: no checkpoint in %s; starting from scratch", self.ckpt_dir)
             return
         mine, theirs = fingerprint(self.c), ckpt["config"]
         diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
         if diff:
             shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
-            raise UsageError(f"--resume: options differ from the checkpointed run ({shown}); "
+            raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); "
                              "use the same options or delete the checkpoint directory",
                              path=ckpt["path"])
         if ckpt["world_size"] != self.ctx.world_size:
-            raise UsageError(f"--resume: the checkpoint was made with {ckpt['world_size']} "
+            raise UsageError(f"`resume`: the checkpoint was made with {ckpt['world_size']} "
                              f"process(es), this run has {self.ctx.world_size}", path=ckpt["path"])
         try:
             self.method.load_state_dict(ckpt["method"])
@@ -151,7 +151,7 @@ class _Run:
         self.baseline, self.acc = ckpt["baseline"], ckpt["acc"]
         self.last_ckpt, self.last_loss = ckpt["path"], float(ckpt["last_loss"])
         if self.baseline is not None and self.baseline.get("measure") != MEASURE:
-            log.warning("--resume: the checkpoint's validation figures (and the untrained baseline) "
+            log.warning("`resume`: the checkpoint's validation figures (and the untrained baseline) "
                         "were measured with the deployed rule s[t*+k]-s[t], not the report's "
                         "measure; figures from now on are the report's, on another scale")
         log.info("resumed from %s (step %d)", ckpt["path"], self.start_step)
@@ -175,8 +175,8 @@ class _Run:
     def _check_finite(self, loss: torch.Tensor, step: int) -> float:
         value = float(distributed.all_reduce_mean(loss.detach().float()))
         if not math.isfinite(value):
-            where = (f"the last good checkpoint is {self.last_ckpt}; --resume continues from it "
-                     "(lower --lr first)") if self.last_ckpt else "no checkpoint was written yet"
+            where = (f"the last good checkpoint is {self.last_ckpt}; `resume` continues from it "
+                     "(lower `lr` first)") if self.last_ckpt else "no checkpoint was written yet"
             raise TrainingError(f"loss is {value} at step {step + 1}; training stopped, "
                                 f"nothing was written to {self.c.out}; {where}")
         return value
@@ -319,7 +319,7 @@ def train_encoder(config: TrainConfig, progress: ProgressFactory = null_progress
     inputs = [config.dataset, config.pretrained]
     refuse_output_over_inputs(config.out, inputs)  # exit 3 before training, not after it
     refuse_output_over_inputs(checkpoint_dir(config.out), inputs,
-                              option="--out's checkpoint directory")
+                              option="`out`'s checkpoint directory")
     device = resolve_device(config.device)
     ctx = distributed.init_from_env(device.type)
     try:

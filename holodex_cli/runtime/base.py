@@ -147,7 +147,7 @@ class Policy:
             runtime.channels_last = enc.get("memory_format") == "channels_last"
         if runtime.precision == "int8":
             if not enc.get("onnx_int8"):
-                raise BundleError("has no int8 encoder; export it with --quantize int8, or load it "
+                raise BundleError("has no int8 encoder; export it with `quantize` int8, or load it "
                                   "with precision='float32'", path=bundle.path)
             if runtime.backend == "auto":
                 runtime.backend = "onnx"

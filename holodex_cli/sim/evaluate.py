@@ -206,7 +206,7 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         policy = reference_policy(policy)
     task = get_task(task) if isinstance(task, str) else task
     if episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {episodes}")
+        raise UsageError(f"`episodes` must be >= 1, got {episodes}")
     joint_index, rate = check_policy(policy)
     objs = select_objects(task.catalogue, objects, task.name)
     recorder = None

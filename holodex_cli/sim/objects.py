@@ -48,7 +48,7 @@ def select_objects(catalogue: Sequence[ObjectSpec], selection: str | Sequence[st
     names = [s.strip() for s in (selection.split(",") if isinstance(selection, str) else selection)
              if s.strip()]
     if not names:
-        raise UsageError(f"--objects is empty; use train, unseen, all or names from task {task!r}: "
+        raise UsageError(f"`objects` is empty; use train, unseen, all or names from task {task!r}: "
                          + ", ".join(o.name for o in catalogue))
     by_name = {o.name: o for o in catalogue}
     chosen: list[ObjectSpec] = []

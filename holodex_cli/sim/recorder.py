@@ -59,9 +59,9 @@ class RecordConfig:
 
     def validate(self) -> None:
         if self.episodes < 1:
-            raise UsageError(f"--episodes must be >= 1, got {self.episodes}")
+            raise UsageError(f"`episodes` must be >= 1, got {self.episodes}")
         if not 16 <= self.image_size <= 512:
-            raise UsageError(f"--size must be within 16..512, got {self.image_size}")
+            raise UsageError(f"`image_size` must be within 16..512, got {self.image_size}")
         unknown = [c for c in self.cameras if c not in CAMERAS]
         if unknown or not self.cameras:
             raise UsageError(f"unknown camera(s) {unknown or '(none)'}; the sim has {', '.join(CAMERAS)}")
@@ -69,7 +69,7 @@ class RecordConfig:
         if bad_depth:
             raise UsageError(f"depth camera(s) {bad_depth} are not among the recorded cameras")
         if not 1 <= self.jpeg_quality <= 100:
-            raise UsageError(f"--jpeg-quality must be within 1..100, got {self.jpeg_quality}")
+            raise UsageError(f"`jpeg_quality` must be within 1..100, got {self.jpeg_quality}")
 
 
 def _period_steps(hz: float, timestep: float, what: str) -> int:

@@ -102,10 +102,10 @@ def open_demos(demos):
     else:
         path = Path(demos)
         if not path.exists():
-            raise InputError("no such dataset; give --demos an ingested holodex dataset "
-                             "(holodex ingest RECORDINGS --out DATASET)", path=path)
+            raise InputError("no such dataset; give `demos` a dataset that holodex ingest "
+                             "wrote", path=path)
         if not path.is_dir() or not (path / "manifest.json").is_file():
-            raise InputError("not a holodex dataset (no manifest.json); give --demos the "
+            raise InputError("not a holodex dataset (no manifest.json); give `demos` the "
                              "output directory of holodex ingest", path=path)
         ds = Dataset.open(path)
     names = list(ds.joint_names)
@@ -130,7 +130,7 @@ def reference_policy(name: str, *, demos=None, **kwargs: Any):
                          f"{', '.join(REFERENCE_NAMES)} or a policy bundle directory")
     if name in DEMO_REFERENCES:
         if demos is None:
-            raise UsageError(f"the {name} reference needs the training demos: pass --demos "
+            raise UsageError(f"the {name} reference needs the training demos: pass `demos` "
                              "DATASET (an ingested holodex dataset)")
         ds = open_demos(demos)
         if name == "replay":
@@ -145,7 +145,7 @@ def reference_policy(name: str, *, demos=None, **kwargs: Any):
 
         return StateNNPolicy(ds, **kwargs)
     if demos is not None:
-        raise UsageError(f"the {name} reference takes no demos; --demos is for "
+        raise UsageError(f"the {name} reference takes no demos; `demos` is for "
                          f"{', '.join(DEMO_REFERENCES)}")
     return TeacherPolicy(**kwargs) if name == "teacher" else RandomPolicy(**kwargs)
 

@@ -19,7 +19,7 @@ class RolloutVideo:
     def __init__(self, path: str | Path, tile: int = 128, fps: float = 10.0):
         self.path = Path(path)
         if self.path.suffix.lower() != ".mp4":
-            raise UsageError(f"--video must name an .mp4 file, got {self.path}")
+            raise UsageError(f"`video` must name an .mp4 file, got {self.path}")
         self.tile = int(tile)
         self.fps = float(fps)
         self._episodes: list[tuple[list[bytes], bool]] = []

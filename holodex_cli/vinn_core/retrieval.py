@@ -27,84 +27,14 @@ Imports numpy and faiss only (the runtime uses it).
 from __future__ import annotations
 
 import collections
-import dataclasses
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import faiss
 import numpy as np
 
-# next_rows is also imported from here (the runtime and the export build the k-ahead table)
-from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS, movable_rows, next_rows, true_l2
-
-
-@dataclass
-class VinnOptions:
-    """The VINN policy's options; set at export, overridable at load.
-
-    The defaults are Holo-Dex's deployed rule: the single nearest frame that is not among the
-    last picks (Holo-Dex skipped 10; here 40, with the movable-frame filter of ``min_step``). Measured in the rig (``bench/vinn_closed_loop.py``, README "Results"), VINN's own
-    k = 5 softmax average stalls: neighbours from different phases of the demos average to a
-    small action, the hand barely moves, the image stays the same and so do the neighbours.
-    """
-
-    k: int = 1
-    weighting: str = "nearest"  # softmax (VINN) | uniform | nearest
-    temperature: float = 1.0  # softmax temperature T, in embedding-distance units
-    mode: str = "current"  # current: sum w s_{t*+k} - s_t; relative: sum w (s_{t*+k} - s_{t*})
-    k_ahead: int | None = None  # steps ahead in the neighbour's episode; None = dataset skip
-    # recency buffer size B (Holo-Dex used 10); 0 = off. 40 with min_step 0.1 and frame-skip 1
-    # beat 20 with frame-skip 2 summed over rotate, can-spin and spin (development seeds; README
-    # "Results"), most on the palm-up tasks
-    buffer: int = 40
-    state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
-    candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
-    # L2 in state units (rad for joints). Frames whose own demo never gets this far from the
-    # current state again are passed over (the still tail after a demo finished: picked, they
-    # stall the hand for good), and the target moves on in the neighbour's demo until it is this
-    # far (Holo-Dex's dynamic k). 0 = off. 0.1 measured in the rig (README "Results").
-    min_step: float = 0.1
-    # follow the chosen demo for this many ticks before the next query; 0 = query every tick
-    follow: int = 0
-
-    def validate(self) -> "VinnOptions":
-        """Raise ValueError naming the bad option; returns self."""
-        def need(ok: bool, message: str) -> None:
-            if not ok:
-                raise ValueError(message)
-
-        need(isinstance(self.k, (int, np.integer)) and self.k >= 1, f"k must be an integer >= 1, got {self.k!r}")
-        need(self.weighting in WEIGHTINGS,
-             f"unknown weighting {self.weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
-        need(np.isfinite(self.temperature) and self.temperature > 0,
-             f"temperature must be > 0, got {self.temperature!r}")
-        need(self.mode in ACTION_MODES, f"unknown action mode {self.mode!r}; choose one of {', '.join(ACTION_MODES)}")
-        need(self.k_ahead is None or (isinstance(self.k_ahead, (int, np.integer)) and self.k_ahead >= 0),
-             f"k_ahead must be an integer >= 0, got {self.k_ahead!r}")
-        need(isinstance(self.buffer, (int, np.integer)) and self.buffer >= 0,
-             f"buffer must be an integer >= 0, got {self.buffer!r}")
-        need(np.isfinite(self.state_weight) and self.state_weight >= 0,
-             f"state_weight must be >= 0, got {self.state_weight!r}")
-        need(np.isfinite(self.min_step) and self.min_step >= 0,
-             f"min_step must be >= 0, got {self.min_step!r}")
-        need(isinstance(self.follow, (int, np.integer)) and self.follow >= 0,
-             f"follow must be an integer >= 0, got {self.follow!r}")
-        need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
-             f"candidates must be an integer >= 1, got {self.candidates!r}")
-        return self
-
-    def replace(self, **changes: Any) -> "VinnOptions":
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise ValueError(f"unknown VINN option(s) {', '.join(unknown)}; options: {', '.join(sorted(names))}")
-        return dataclasses.replace(self, **changes).validate()
-
-    def fetch_count(self) -> int:
-        base = self.k + self.buffer
-        if self.state_weight > 0 or self.min_step > 0:
-            return max(base, self.candidates or max(64, 4 * base))
-        return base
+# VinnOptions and next_rows are also imported from here (the runtime, the export, the references)
+from holodex_cli.vinn_core.options import VinnOptions
+from holodex_cli.vinn_core.vinn import movable_rows, next_rows, true_l2
 
 
 def last_rows(episode: np.ndarray) -> np.ndarray:

@@ -114,11 +114,11 @@ def test_changed_protocol_is_refused_on_resume(full_sweep, sweep_dataset, tmp_pa
 @pytest.mark.parametrize("changes, message", [
     (dict(algos=["byol", "dino"]), "unknown algorithm.*dino.*byol, simclr, vicreg, mocov3"),
     (dict(policies=["vinn", "gail"]), "unknown policy.*gail"),
-    (dict(demos=[1, 10]), "--demos 10 asks for more demos than exist.*at most 4"),
+    (dict(demos=[1, 10]), "`demos` 10 asks for more demos than exist.*at most 4"),
     (dict(val_episodes=5), "leaves no training episodes"),
     (dict(val_episodes=0), "held-out"),
     (dict(k=[0, 3]), "--k values must be >= 1"),
-    (dict(policy_k=4), "--policy-k 4 must be one of"),
+    (dict(policy_k=4), "`policy_k` 4 must be one of `k`"),
 ])
 def test_bad_input_is_a_clear_error(sweep_dataset, tmp_path, changes, message):
     with pytest.raises(UsageError, match=message):

@@ -203,7 +203,8 @@ def test_the_sweeps_vinn_rule_defaults_are_the_policys():
     ablate = dict(_commands(typer.main.get_command(app)))[("ablate",)]
     flags = {p.name: p.default for p in ablate.params if p.param_type_name == "option"}
     for name in ("weighting", "buffer", "min_step", "temperature"):
-        assert getattr(SweepConfig(), name) == getattr(VinnOptions, name) == flags[name], name
+        assert getattr(SweepConfig(), name) == getattr(VinnOptions(), name), name
+        assert flags[name] is None, name  # not given: the sweep config's (VinnOptions') default
 
 
 def _read_saved(tmp_path, path, manifest):

@@ -49,7 +49,7 @@ def test_the_dataset_and_the_vinn_tables_share_one_k_ahead_function(tmp_path):
 
 def test_refuses_existing_output(tmp_path):
     make_dataset(tmp_path / "ds")
-    with pytest.raises(OutputExistsError, match="--overwrite"):
+    with pytest.raises(OutputExistsError, match="`overwrite`"):
         make_dataset(tmp_path / "ds")
 
 

@@ -116,7 +116,7 @@ def test_crop_and_size(tmp_path):
     assert np.unique(ds.depth("cam_1")[1]).tolist() == [DEPTH_BASE_MM + 2]  # nearest: values never mixed
     with pytest.raises(UsageError, match=r"camera cam_1: crop 30,2,16,12 exceeds the image \(32x24\)"):
         ingest([path], tmp_path / "bad", IngestConfig(crop={"*": (30, 2, 16, 12)}))
-    with pytest.raises(UsageError, match="--crop for unknown camera 'cam_9'; cameras: cam_1"):
+    with pytest.raises(UsageError, match="`crop` for unknown camera 'cam_9'; cameras: cam_1"):
         ingest([path], tmp_path / "bad", IngestConfig(crop={"cam_9": (0, 0, 4, 4)}))
 
 
@@ -136,7 +136,7 @@ def test_short_episode_skipped_for_k_and_next_index_per_episode(tmp_path):
     summary = ingest([tmp_path], tmp_path / "ds", IngestConfig(skip=3))  # a folder: one episode per file
     ds = Dataset.open(tmp_path / "ds")
     assert [e.name for e in ds.episodes] == ["a_long"] and ds.num_frames == 6
-    assert summary["skipped_episodes"] == [{"source": str(short), "reason": "too short for --skip 3: 3 frame(s) "
+    assert summary["skipped_episodes"] == [{"source": str(short), "reason": "too short for `skip` 3: 3 frame(s) "
                                                                            "kept, needs at least 4"}]
     assert ds.next_indices().tolist() == [3, 4, 5, 5, 5, 5]
     assert long.exists()
@@ -209,7 +209,7 @@ def test_time_source_header_or_log(tmp_path):
 def test_existing_output_refused_and_atomic_failure(tmp_path):
     good = write_recording(tmp_path / "a.mcap", Spec(duration=0.6))
     ingest([good], tmp_path / "ds", IngestConfig())
-    with pytest.raises(OutputExistsError, match="--overwrite"):
+    with pytest.raises(OutputExistsError, match="`overwrite`"):
         ingest([good], tmp_path / "ds", IngestConfig())
     bad = truncate(write_recording(tmp_path / "b.mcap", Spec(duration=2.0)), 0.5)
     with pytest.raises(InputError, match=r"b_truncated\.mcap: truncated or corrupt after \d+ of \d+ bytes"):
@@ -237,7 +237,7 @@ def test_episodes_of_another_image_size_are_skipped_unless_resized(tmp_path):
     s = ingest([a, b], tmp_path / "ds", IngestConfig())  # the other size: skipped, not fatal
     assert s["num_episodes"] == 1 and s["skipped_episodes"] == [
         {"source": str(b), "reason": "camera cam_1 is 40x30 here but 32x24 in the first recording; "
-                                     "pass --size S to store every episode at S x S"}]
+                                     "pass `size` S to store every episode at S x S"}]
     s = ingest([a, b], tmp_path / "ds", IngestConfig(size=16), overwrite=True)
     assert s["num_episodes"] == 2 and Dataset.open(tmp_path / "ds").images("cam_1").shape == (8, 16, 16, 3)
 
@@ -266,7 +266,7 @@ def test_unknown_topic_lists_what_is_there(tmp_path):
     with pytest.raises(UsageError, match=r"no topic '/nope' in .*a\.mcap; topics: /joint_states .*"
                                          r"/cam_1/color/image_raw/compressed"):
         ingest([path], tmp_path / "ds", IngestConfig(state="/nope"))
-    with pytest.raises(UsageError, match="--hz must be > 0"):
+    with pytest.raises(UsageError, match="`hz` must be > 0"):
         ingest([path], tmp_path / "ds", IngestConfig(hz=0))
 
 

@@ -75,7 +75,7 @@ def test_truncated_file_is_named_with_how_far_it_read(tmp_path, layout):
     path = write_recording(tmp_path / "t.mcap", SPEC, chunk_size=2048, **layout)
     cut = truncate(path, 0.6)
     with pytest.raises(InputError, match=r"t_truncated\.mcap: truncated or corrupt after \d+ of \d+ bytes "
-                                         r"\(\d+ messages readable; unexpected end of file\); pass --salvage"):
+                                         r"\(\d+ messages readable; unexpected end of file\); pass `salvage`"):
         McapRecording(cut)
     with McapRecording(cut, salvage=True) as rec:
         assert rec.truncation is not None and rec.truncation.bytes_read <= cut.stat().st_size

@@ -45,9 +45,9 @@ def test_explicit_topics_names_and_no_depth(tmp_path):
             select_topics(rec, cameras={"/nope": None})
         with pytest.raises(UsageError, match="topic /joint_states is sensor_msgs/msg/JointState, not an image"):
             select_topics(rec, cameras={"/joint_states": None})
-        with pytest.raises(UsageError, match=r"topic /cam_1/depth carries depth \(32FC1\); attach it .*--depth"):
+        with pytest.raises(UsageError, match=r"topic /cam_1/depth carries depth \(32FC1\); attach it .*`depth`"):
             select_topics(rec, cameras={"/cam_1/depth": None})
-        with pytest.raises(UsageError, match="--depth /cam_1/depth=back: no camera 'back'; cameras: front"):
+        with pytest.raises(UsageError, match="`depth` /cam_1/depth=back: no camera 'back'; cameras: front"):
             select_topics(rec, cameras={"/cam_1/color": "front"}, depth={"/cam_1/depth": "back"})
         with pytest.raises(UsageError, match="topic /cam_1/color is colour"):
             select_topics(rec, cameras={"/cam_1/color": "front"}, depth={"/cam_1/color": "front"})
@@ -59,7 +59,7 @@ def test_ambiguities_list_candidates(tmp_path):
     spec = Spec(cams=[Cam("/cam_1/image_raw", "rgb8"), Cam("/cam_1/image_raw/compressed")], duration=0.5)
     with _rec(tmp_path, spec) as rec:
         with pytest.raises(UsageError, match=r"/cam_1/image_raw and /cam_1/image_raw/compressed look like the "
-                                             r"same camera .*--camera TOPIC\[=NAME\]"):
+                                             r"same camera .*`camera` TOPIC\[=NAME\]"):
             select_topics(rec)
     spec = Spec(cams=[Cam("/cam_1/color"), Cam("/cam_1/depth_a", "16UC1"), Cam("/cam_1/depth_b", "16UC1")],
                 duration=0.5)
@@ -73,7 +73,7 @@ def test_several_joint_state_topics_need_a_choice(tmp_path):
     spec = Spec(duration=0.5, state_topic="/left/joint_states", command_topic="/right/joint_states")
     with _rec(tmp_path, spec) as rec:
         with pytest.raises(UsageError, match="several joint state topics .*: /left/joint_states, "
-                                             "/right/joint_states; choose one with --state TOPIC"):
+                                             "/right/joint_states; choose one with `state` TOPIC"):
             select_topics(rec)
         sel = select_topics(rec, state="/left/joint_states")
         assert sel.command is None  # the other one has no 'command' in its name

@@ -120,7 +120,7 @@ def test_offset_rules_metadata_then_explicit(tmp_path, capsys):
     ds2 = Dataset.open(tmp_path / "ds2")
     assert frames_of(ds2) == expected([t + 0.25 for t in cam.frame_times(3.0)], ds2.timestamps)
     code, out, _ = run_cli(["inspect", str(tmp_path / "ds2")], capsys)
-    assert "frame time = pts + offset from --video-offset" in out
+    assert "frame time = pts + offset from `video_offset`" in out
     report = inspect_path(tmp_path / "ds")["episode_list"][0]["video"]["/cam_1"]
     assert report["offset_rule"] == "metadata (base_stamp)"
 

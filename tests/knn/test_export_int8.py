@@ -58,7 +58,7 @@ def test_float_stays_the_default_and_int8_finds_the_same_frames(built):
 
 def test_int8_refused_where_it_cannot_be_had(built):
     root, ds, plain, path, _ = built
-    with pytest.raises(BundleError, match="has no int8 encoder; export it with --quantize int8"):
+    with pytest.raises(BundleError, match="has no int8 encoder; export it with `quantize` int8"):
         Policy.load(plain, precision="int8")
     with pytest.raises(ValueError, match="precision='int8' runs the bundle's int8 ONNX encoder: use backend='onnx'"):
         Policy.load(path, precision="int8", backend="torch")
@@ -72,7 +72,7 @@ def test_int8_refused_where_it_cannot_be_had(built):
 def test_an_int8_encoder_that_changes_retrieval_is_not_exported(built, monkeypatch):
     root = built[0]
     monkeypatch.setattr(vinn_bundle, "INT8_MIN_AGREEMENT", 1.01)  # no encoder can pass
-    with pytest.raises(UsageError, match=r"--quantize int8: the int8 encoder changes retrieval on the "
+    with pytest.raises(UsageError, match=r"`quantize` int8: the int8 encoder changes retrieval on the "
                                          r"index's own frames: the same nearest row for .* of 30"):
         export_policy(root / "policy_index", root / "refused", {}, quantize="int8")
     assert not (root / "refused").exists()

@@ -57,7 +57,7 @@ def test_export_options_and_k_ahead(built, tmp_path):
     assert nxt.tolist() == list(range(30))  # k_ahead 0: the frame itself
     with pytest.raises(UsageError, match="unknown weighting 'best'"):
         export_policy(root / "policy_index", tmp_path / "q", {"weighting": "best"})
-    with pytest.raises(OutputExistsError, match="--overwrite"):
+    with pytest.raises(OutputExistsError, match="`overwrite`"):
         export_policy(root / "policy_index", tmp_path / "p", {})
 
 

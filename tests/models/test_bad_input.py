@@ -19,8 +19,8 @@ def test_a_camera_the_dataset_lacks(tiny_dataset, tmp_path):
 
 
 def test_a_batch_larger_than_the_data(tiny_dataset, tmp_path):
-    with pytest.raises(UsageError, match=r"--batch-size 100 is larger than the 48 training frames "
-                                         r"\(episodes 0,1,2, 1 camera\(s\)\); lower --batch-size"):
+    with pytest.raises(UsageError, match=r"`batch_size` 100 is larger than the 48 training frames "
+                                         r"\(episodes 0,1,2, 1 camera\(s\)\); lower `batch_size`"):
         train_encoder(tiny_config(tiny_dataset, tmp_path / "e", batch_size=100))
 
 
@@ -47,7 +47,7 @@ def test_a_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tiny_dataset
     cfg = tiny_config(tiny_dataset, tmp_path / "enc", "simclr", steps=8, checkpoint_every=2)
     with pytest.raises(TrainingError, match=r"loss is nan at step 5; training stopped, nothing was "
                                             r"written to .*enc; the last good checkpoint is "
-                                            r".*step_00000004\.pt; --resume continues from it"):
+                                            r".*step_00000004\.pt; `resume` continues from it"):
         train_encoder(cfg)
     assert not (tmp_path / "enc").exists()
     kept = torch.load(checkpoint_dir(cfg.out) / "step_00000004.pt", weights_only=False)
@@ -70,14 +70,14 @@ def test_pretrained_weights_with_mismatched_keys_are_named(tiny_dataset, tmp_pat
 
 
 @pytest.mark.parametrize("changes, message", [
-    ({"episodes": [0, 1], "val_episodes": [1, 3]}, r"episodes \[1\] are in both --episodes and --val-episodes"),
+    ({"episodes": [0, 1], "val_episodes": [1, 3]}, r"episodes \[1\] are in both `episodes` and `val_episodes`"),
     ({"episodes": [0, 7]}, r"dataset has no episode\(s\) \[7\]"),
-    ({"epochs": 2, "steps": 3}, "give either --epochs or --steps, not both"),
+    ({"epochs": 2, "steps": 3}, "give either `epochs` or `steps`, not both"),
     ({"optimizer": "adagrad"}, "unknown optimizer 'adagrad'"),
     ({"algo": "swav", "method_options": {}}, "unknown algorithm 'swav'"),
     ({"backbone": "vit"}, "unknown backbone 'vit'"),
     ({"precision": "fp16"}, "fp16 needs a GPU; use bf16"),
-    ({"pretrained": "/nonexistent/w.pt"}, "--pretrained: no such file"),
+    ({"pretrained": "/nonexistent/w.pt"}, "`pretrained`: no such file"),
 ])
 def test_impossible_requests(tiny_dataset, tmp_path, changes, message):
     with pytest.raises(UsageError, match=message):
@@ -86,7 +86,7 @@ def test_impossible_requests(tiny_dataset, tmp_path, changes, message):
 
 def test_an_existing_output_needs_overwrite(tiny_dataset, tmp_path):
     (tmp_path / "e").mkdir()
-    with pytest.raises(OutputExistsError, match="pass --overwrite"):
+    with pytest.raises(OutputExistsError, match="pass `overwrite`"):
         train_encoder(tiny_config(tiny_dataset, tmp_path / "e"))
 
 

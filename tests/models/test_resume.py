@@ -61,7 +61,7 @@ def test_resume_refuses_a_run_with_other_options(tiny_dataset, tmp_path):
     cfg = tiny_config(tiny_dataset, tmp_path / "enc", "simclr", steps=6, checkpoint_every=2)
     with pytest.raises(KeyboardInterrupt):
         train_encoder(cfg, progress=_Interrupt(limit=3 * 8))
-    with pytest.raises(UsageError, match=r"--resume: options differ from the checkpointed run "
+    with pytest.raises(UsageError, match=r"`resume`: options differ from the checkpointed run "
                                          r"\(lr: 0.0003 -> 0.001\)"):
         train_encoder(replace(cfg, resume=True, lr=1e-3))
     # without a checkpoint --resume starts from scratch

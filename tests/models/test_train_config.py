@@ -18,7 +18,7 @@ def test_episode_split_defaults_and_lists():
 
 
 def test_bad_episode_list():
-    with pytest.raises(UsageError, match="--episodes '3-1': expected numbers"):
+    with pytest.raises(UsageError, match="`episodes` '3-1': expected numbers"):
         parse_index_list("3-1")
 
 

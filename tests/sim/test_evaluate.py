@@ -113,7 +113,7 @@ def test_video_is_a_grid_of_the_rollouts(tmp_path):
     frame = reader.get_data(0)
     assert frame.shape == (128, 256, 3)  # two 128 px tiles side by side
     assert reader.count_frames() >= 10
-    with pytest.raises(UsageError, match="--video must name an .mp4"):
+    with pytest.raises(UsageError, match="`video` must name an .mp4"):
         evaluate("teacher", "touch", episodes=1, video=tmp_path / "x.gif")
 
 

@@ -24,7 +24,7 @@ def test_named_selection_and_errors():
     assert [o.name for o in picked] == ["blue-cube", "green-ball"]
     with pytest.raises(UsageError, match="no object 'pink-elephant'.*train, unseen, all"):
         select_objects(cat, "pink-elephant", "touch")
-    with pytest.raises(UsageError, match="--objects is empty"):
+    with pytest.raises(UsageError, match="`objects` is empty"):
         select_objects(cat, " , ", "touch")
 
 

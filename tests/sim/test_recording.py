@@ -156,7 +156,7 @@ def test_fast_encoders_match_mcap_ros2():
 def test_bad_record_options(tmp_path):
     with pytest.raises(UsageError, match="unknown task 'cook'"):
         record(RecordConfig(task="cook", episodes=1), tmp_path / "x")
-    with pytest.raises(UsageError, match=r"--size must be within 16\.\.512"):
+    with pytest.raises(UsageError, match=r"`image_size` must be within 16\.\.512"):
         record(RecordConfig(task="touch", episodes=1, image_size=8), tmp_path / "x")
     with pytest.raises(UsageError, match="unknown camera"):
         record(RecordConfig(task="touch", episodes=1, cameras=("cam_7",)), tmp_path / "x")

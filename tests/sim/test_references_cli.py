@@ -41,7 +41,7 @@ def test_eval_json_reports_a_reference_like_a_policy(capsys, demos, name):
     (["oracle"], 2, "oracle: no such policy bundle (or use a reference: teacher, random, replay, "
                     "state-nn, pose-nn)"),
     (["random", "--demos", "DEMOS"], 3, "the random reference takes no demos"),
-    (["replay", "--demos", "MISSING"], 2, "no such dataset; give --demos an ingested holodex dataset"),
+    (["replay", "--demos", "MISSING"], 2, "no such dataset; give --demos a dataset that holodex ingest wrote"),
     (["state-nn", "--demos", "OTHER"], 2, "the dataset's 16 joints do not match the sim's Allegro hand"),
 ])
 def test_eval_reference_errors_are_one_line(capsys, tmp_path, demos, args, code, message):

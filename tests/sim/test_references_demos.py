@@ -145,7 +145,7 @@ def test_bad_reference_inputs_get_one_clear_line(tmp_path, line_demos):
         reference_policy("oracle")
     for name in ("replay", "state-nn"):
         with pytest.raises(UsageError, match=f"the {name} reference needs the training demos: "
-                           "pass --demos DATASET"):
+                           "pass `demos` DATASET"):
             reference_policy(name)
     with pytest.raises(UsageError, match="the teacher reference takes no demos"):
         reference_policy("teacher", demos=line_demos)
