@@ -11,6 +11,10 @@ Presets (DESIGN.md section 5):
   p=0.2, Gaussian blur p=0.2, no crop.
 * ``vinn``: the same plus a random resized crop (area 0.6-1.0, aspect 3/4-4/3) back to the input
   size, done with one ``affine_grid``/``grid_sample`` over the batch.
+* ``vinn-shuffle``: ``vinn`` plus the colour channels permuted (one of the five other orders) with
+  p=0.5, before the jitter: hue stops telling objects apart. Measured on the development seeds
+  (README "Results"): it helped can-spin's unseen cans and cost rotate's unseen objects, so it is
+  an option, not the default.
 
 Differences from torchvision worth knowing: the jitter order is fixed (brightness, contrast,
 saturation, hue) instead of shuffled per call; the crop's aspect ratio is clamped to what fits
@@ -44,11 +48,18 @@ class AugmentConfig:
     grayscale_p: float = 0.2
     blur_p: float = 0.2
     blur_sigma: tuple[float, float] = (0.1, 2.0)
+    # probability of permuting the colour channels (a random one of the 5 other orders): the
+    # encoder stops telling objects apart by hue, and a mark keeps its contrast to the body
+    shuffle_p: float = 0.0
 
+
+# the 6 orders of (R, G, B); 0 is the identity
+CHANNEL_ORDERS = ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
 
 PRESETS: dict[str, AugmentConfig] = {
     "holodex": AugmentConfig(),
     "vinn": AugmentConfig(crop_scale=(0.6, 1.0)),
+    "vinn-shuffle": AugmentConfig(crop_scale=(0.6, 1.0), shuffle_p=0.5),
     "none": AugmentConfig(jitter_p=0.0, grayscale_p=0.0, blur_p=0.0),
 }
 
@@ -131,6 +142,9 @@ class BatchAugment:
         p["grayscale"] = torch.rand(n, generator=gen, device=dev) < c.grayscale_p
         p["blur"] = torch.rand(n, generator=gen, device=dev) < c.blur_p
         p["sigma"] = _uniform(n, *c.blur_sigma, gen, dev)
+        if c.shuffle_p > 0:  # drawn last and only when on: the other presets' draws are unchanged
+            p["shuffle"] = torch.rand(n, generator=gen, device=dev) < c.shuffle_p
+            p["order"] = torch.randint(1, len(CHANNEL_ORDERS), (n,), generator=gen, device=dev)
         return p
 
     # -- ops -------------------------------------------------------------------------------
@@ -157,6 +171,11 @@ class BatchAugment:
         hsv[:, 0] = (hsv[:, 0] + hue.view(-1, 1, 1)) % 1.0
         return hsv_to_rgb(hsv).clamp_(0, 1)
 
+    @staticmethod
+    def shuffle_channels(x: torch.Tensor, order: torch.Tensor) -> torch.Tensor:
+        orders = torch.tensor(CHANNEL_ORDERS, device=x.device)[order]  # (n, 3)
+        return x.gather(1, orders[:, :, None, None].expand(-1, -1, x.shape[2], x.shape[3]))
+
     def blur(self, x: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
         n, c, hh, ww = x.shape
         k = self.blur_kernel
@@ -180,6 +199,7 @@ class BatchAugment:
         if "crop_w" in p:
             x = self.crop(x, p)
         ops = (
+            ("shuffle", lambda t, i: self.shuffle_channels(t, p["order"][i])),
             ("jitter", lambda t, i: self.color_jitter(t, p["brightness"][i], p["contrast"][i],
                                                       p["saturation"][i], p["hue"][i])),
             ("grayscale", lambda t, i: gray(t).expand(-1, 3, -1, -1)),
@@ -187,6 +207,8 @@ class BatchAugment:
         )
         dense = x.device.type != "cpu" if dense is None else dense
         for name, op in ops:
+            if name not in p:
+                continue
             mask = p[name]
             if dense:
                 x = torch.where(mask.view(-1, 1, 1, 1), op(x, slice(None)), x)

@@ -114,3 +114,26 @@ def test_the_dense_gpu_path_gives_the_same_views():
     aug = BatchAugment("vinn", MEAN, STD, 24)
     p = aug.sample(len(x), torch.Generator().manual_seed(2), "cpu")
     assert torch.allclose(aug.apply(x, p, dense=True), aug.apply(x, p, dense=False), atol=1e-5)
+
+
+def test_channel_shuffle_reorders_the_colours_of_every_chosen_sample():
+    """shuffle_p 1: each sample gets one of the five other channel orders, pixel values kept."""
+    aug = BatchAugment(AugmentConfig(jitter_p=0, grayscale_p=0, blur_p=0, shuffle_p=1.0),
+                       mean=[0, 0, 0], std=[1, 1, 1], image_size=4)
+    img = torch.zeros(64, 4, 4, 3, dtype=torch.uint8)
+    img[..., 0], img[..., 1], img[..., 2] = 10, 100, 200
+    out = aug(img, torch.Generator().manual_seed(0))
+    colours = {tuple(round(float(v) * 255) for v in out[i, :, 0, 0]) for i in range(64)}
+    assert colours <= {(10, 200, 100), (100, 10, 200), (100, 200, 10), (200, 10, 100), (200, 100, 10)}
+    assert len(colours) == 5  # every other order occurs
+    assert torch.equal(out, out[:, :, :1, :1].expand_as(out))  # a permutation, nothing mixed
+
+
+def test_presets_without_channel_shuffle_draw_exactly_as_before():
+    """The shuffle's random draws come last and only when it is on, so a seeded run of the other
+    presets is unchanged by its existence."""
+    plain = BatchAugment("vinn", [0.5] * 3, [0.25] * 3, 16).sample(8, torch.Generator().manual_seed(3), "cpu")
+    shuffled = BatchAugment("vinn-shuffle", [0.5] * 3, [0.25] * 3, 16).sample(
+        8, torch.Generator().manual_seed(3), "cpu")
+    assert "shuffle" not in plain and "shuffle" in shuffled
+    assert all(torch.equal(plain[k], shuffled[k]) for k in plain)
