@@ -7,8 +7,8 @@ probability p are computed on the selected samples only.
 
 Presets (DESIGN.md section 5):
 
-* ``holodex``: colour jitter (brightness, contrast, saturation 0.8, hue 0.2) p=0.2, grayscale
-  p=0.2, Gaussian blur p=0.2, no crop.
+* ``holodex`` (the default): colour jitter (brightness, contrast, saturation 0.8, hue 0.2) p=0.2,
+  grayscale p=0.2, Gaussian blur p=0.2, no crop.
 * ``vinn``: the same plus a random resized crop (area 0.6-1.0, aspect 3/4-4/3) back to the input
   size, done with one ``affine_grid``/``grid_sample`` over the batch.
 * ``vinn-shuffle``: ``vinn`` plus the colour channels permuted (one of the five other orders) with

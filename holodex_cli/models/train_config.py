@@ -52,7 +52,11 @@ class TrainConfig:
     weight_decay: float | None = None
     lr_schedule: str = "cosine"
     warmup_steps: int | None = None  # None: 5% of the steps
-    augment: str = "vinn"  # random resized crop on top of holodex's jitter (measured: better)
+    # no random resized crop: the object keeps its place in both views. Against "vinn" (the same
+    # plus the crop, the default until this release), over three encoder seeds on the development
+    # seeds (README "Results"): rotate level, can-spin's unseen cans 62% -> 74%, training objects
+    # of can-spin and spin 96% -> 92-93%
+    augment: str = "holodex"
     device: str = "auto"
     precision: str = "auto"  # auto: bf16 where the hardware has it (CUDA, AVX512-BF16/AMX CPUs)
     channels_last: bool | None = None  # None: on
