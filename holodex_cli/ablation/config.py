@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -189,10 +188,9 @@ def validate(config: SweepConfig) -> SweepConfig:
     for name in ("offline_mode", "sim_mode"):
         if getattr(config, name) not in ("current", "relative"):
             raise UsageError(f"{name} must be 'current' or 'relative', got {getattr(config, name)!r}")
-    if config.weighting not in ("softmax", "uniform", "nearest"):
-        raise UsageError(f"unknown weighting {config.weighting!r}; choose softmax, uniform or nearest")
-    if config.buffer < 0:
-        raise UsageError(f"`buffer` must be >= 0, got {config.buffer}")
-    if not (math.isfinite(config.min_step) and config.min_step >= 0):
-        raise UsageError(f"`min_step` must be >= 0, got {config.min_step}")
+    try:  # the VINN rule scored in the sim: the rule's own checks
+        VinnOptions(weighting=config.weighting, temperature=config.temperature,
+                    buffer=config.buffer, min_step=config.min_step).validate()
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     return config
