@@ -111,7 +111,9 @@ def main(argv=None) -> int:
                 row = {"encoder": enc, "rule": rule, "seed": seed, "successes": r.successes,
                        "episodes": r.episodes, "ci95": [round(v, 3) for v in r.ci95],
                        "retrieval": getattr(r, "retrieval", None),
-                       "failed": [[o.episode, o.object, o.progress] for o in r.outcomes if not o.success],
+                       "failures": r.failures,
+                       "failed": [[o.episode, o.object, o.progress, o.failure]
+                                  for o in r.outcomes if not o.success],
                        "success_times_s": sorted(o.time_to_success_s for o in r.outcomes if o.success),
                        "wall_s": round(time.perf_counter() - t0, 1)}
                 results.append(row)

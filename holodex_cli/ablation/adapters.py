@@ -225,7 +225,8 @@ def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
     return {"objects": objects, "episodes": int(r.episodes), "successes": int(r.successes),
             "retrieval": r.retrieval,
             "rate": float(r.success_rate), "ci95": [float(v) for v in r.ci95],
-            "time_to_success_s": r.time_to_success_s,
+            "time_to_success_s": r.time_to_success_s, "failures": dict(r.failures),
             "outcomes": [{"episode": o.episode, "object": o.object, "success": bool(o.success),
-                          "time_to_success_s": o.time_to_success_s, "progress": o.progress}
+                          "time_to_success_s": o.time_to_success_s, "progress": o.progress,
+                          "failure": o.failure}
                          for o in r.outcomes]}

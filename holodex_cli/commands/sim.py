@@ -137,9 +137,11 @@ def register(app: typer.Typer) -> None:
                        f"over episodes): first tick {r['policy']['first_tick']}, mean "
                        f"{r['policy']['mean']}; best frame in the index: first tick "
                        f"{r['best_demo']['first_tick']}")
+        if result.failures:
+            _ui.result("failures: " + ", ".join(f"{n} {why}" for why, n in result.failures.items()))
         for o in result.outcomes:
             status = f"success at {o.time_to_success_s:.1f} s" if o.success else \
-                f"failed (progress {o.progress:.0%})"
+                f"{o.failure or 'failed'} at {o.duration_s:.1f} s (progress {o.progress:.0%})"
             _ui.info(f"  episode {o.episode} ({o.object}): {status}")
         if result.video:
             _ui.info(f"video: {result.video}")

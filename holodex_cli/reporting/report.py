@@ -24,6 +24,7 @@ from holodex_cli.errors import InputError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.reporting import plots
 from holodex_cli.reporting.render import Section, to_html, to_markdown
+from holodex_cli.reporting.failure_table import failure_table
 from holodex_cli.reporting.retrieval_table import retrieval_table
 from holodex_cli.reporting.tables import (ALGO_NAMES, Table, mse_table, mse_vs_k_table,
                                           success_table)
@@ -32,7 +33,7 @@ log = logging.getLogger(__name__)
 KIND = "report"
 FORMAT_VERSION = 1
 TABLE_FILES = {"success": "success.csv", "mse": "mse.csv", "mse_vs_k": "mse_vs_k.csv",
-               "retrieval": "retrieval.csv"}
+               "retrieval": "retrieval.csv", "failures": "failures.csv"}
 
 
 def build_tables(results: SweepResults) -> dict[str, Table]:
@@ -48,6 +49,9 @@ def build_tables(results: SweepResults) -> dict[str, Table]:
     retrieval = retrieval_table(cells)
     if retrieval is not None:
         tables["retrieval"] = retrieval
+    failures = failure_table(cells)
+    if failures is not None:
+        tables["failures"] = failures
     return tables
 
 
@@ -144,6 +148,10 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         if "success" in tables:
             sections.append(Section("Closed-loop success", tables=[tables["success"]], figures=figs(
                 ("success_vs_demos", "Success rate vs number of demos (Wilson 95% intervals)"))))
+        if "failures" in tables:
+            sections.append(Section("How episodes failed", tables=[tables["failures"]], text=[
+                "Why each closed-loop episode that did not succeed ended: an object dropped off "
+                "the hand, tipped over on it, or the time limit reached with the task unfinished."]))
         sections.append(Section("Offline action error", tables=[tables["mse"]], figures=figs(
             ("error_vs_demos", "Held-out action MSE vs number of demos, per algorithm "
                                "(mean ± std over seeds)"))))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import statistics
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -50,6 +51,7 @@ class EpisodeOutcome:
     duration_s: float
     policy_steps: int
     progress: float
+    failure: str | None = None  # why it failed (Task.failure: "dropped", "tipped over", ...)
 
 
 @dataclass
@@ -66,6 +68,7 @@ class EvalResult:
     rate_hz: float
     time_limit_s: float
     outcomes: list[EpisodeOutcome] = field(default_factory=list)
+    failures: dict[str, int] = field(default_factory=dict)  # failed episodes per reason, most first
     video: str | None = None
     # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
     retrieval: dict[str, Any] | None = None
@@ -73,6 +76,12 @@ class EvalResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def failure_counts(outcomes: Sequence[EpisodeOutcome]) -> dict[str, int]:
+    """Failed episodes per reason, the most common first (ties in name order)."""
+    counts = Counter(o.failure or "failed" for o in outcomes if not o.success)
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def check_policy(policy) -> tuple[np.ndarray, float]:
@@ -188,7 +197,8 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
             episode=episode, object=world.object.name, success=success_time is not None,
             time_to_success_s=None if success_time is None else round(success_time, 3),
             duration_s=round(world.time, 3), policy_steps=ticks,
-            progress=round(task.progress(world), 4))
+            progress=round(task.progress(world), 4),
+            failure=None if success_time is not None else task.failure(world))
     finally:
         world.close()
 
@@ -230,6 +240,7 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         episodes=episodes, successes=k, success_rate=k / episodes, ci95=wilson_interval(k, episodes),
         time_to_success_s={"mean": round(statistics.fmean(times), 3) if times else None,
                            "median": round(statistics.median(times), 3) if times else None},
-        rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes, video=video_path,
+        rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes,
+        failures=failure_counts(outcomes), video=video_path,
         retrieval=probe.summary() if probe is not None else None,
         control="ramp" if ramp else "step")

@@ -49,24 +49,24 @@ class VinnOptions:
             if not ok:
                 raise ValueError(message)
 
-        need(isinstance(self.k, (int, np.integer)) and self.k >= 1, f"k must be an integer >= 1, got {self.k!r}")
+        need(isinstance(self.k, (int, np.integer)) and self.k >= 1, f"`k` must be an integer >= 1, got {self.k!r}")
         need(self.weighting in WEIGHTINGS,
-             f"unknown weighting {self.weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
+             f"unknown `weighting` {self.weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
         need(np.isfinite(self.temperature) and self.temperature > 0,
-             f"temperature must be > 0, got {self.temperature!r}")
-        need(self.mode in ACTION_MODES, f"unknown action mode {self.mode!r}; choose one of {', '.join(ACTION_MODES)}")
+             f"`temperature` must be > 0, got {self.temperature!r}")
+        need(self.mode in ACTION_MODES, f"unknown `mode` {self.mode!r}; choose one of {', '.join(ACTION_MODES)}")
         need(self.k_ahead is None or (isinstance(self.k_ahead, (int, np.integer)) and self.k_ahead >= 0),
-             f"k_ahead must be an integer >= 0, got {self.k_ahead!r}")
+             f"`k_ahead` must be an integer >= 0, got {self.k_ahead!r}")
         need(isinstance(self.buffer, (int, np.integer)) and self.buffer >= 0,
-             f"buffer must be an integer >= 0, got {self.buffer!r}")
+             f"`buffer` must be an integer >= 0, got {self.buffer!r}")
         need(np.isfinite(self.state_weight) and self.state_weight >= 0,
-             f"state_weight must be >= 0, got {self.state_weight!r}")
+             f"`state_weight` must be >= 0, got {self.state_weight!r}")
         need(np.isfinite(self.min_step) and self.min_step >= 0,
-             f"min_step must be >= 0, got {self.min_step!r}")
+             f"`min_step` must be >= 0, got {self.min_step!r}")
         need(isinstance(self.follow, (int, np.integer)) and self.follow >= 0,
-             f"follow must be an integer >= 0, got {self.follow!r}")
+             f"`follow` must be an integer >= 0, got {self.follow!r}")
         need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
-             f"candidates must be an integer >= 1, got {self.candidates!r}")
+             f"`candidates` must be an integer >= 1, got {self.candidates!r}")
         return self
 
     def replace(self, **changes: Any) -> "VinnOptions":

@@ -137,8 +137,8 @@ def test_single_episode_dataset_has_no_split(tmp_path):
 def test_the_sweeps_vinn_rule_is_checked_by_the_rules_own_validation():
     from holodex_cli.ablation.config import SweepConfig, validate
 
-    for changes, message in (({"buffer": -1}, "buffer must be an integer >= 0, got -1"),
-                             ({"weighting": "max"}, "unknown weighting 'max'"),
-                             ({"min_step": -0.5}, "min_step must be >= 0")):
+    for changes, message in (({"buffer": -1}, "`buffer` must be an integer >= 0, got -1"),
+                             ({"weighting": "max"}, "unknown `weighting` 'max'"),
+                             ({"min_step": -0.5}, "`min_step` must be >= 0")):
         with pytest.raises(UsageError, match=message):
             validate(SweepConfig(**changes))

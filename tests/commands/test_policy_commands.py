@@ -46,7 +46,10 @@ def test_errors_are_one_line_with_exit_codes(tmp_path, capsys):
     code, _, err = run(capsys, "build-index", ds.path, "--encoder", enc, "--out", tmp_path / "idx")
     assert code == EXIT_EXISTS and "--overwrite" in err
     code, _, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--mode", "sideways")
-    assert code == EXIT_USAGE and "unknown action mode 'sideways'" in err
+    assert code == EXIT_USAGE and "unknown --mode 'sideways'" in err
+    code, _, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--buffer", "-1")
+    assert code == EXIT_USAGE and "--buffer must be an integer >= 0, got -1" in err
+    assert not (tmp_path / "pol").exists()
     assert run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol")[0] == 0
     code, _, err = run(capsys, "act", tmp_path / "pol", ds.path / "states.bin")
     assert code == EXIT_USAGE and "holodex ingest" in err

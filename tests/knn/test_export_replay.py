@@ -55,7 +55,7 @@ def test_export_options_and_k_ahead(built, tmp_path):
     assert s["options"]["k_ahead"] == 0
     nxt = np.load(tmp_path / "p" / "tables" / "next_row.npy")
     assert nxt.tolist() == list(range(30))  # k_ahead 0: the frame itself
-    with pytest.raises(UsageError, match="unknown weighting 'best'"):
+    with pytest.raises(UsageError, match="unknown `weighting` 'best'"):
         export_policy(root / "policy_index", tmp_path / "q", {"weighting": "best"})
     with pytest.raises(OutputExistsError, match="`overwrite`"):
         export_policy(root / "policy_index", tmp_path / "p", {})
@@ -80,7 +80,7 @@ def test_replay_actions_and_self_retrieval(built):
     hits = near.nearest_row == near.dataset_row
     want = ds.states[nxt[near.dataset_row]].astype(np.float64) - ds.states[near.dataset_row]
     np.testing.assert_array_equal(near.actions[hits], want[hits])
-    with pytest.raises(UsageError, match="unknown weighting"):
+    with pytest.raises(UsageError, match="unknown `weighting`"):
         replay(path, ds.path, overrides={"weighting": "best"})
 
 

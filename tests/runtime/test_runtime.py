@@ -152,7 +152,7 @@ def test_bad_load_options(built):
     _, path = built
     with pytest.raises(ValueError, match=r"unknown option\(s\) colour; vinn policies take k, "):
         Policy.load(path, colour="red")
-    with pytest.raises(ValueError, match="unknown weighting 'max'"):
+    with pytest.raises(ValueError, match="unknown `weighting` 'max'"):
         Policy.load(path, weighting="max")
     with pytest.raises(ValueError, match="threads must be an integer >= 1"):
         Policy.load(path, threads=0)

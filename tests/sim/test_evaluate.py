@@ -6,7 +6,7 @@ import pytest
 from holodex_cli.artifacts import to_jsonable
 from holodex_cli.errors import UsageError
 from holodex_cli.policy import PolicyLike
-from holodex_cli.sim.evaluate import evaluate, wilson_interval
+from holodex_cli.sim.evaluate import EpisodeOutcome, evaluate, failure_counts, wilson_interval
 from holodex_cli.sim.references import RandomPolicy, TeacherPolicy, reference_policy
 from holodex_cli.sim.world import JOINT_NAMES
 
@@ -55,6 +55,9 @@ def test_loop_renders_the_policys_cameras_in_its_joint_order():
     result = evaluate(policy, "touch", episodes=2, seed=3)
     assert policy.resets == 2 and result.episodes == 2
     assert all(o.policy_steps == 50 and not o.success for o in result.outcomes)  # 10 s at 5 Hz
+    # a hand that holds still never presses the button: both episodes ran out of time
+    assert [o.failure for o in result.outcomes] == ["timed out", "timed out"]
+    assert result.failures == {"timed out": 2}
     images, state = policy.seen[0]
     assert images == {"cam_2": ((40, 56, 3), np.uint8), "cam_3": ((20, 20, 3), np.uint8)}
     assert state.shape == (16,) and 0.3 < state[3] < 0.6  # joint_12.0 (thumb base) is 4th
@@ -67,6 +70,8 @@ def test_teacher_scores_high_through_the_loop():
     assert result.success_rate >= 0.9
     assert result.time_to_success_s["mean"] < 10.0
     assert all(o.time_to_success_s is not None for o in result.outcomes if o.success)
+    assert all((o.failure is None) == o.success for o in result.outcomes)
+    assert sum(result.failures.values()) == result.episodes - result.successes
 
 
 @pytest.mark.slow
@@ -76,6 +81,16 @@ def test_teacher_high_and_random_near_zero_on_both_tasks():
     for task, n in (("touch", 10), ("spin", 4)):
         random = evaluate(RandomPolicy(), task, episodes=n, seed=1000)
         assert random.success_rate <= 0.2, (task, random.successes)
+
+
+def test_failure_counts_most_common_first():
+    def outcome(i, success, failure):
+        return EpisodeOutcome(i, "cube", success, 1.0 if success else None, 1.0, 5, 1.0, failure)
+
+    outcomes = [outcome(0, True, None), outcome(1, False, "dropped"), outcome(2, False, "tipped over"),
+                outcome(3, False, "tipped over"), outcome(4, False, "timed out")]
+    assert list(failure_counts(outcomes).items()) == [("tipped over", 2), ("dropped", 1), ("timed out", 1)]
+    assert failure_counts(outcomes[:1]) == {}
 
 
 def test_same_seed_same_result():

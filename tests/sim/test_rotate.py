@@ -108,6 +108,7 @@ def test_object_off_the_palm_is_a_failure_even_when_turned():
     assert float(task.object_position(world)[2]) < PALM_TOP - 0.02  # on its way down / on the table
     assert task.failed(world) and not task.in_hand(world) and not task.success(world)
     assert task.progress(world) == 0.0
+    assert task.failure(world) == "dropped"
     # the teacher gives up on a dropped object (the recording ends early)
     teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
     teacher.command(world.time + 5.0)
@@ -130,6 +131,15 @@ def test_tipped_over_object_does_not_count():
     mujoco.mj_forward(world.model, world.data)
     assert task.rotation(world) >= world.rot_needed  # turned far enough, but on its side
     assert not task.in_hand(world) and not task.success(world)
+    assert task.failure(world) == "tipped over"  # not dropped: it lies on the palm
+    world.close()
+
+
+def test_an_upright_unfinished_object_timed_out():
+    task, start = _episode(episode=1)
+    world = start.world
+    assert task.in_hand(world) and not task.success(world)
+    assert task.failure(world) == "timed out"
     world.close()
 
 

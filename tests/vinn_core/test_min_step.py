@@ -34,7 +34,7 @@ def test_min_step_needs_the_last_rows_and_is_validated():
     with pytest.raises(ValueError, match="last_row"):
         vinn_actions(np.array([[0]]), np.array([[1.0]]), STATES, next_rows(EPISODE, 1),
                      np.array([[0.0]]), min_step=0.5)
-    with pytest.raises(ValueError, match="min_step must be >= 0"):
+    with pytest.raises(ValueError, match="`min_step` must be >= 0"):
         VinnOptions(min_step=-1.0).validate()
 
 

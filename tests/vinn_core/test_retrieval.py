@@ -102,13 +102,13 @@ def test_fetch_counts():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"k": 0}, "k must be an integer >= 1"),
-    ({"weighting": "max"}, "unknown weighting 'max'"),
-    ({"temperature": 0.0}, "temperature must be > 0"),
-    ({"mode": "absolute"}, "unknown action mode 'absolute'"),
-    ({"buffer": -1}, "buffer must be an integer >= 0"),
-    ({"state_weight": -0.5}, "state_weight must be >= 0"),
-    ({"k_ahead": -2}, "k_ahead must be an integer >= 0"),
+    ({"k": 0}, "`k` must be an integer >= 1"),
+    ({"weighting": "max"}, "unknown `weighting` 'max'"),
+    ({"temperature": 0.0}, "`temperature` must be > 0"),
+    ({"mode": "absolute"}, "unknown `mode` 'absolute'"),
+    ({"buffer": -1}, "`buffer` must be an integer >= 0"),
+    ({"state_weight": -0.5}, "`state_weight` must be >= 0"),
+    ({"k_ahead": -2}, "`k_ahead` must be an integer >= 0"),
     ({"colour": 1}, "unknown VINN option"),
 ])
 def test_bad_options(change, message):
@@ -139,6 +139,6 @@ def test_follow_needs_the_episode_column_and_is_validated():
     with pytest.raises(ValueError, match="follow needs each row's episode"):
         NeighbourSearch(make_faiss_index(EMB, "flat"), STATES,
                         VinnOptions(follow=1, min_step=0.0).validate())
-    with pytest.raises(ValueError, match="follow must be an integer >= 0"):
+    with pytest.raises(ValueError, match="`follow` must be an integer >= 0"):
         VinnOptions(follow=-1).validate()
     assert VinnOptions().follow == 0  # off by default: it did not beat re-querying (bench/)

@@ -52,6 +52,11 @@ class Task:
         """True once the episode can no longer succeed (e.g. the object was dropped)."""
         return False
 
+    def failure(self, world) -> str:
+        """Why an episode that did not succeed ended badly, in a few words (for the breakdown
+        ``sim eval`` prints): "failed" when ``failed`` says so, else "timed out"."""
+        return "failed" if self.failed(world) else "timed out"
+
     def progress(self, world) -> float:
         """0..1 towards success (for logs and partial credit in reports)."""
         return 1.0 if self.success(world) else 0.0

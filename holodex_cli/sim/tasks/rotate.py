@@ -271,6 +271,14 @@ class RotateTask(Task):
     def success(self, world) -> bool:
         return self.in_hand(world) and self.rotation(world) >= world.rot_needed
 
+    def failure(self, world) -> str:
+        """"dropped" (fell off the palm), "tipped over" (on the palm but past the tilt limit,
+        so it cannot count until it stands again) or "timed out" (upright, not turned far
+        enough): the three ways a palm-up episode fails read apart."""
+        if self.dropped(world):
+            return "dropped"
+        return "tipped over" if self.tilt(world) >= MAX_TILT_RAD else "timed out"
+
     def progress(self, world) -> float:
         if not self.in_hand(world):
             return 0.0
