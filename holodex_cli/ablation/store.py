@@ -26,15 +26,12 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from holodex_cli.artifacts import (MANIFEST, atomic_directory, atomic_file, read_manifest,
-                                   to_jsonable, write_json, write_manifest)
+from holodex_cli.artefact_kinds import SWEEP
+from holodex_cli.artifacts import MANIFEST, atomic_directory, atomic_file, to_jsonable, write_json
 from holodex_cli.errors import InputError, OutputExistsError, UsageError
 
 log = logging.getLogger(__name__)
 
-KIND = "sweep"
-FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
 RESULTS = "results.json"
 SUBDIRS = ("cells", "encoders", "embeddings", "curves", "neighbours")
 
@@ -73,7 +70,7 @@ class SweepStore:
             with atomic_directory(out, overwrite=overwrite) as tmp:
                 for sub in SUBDIRS:
                     (tmp / sub).mkdir()
-                manifest = write_manifest(tmp, KIND, FORMAT_VERSION, **manifest_fields)
+                manifest = SWEEP.write_manifest(tmp, **manifest_fields)
         except OSError:
             if out.exists():  # another shard created it at the same moment
                 return cls.create_or_resume(out, manifest_fields, overwrite=False)
@@ -82,7 +79,7 @@ class SweepStore:
 
     @classmethod
     def open(cls, path: str | Path) -> "SweepStore":
-        manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
+        manifest = SWEEP.read_manifest(path)
         return cls(path, manifest)
 
     def _check_compatible(self, fields: dict[str, Any]) -> None:
@@ -248,7 +245,7 @@ def merge_sweeps(sources: Iterable[str | Path], out: str | Path, *, overwrite: b
         fields = {k: v for k, v in merged.manifest.items() if k not in ("kind", "format_version")}
         fields["merged_from"] = [str(p.resolve()) for p in sources]
         fields["provenance"] = provenance(command, {f"shard_{i}": p for i, p in enumerate(sources)})
-        manifest = write_manifest(tmp, KIND, FORMAT_VERSION, **fields)
+        manifest = SWEEP.write_manifest(tmp, **fields)
         write_results(tmp, manifest, merged.cells)
     return {"sweep": str(out), "cells": len(merged.cells), "sources": [str(p) for p in sources],
             "results": str(out / RESULTS)}

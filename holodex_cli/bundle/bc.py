@@ -19,9 +19,8 @@ from typing import Any
 
 import torch
 
-from holodex_cli.artifacts import (hash_tree, provenance, seal_manifest,
-                                   write_manifest)
-from holodex_cli.bundle import format as fmt
+from holodex_cli.artefact_kinds import POLICY
+from holodex_cli.artifacts import hash_tree, provenance, seal_manifest
 from holodex_cli.bundle.encoder import MAX_BATCH, encoder_manifest, write_encoder
 from holodex_cli.bundle.format import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 from holodex_cli.bundle.onnx_export import OnnxExportError, export_onnx
@@ -75,8 +74,8 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
     torch.save({k: v.detach().cpu().clone() for k, v in head.state_dict().items()},
                directory / HEAD_STATE)
     variant = "bc-rep" if model.frozen_encoder else "bc"
-    manifest = write_manifest(
-        directory, fmt.KIND, fmt.FORMAT_VERSION,
+    manifest = POLICY.write_manifest(
+        directory,
         policy={"type": "bc", "options": {"variant": variant, "use_state": net.use_state}},
         encoder=encoder_manifest(arch=model.arch, feature_dim=net.feature_dim,
                                  image_size=model.image_size, mean=model.mean, std=model.std,

@@ -38,13 +38,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from holodex_cli.artifacts import artefact_file, check_manifest_seal, read_manifest, verify_files
+from holodex_cli.artefact_kinds import POLICY
+from holodex_cli.artifacts import artefact_file, check_manifest_seal, verify_files
 from holodex_cli.errors import InputError, IntegrityError
 
-KIND = "policy"
-FORMAT_VERSION = 4  # 2: manifest.sha256 beside the manifest; 3: ONNX graphs; 4: optional int8 encoder
-SUPPORTED_VERSIONS = (1, 2, 3, 4)
-FIX = "re-export the bundle"
+FIX = POLICY.fix
 log = logging.getLogger(__name__)
 ENCODER_PROGRAM = "encoder/encoder.pt2"
 ENCODER_STATE = "encoder/backbone.pt"
@@ -88,12 +86,9 @@ def read_bundle(path: str | Path, *, verify: bool = True) -> Bundle:
     """Read the manifest; with ``verify`` check every listed file's sha256 (BundleIntegrityError)."""
     path = Path(path)
     try:
-        manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
+        manifest = POLICY.read_manifest(path)
     except InputError as e:
         raise BundleError(str(e)) from None
-    for key in ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"):
-        if key not in manifest:
-            raise BundleError(f"manifest has no {key!r}; re-export the bundle", path=path)
     if not isinstance(manifest["policy"], dict) or "type" not in manifest["policy"]:
         raise BundleError("manifest has no policy.type; re-export the bundle", path=path)
     if not isinstance(manifest["files"], dict):

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from holodex_cli.artifacts import hash_tree, provenance, seal_manifest, write_manifest
+from holodex_cli.artefact_kinds import POLICY
+from holodex_cli.artifacts import hash_tree, provenance, seal_manifest
 from holodex_cli.bundle import format as fmt
 from holodex_cli.bundle.format import INT8_MAX_REL_ERROR, INT8_MIN_AGREEMENT
 from holodex_cli.bundle.encoder import encoder_manifest, write_encoder
@@ -119,8 +120,8 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
         table_files[name] = f"tables/{name}.npy"
         np.save(directory / table_files[name], np.ascontiguousarray(tables[name]))
     opts = dataclasses.asdict(options)
-    manifest = write_manifest(
-        directory, fmt.KIND, fmt.FORMAT_VERSION,
+    manifest = POLICY.write_manifest(
+        directory,
         policy={"type": "vinn", "options": opts},
         encoder=encoder_manifest(arch=spec.arch, feature_dim=spec.feature_dim,
                                  image_size=spec.image_size, mean=spec.mean, std=spec.std,

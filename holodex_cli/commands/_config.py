@@ -28,7 +28,7 @@ from typing import Any, Callable, Optional, Union
 
 import typer
 
-from holodex_cli.commands._flags import speaks_flags
+from holodex_cli.commands._flags import long_options, speaks_flags
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.manifests import MANIFEST
 
@@ -168,13 +168,8 @@ def read_config(path: Path, command: Any, hints: dict[str, Any], saved: Optional
                 name: str) -> dict[str, Any]:
     """{parameter name: value} from ``path``, checked against ``command``'s options."""
     raw = _read(Path(path), saved, name)
-    options, arguments = {}, set()
-    for p in command.params:
-        long = [o for o in p.opts if o.startswith("--")]
-        if getattr(p, "param_type_name", "") == "argument" or not long:
-            arguments.add(p.name)
-        elif p.name != "config":
-            options[long[0][2:]] = p
+    options = {flag[2:]: p for flag, p in long_options(command).items() if p.name != "config"}
+    arguments = {p.name for p in command.params} - {p.name for p in options.values()} - {"config"}
     values: dict[str, Any] = {}
     for key, value in raw.items():
         flag = str(key).strip().replace("_", "-")

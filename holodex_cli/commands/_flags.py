@@ -9,8 +9,8 @@ a renamed field is shown as the flag that sets it. A name the command does not h
 is, in backticks (another stage's setting, or one only the library has).
 
 Errors are translated on their way out of the command; log records while it runs (the CLI's log
-handler carries ``FlagFilter``); anything else a command prints from library results goes
-through ``to_flags``.
+handler carries ``FlagFilter``); and everything it prints through ``_ui.info`` and
+``_ui.result`` (notes and summaries built from library results).
 """
 
 from __future__ import annotations
@@ -33,13 +33,19 @@ FIELD = re.compile(r"`([A-Za-z_][A-Za-z0-9_]*)`")
 _running: list[dict[str, str]] = []
 
 
-def flag_table(command: Any, saved: Any = None) -> dict[str, str]:
-    """{parameter or saved-config field name: flag} for one command."""
-    table: dict[str, str] = {}
+def long_options(command: Any) -> dict[str, Any]:
+    """{first long flag: click parameter} of ``command``'s options (arguments left out)."""
+    out: dict[str, Any] = {}
     for p in getattr(command, "params", ()):
         long = [o for o in p.opts if o.startswith("--")]
         if long and getattr(p, "param_type_name", "") != "argument":
-            table[p.name] = long[0]
+            out[long[0]] = p
+    return out
+
+
+def flag_table(command: Any, saved: Any = None) -> dict[str, str]:
+    """{parameter or saved-config field name: flag} for one command."""
+    table = {p.name: flag for flag, p in long_options(command).items()}
     for field, option in (getattr(saved, "fields", None) or {}).items():
         name = option[0] if isinstance(option, tuple) else option
         table.setdefault(field.rsplit(".", 1)[-1], f"--{name}")

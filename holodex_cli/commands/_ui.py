@@ -13,6 +13,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                            TimeElapsedColumn, TimeRemainingColumn, TransferSpeedColumn)
 
 from holodex_cli.artifacts import to_jsonable
+from holodex_cli.commands._flags import to_flags
 
 import os
 
@@ -155,13 +156,14 @@ def print_json(data: Any) -> None:
 
 
 def info(message: str) -> None:
-    """Logs and notes: stderr (hidden with -q)."""
+    """Logs and notes: stderr (hidden with -q). A library setting named in it (`` `field` ``)
+    is shown as the running command's flag, as in its errors."""
     if _state["verbosity"] >= 0:
-        err_console.print(message)
+        err_console.print(to_flags(message))
 
 
 def result(message: str) -> None:
     """A command's result summary: stdout, so ``holodex CMD > r.txt`` keeps it (hidden with -q;
     --json prints the JSON document instead). Not wrapped at the terminal width."""
     if _state["verbosity"] >= 0:
-        out_console.print(message, soft_wrap=True, highlight=False, markup=False)
+        out_console.print(to_flags(message), soft_wrap=True, highlight=False, markup=False)

@@ -8,7 +8,6 @@ from typing import List, Optional
 import typer
 
 from holodex_cli.commands._config import Saved, configurable, joined, negated, provenance_inputs, whole
-from holodex_cli.commands._flags import to_flags
 from holodex_cli.models.ssl import method_names
 
 
@@ -152,5 +151,5 @@ def register(app: typer.Typer) -> None:
                  f"{summary['cells_skipped']} already done; {c['encoder_trainings']} encoder "
                  f"trainings, {c['embedding_passes']} embedding passes, {c['bc_trainings']} BC "
                  f"trainings, {c['sim_evaluations']} sim evaluations in {summary['wall_s']:.0f} s")
-        _ui.info(to_flags(summary["sim"]["note"]))
+        _ui.info(summary["sim"]["note"])
         _ui.info(f"results: {summary['results']}; next: holodex report {out} --out REPORT")

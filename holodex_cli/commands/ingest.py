@@ -9,7 +9,6 @@ import typer
 
 from holodex_cli.commands import _ui
 from holodex_cli.commands._config import Saved, configurable, pairs, provenance_inputs
-from holodex_cli.commands._flags import to_flags
 
 
 def _crops(value: dict, cfg: dict) -> list[str]:
@@ -116,4 +115,4 @@ def _report(summary: dict, json_out: bool) -> None:
     if summary["dropped_ticks"]:
         _ui.result("dropped ticks: " + ", ".join(f"{k}: {v}" for k, v in summary["dropped_ticks"].items()))
     for s in summary["skipped_episodes"]:
-        _ui.info(f"[yellow]skipped[/] {s['source']}: {to_flags(s['reason'])}")
+        _ui.info(f"[yellow]skipped[/] {s['source']}: {s['reason']}")

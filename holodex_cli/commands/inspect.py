@@ -33,7 +33,20 @@ def register(app: typer.Typer) -> None:
         elif report["kind"] == "dataset":
             _print_dataset(report)
         else:
-            _ui.out_console.print_json(data=report)
+            _print_artefact(report)
+
+
+def _print_artefact(r: dict[str, Any]) -> None:
+    con = _ui.out_console
+    what = r.get("description") or "an artefact"
+    con.print(f"[bold]{r['path']}[/]  {what}: kind {r['kind']!r}, format version "
+              f"{r['format_version']}", highlight=False)
+    if r.get("note"):
+        con.print(f"[yellow]{r['note']}[/]", highlight=False)
+    prov = r.get("provenance") or {}
+    for key in ("command", "created"):
+        if prov.get(key):
+            con.print(f"  {key}: {prov[key]}", highlight=False)
 
 
 def _size(n: int) -> str:

@@ -27,13 +27,11 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from holodex_cli.artifacts import artefact_file, read_manifest, write_manifest
+from holodex_cli.artefact_kinds import DATASET
+from holodex_cli.artifacts import artefact_file
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.vinn_core.vinn import next_rows
 
-KIND = "dataset"
-FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
 
 
 @dataclass
@@ -258,8 +256,8 @@ class DatasetWriter:
         arrays = {name: {"file": f.path.relative_to(self.dir).as_posix(), **f.close()}
                   for name, f in self._files.items()}
         arrays["next_index"] = {"file": "next_index.bin", **nxt.close()}
-        return write_manifest(
-            self.dir, KIND, FORMAT_VERSION,
+        return DATASET.write_manifest(
+            self.dir,
             num_frames=self._rows,
             num_episodes=len(self.episodes),
             hz=self.hz,
@@ -289,7 +287,7 @@ class Dataset:
 
     @classmethod
     def open(cls, path: str | Path) -> "Dataset":
-        manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
+        manifest = DATASET.read_manifest(path)
         ds = cls(path, manifest)
         for name, spec in manifest["arrays"].items():
             f = artefact_file(ds.path, spec["file"], what="dataset", fix="re-run ingest")

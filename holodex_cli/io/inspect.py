@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from holodex_cli.artefact_kinds import KINDS
 from holodex_cli.artifacts import MANIFEST
 from holodex_cli.errors import InputError
 from holodex_cli.io.images import decode_image, image_encoding
@@ -110,14 +111,30 @@ def video_report(metadata: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def describe_artifact(path: Path, manifest: dict[str, Any]) -> dict[str, Any]:
+    """What an artefact other than a dataset is, from its manifest alone (nothing is loaded)."""
+    kind = KINDS.get(manifest.get("kind")) if isinstance(manifest.get("kind"), str) else None
+    version = manifest.get("format_version")
+    out: dict[str, Any] = {"kind": manifest.get("kind"), "path": str(path), "format_version": version}
+    if kind is None:
+        out["note"] = f"not a kind this release knows (it knows {', '.join(KINDS)})"
+    else:
+        out["description"] = kind.description
+        out["readable"] = version in kind.readable
+        if not out["readable"]:
+            out["note"] = (f"format version {version}; this release reads "
+                           f"{', '.join(map(str, kind.readable))}: {kind.fix}")
+    out["provenance"] = manifest.get("provenance")
+    return out
+
+
 def inspect_artifact(path: Path) -> dict[str, Any]:
     try:
         manifest = json.loads((path / MANIFEST).read_text())
     except (OSError, ValueError) as e:
         raise InputError(f"unreadable manifest: {e}", path=path / MANIFEST) from None
     if manifest.get("kind") != "dataset":
-        return {"kind": manifest.get("kind"), "path": str(path), "format_version": manifest.get("format_version"),
-                "provenance": manifest.get("provenance")}
+        return describe_artifact(path, manifest)
     from holodex_cli.io.dataset import Dataset
 
     ds = Dataset.open(path)

@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from holodex_cli.artefact_kinds import INDEX
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
-                                   refuse_output_over_inputs, sha256_file, write_manifest)
+                                   refuse_output_over_inputs, sha256_file)
 from holodex_cli.errors import IntegrityError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
@@ -127,8 +128,8 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
         (tmp / store.ENCODER_DIR).mkdir()
         for name in (MANIFEST, WEIGHTS):
             shutil.copy2(encoder_path / name, tmp / store.ENCODER_DIR / name)
-        manifest = write_manifest(
-            tmp, store.KIND, store.FORMAT_VERSION,
+        manifest = INDEX.write_manifest(
+            tmp,
             config=dataclasses.asdict(cfg),
             num_rows=len(rows),
             num_episodes=len(episodes),

@@ -23,13 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from holodex_cli.artifacts import read_manifest, verify_files
+from holodex_cli.artefact_kinds import INDEX
+from holodex_cli.artifacts import verify_files
 from holodex_cli.errors import InputError
 from holodex_cli.vinn_core.vinn import TABLES
 
-KIND = "index"
-FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
 EMBEDDINGS = "embeddings.npy"
 FAISS_FILE = "index.faiss"
 ENCODER_DIR = "encoder"
@@ -92,7 +90,7 @@ class IndexArtifact:
 
 def load_index(path: str | Path, *, verify: bool = True) -> IndexArtifact:
     path = Path(path)
-    manifest = read_manifest(path, KIND, SUPPORTED_VERSIONS)
+    manifest = INDEX.read_manifest(path)
     if verify:
         verify_files(path, manifest.get("files", {}), "index", "rebuild it")
     art = IndexArtifact(path, manifest)

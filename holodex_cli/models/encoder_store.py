@@ -21,13 +21,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from holodex_cli.artifacts import read_manifest, sha256_file, write_manifest
+from holodex_cli.artefact_kinds import ENCODER
+from holodex_cli.artifacts import sha256_file
 from holodex_cli.errors import InputError
 from holodex_cli.models.backbones import build_backbone
 
-KIND = "encoder"
-FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
 WEIGHTS = "backbone.pt"
 
 
@@ -69,7 +67,7 @@ def save_encoder(directory: str | Path, backbone: nn.Module, spec: EncoderSpec,
     directory.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().clone() for k, v in backbone.state_dict().items()}
     torch.save(state, directory / WEIGHTS)
-    return write_manifest(directory, KIND, FORMAT_VERSION, spec=dataclasses.asdict(spec),
+    return ENCODER.write_manifest(directory, spec=dataclasses.asdict(spec),
                           weights_sha256=sha256_file(directory / WEIGHTS), **manifest_fields)
 
 
@@ -77,7 +75,7 @@ def load_encoder(directory: str | Path, device: str | torch.device = "cpu"
                  ) -> tuple[nn.Module, EncoderSpec, dict[str, Any]]:
     """(backbone in eval mode, spec, manifest); the weights must match the architecture exactly."""
     directory = Path(directory)
-    manifest = read_manifest(directory, KIND, SUPPORTED_VERSIONS)
+    manifest = ENCODER.read_manifest(directory)
     spec = EncoderSpec.from_dict(manifest["spec"])
     weights = directory / WEIGHTS
     if not weights.is_file():

@@ -19,7 +19,8 @@ from typing import Any, Iterable
 import numpy as np
 
 from holodex_cli.ablation.store import SweepResults, load_sweep
-from holodex_cli.artifacts import atomic_directory, provenance, write_manifest
+from holodex_cli.artefact_kinds import REPORT
+from holodex_cli.artifacts import atomic_directory, provenance
 from holodex_cli.errors import InputError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.reporting import plots
@@ -30,8 +31,6 @@ from holodex_cli.reporting.tables import (ALGO_NAMES, Table, mse_table, mse_vs_k
                                           success_table)
 
 log = logging.getLogger(__name__)
-KIND = "report"
-FORMAT_VERSION = 1
 TABLE_FILES = {"success": "success.csv", "mse": "mse.csv", "mse_vs_k": "mse_vs_k.csv",
                "retrieval": "retrieval.csv", "failures": "failures.csv"}
 
@@ -174,7 +173,7 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         (tmp / "report.md").write_text(to_markdown(title, sections, tmp))
         (tmp / "report.html").write_text(to_html(title, sections))
         figures = sorted(p.relative_to(tmp).as_posix() for p in fig_dir.glob("*.png"))
-        write_manifest(tmp, KIND, FORMAT_VERSION, sweeps=[str(p.resolve()) for p in sweeps],
+        REPORT.write_manifest(tmp, sweeps=[str(p.resolve()) for p in sweeps],
                        protocol_fingerprint=results.manifest.get("protocol_fingerprint"),
                        cells=len(results.cells), tables=sorted(TABLE_FILES[n] for n in tables),
                        figures=figures,

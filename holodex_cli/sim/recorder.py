@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from holodex_cli import __version__
-from holodex_cli.artifacts import atomic_directory, provenance, sha256_file, write_manifest
+from holodex_cli.artefact_kinds import SIM_RECORDING
+from holodex_cli.artifacts import atomic_directory, provenance, sha256_file
 from holodex_cli.errors import UsageError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.sim import privileged, rosbag
@@ -32,8 +33,6 @@ from holodex_cli.sim.world import JOINT_NAMES
 
 log = logging.getLogger(__name__)
 
-KIND = "sim-recording"
-FORMAT_VERSION = 1
 METADATA_NAME = "holodex.sim"
 EPOCH_NS = 1_700_000_000 * 1_000_000_000  # 2023-11-14T22:13:20Z
 EPISODE_SPACING_NS = 600 * 1_000_000_000
@@ -213,8 +212,8 @@ def record(config: RecordConfig, out: str | Path, *, overwrite: bool = False,
                     log.warning("episode %d (%s): the teacher failed; it is kept, marked "
                                 "success=false", i, summary["object"])
         successes = sum(e["success"] for e in episodes)
-        manifest = write_manifest(
-            tmp, KIND, FORMAT_VERSION,
+        manifest = SIM_RECORDING.write_manifest(
+            tmp,
             config=asdict(config), provenance=provenance(),
             task={"name": task.name, "description": task.description,
                   "time_limit_s": task.time_limit_s},

@@ -6,10 +6,10 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from holodex_cli.artifacts import read_manifest
+from holodex_cli.artefact_kinds import SIM_RECORDING
 from holodex_cli.errors import OutputExistsError, UsageError
 from holodex_cli.sim import rosbag
-from holodex_cli.sim.recorder import EPOCH_NS, KIND, METADATA_NAME, RecordConfig, record
+from holodex_cli.sim.recorder import EPOCH_NS, METADATA_NAME, RecordConfig, record
 from holodex_cli.sim.world import JOINT_NAMES
 
 
@@ -29,7 +29,7 @@ def _stamp(dec):
 
 def test_directory_manifest_and_files(touch_recording):
     out, manifest = touch_recording
-    again = read_manifest(out, KIND, (1,))
+    again = SIM_RECORDING.read_manifest(out)
     assert again["num_episodes"] == 2 and len(again["episodes"]) == 2
     assert again["config"]["task"] == "touch" and again["joint_names"] == JOINT_NAMES
     assert sorted(p.name for p in out.glob("*.mcap")) == ["episode_0000.mcap", "episode_0001.mcap"]
