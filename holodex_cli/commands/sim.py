@@ -87,6 +87,7 @@ def register(app: typer.Typer) -> None:
         demos: Optional[Path] = typer.Option(None, "--demos", help="Ingested dataset of the training "
                                              "demos (for the replay, state-nn and pose-nn references)."),
         video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
+        trace: Optional[Path] = typer.Option(None, "--trace", help="Write a tick-by-tick trace (.jsonl): the object's privileged pose, the neighbour acted on, its pose error, the action."),
         ramp_targets: bool = typer.Option(False, "--ramp-targets", help="Ramp the PD target linearly over each control tick instead of stepping it once per tick."),
         json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
     ) -> None:
@@ -119,7 +120,7 @@ def register(app: typer.Typer) -> None:
                 raise UsageError("give --task: the policy does not name a sim-recorded dataset")
         result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
                           video=video, progress=_ui.rich_progress, demos=demos,
-                          ramp=ramp_targets)
+                          ramp=ramp_targets, trace=trace)
         result.policy = label
         if json_out:
             _ui.print_json(result.to_dict())
@@ -145,3 +146,5 @@ def register(app: typer.Typer) -> None:
             _ui.info(f"  episode {o.episode} ({o.object}): {status}")
         if result.video:
             _ui.info(f"video: {result.video}")
+        if result.trace:
+            _ui.info(f"trace: {result.trace}")

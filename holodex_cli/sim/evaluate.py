@@ -31,6 +31,7 @@ from holodex_cli.sim.references import reference_policy
 from holodex_cli.sim.retrieval_quality import RetrievalProbe
 from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.tasks import Task, get_task
+from holodex_cli.sim.trace import EpisodeTrace
 from holodex_cli.sim.world import JOINT_NAMES
 from holodex_cli.stats import wilson_interval
 
@@ -70,6 +71,7 @@ class EvalResult:
     outcomes: list[EpisodeOutcome] = field(default_factory=list)
     failures: dict[str, int] = field(default_factory=dict)  # failed episodes per reason, most first
     video: str | None = None
+    trace: str | None = None  # the tick-by-tick trace file (sim.trace), when asked for
     # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
     retrieval: dict[str, Any] | None = None
     control: str = "step"  # how targets reach the PD loop: step (once per tick) | ramp
@@ -138,7 +140,7 @@ def _describe(policy) -> str:
 
 def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
                 rate: float, video=None, probe: RetrievalProbe | None = None,
-                ramp: bool = False) -> EpisodeOutcome:
+                ramp: bool = False, trace: EpisodeTrace | None = None) -> EpisodeOutcome:
     sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
     start = start_episode(task, objects, seed, episode, max(sizes))
     world = start.world
@@ -163,9 +165,12 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
             if action.shape != state.shape:
                 raise UsageError(f"the policy returned an action of shape {action.shape}; the "
                                  f"sim expects {state.shape} (one value per joint)")
-            if probe is not None:
-                probe.observe(privileged.current_pose(task, world, start.setup), world.object,
-                              policy.explain())
+            if probe is not None or trace is not None:
+                pose = privileged.current_pose(task, world, start.setup)
+                explain = policy.explain() if hasattr(policy, "explain") else []
+                error = probe.observe(pose, world.object, explain) if probe is not None else None
+                if trace is not None:
+                    trace.tick(episode, world.time, action, pose, explain, error)
             target = np.empty(len(JOINT_NAMES))
             target[joint_index] = state + np.nan_to_num(action)
             if ramp:
@@ -193,12 +198,15 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
             video.end_episode(success_time is not None)
         if probe is not None:
             probe.end_episode()
-        return EpisodeOutcome(
+        outcome = EpisodeOutcome(
             episode=episode, object=world.object.name, success=success_time is not None,
             time_to_success_s=None if success_time is None else round(success_time, 3),
             duration_s=round(world.time, 3), policy_steps=ticks,
             progress=round(task.progress(world), 4),
             failure=None if success_time is not None else task.failure(world))
+        if trace is not None:
+            trace.end(outcome)
+        return outcome
     finally:
         world.close()
 
@@ -206,11 +214,13 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
 def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
              progress: ProgressFactory = null_progress, demos: str | Path | None = None,
-             retrieval: bool = True, ramp: bool = False) -> EvalResult:
+             retrieval: bool = True, ramp: bool = False,
+             trace: str | Path | None = None) -> EvalResult:
     """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
 
     With ``retrieval`` (and a policy that retrieves rows of a sim-recorded dataset: ``demos``, or
     the dataset its bundle records) the result carries the retrieval-quality diagnostic.
+    ``trace``: a .jsonl file for the tick-by-tick trace (``sim.trace``), written at the end.
     """
     if isinstance(policy, str):
         policy = reference_policy(policy)
@@ -225,22 +235,24 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
 
         recorder = RolloutVideo(video, tile=128, fps=VIDEO_FPS)
     probe = RetrievalProbe.for_policy(task, policy, demos) if retrieval else None
+    tracer = EpisodeTrace(trace) if trace is not None else None
     outcomes: list[EpisodeOutcome] = []
     with progress(f"eval {task.name}", total=episodes, unit="ep") as bar:
         for ep in range(episodes):
             outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder, probe,
-                                  ramp=ramp)
+                                  ramp=ramp, trace=tracer)
             outcomes.append(outcome)
             bar.advance(1, ok=sum(o.success for o in outcomes))
     k = sum(o.success for o in outcomes)
     times = [o.time_to_success_s for o in outcomes if o.success]
     video_path = str(recorder.write()) if recorder is not None else None
+    trace_path = str(tracer.write()) if tracer is not None else None
     return EvalResult(
         task=task.name, policy=_describe(policy), seed=seed, objects=[o.name for o in objs],
         episodes=episodes, successes=k, success_rate=k / episodes, ci95=wilson_interval(k, episodes),
         time_to_success_s={"mean": round(statistics.fmean(times), 3) if times else None,
                            "median": round(statistics.median(times), 3) if times else None},
         rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes,
-        failures=failure_counts(outcomes), video=video_path,
+        failures=failure_counts(outcomes), video=video_path, trace=trace_path,
         retrieval=probe.summary() if probe is not None else None,
         control="ramp" if ramp else "step")

@@ -65,16 +65,19 @@ class RetrievalProbe:
     def start_episode(self) -> None:
         self._ticks = []
 
-    def observe(self, live_pose: Mapping[str, float], live_object, explain: list[dict[str, Any]]) -> None:
+    def observe(self, live_pose: Mapping[str, float], live_object, explain: list[dict[str, Any]]
+                ) -> dict[str, float] | None:
+        """Record one tick; returns the acted-on frame's pose error (None: no frame to judge)."""
         row = explain[0].get("dataset_row") if explain else None
         if row is None or self.poses[int(row)] is None:
-            return
+            return None
         err = self._error(live_pose, live_object, int(row))
         table = privileged.pose_error(self.task, live_pose, self._table, live_object,
                                       self._table_objects)
         i = int(np.argmin(table["cost"]))
         best = {k: float(np.asarray(v)[i]) for k, v in table.items()}
         self._ticks.append((err, best))
+        return err
 
     def end_episode(self) -> None:
         if not self._ticks:
