@@ -14,7 +14,7 @@ import numpy as np
 from holodex_cli.artefact_kinds import INDEX
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
                                    refuse_output_over_inputs, sha256_file)
-from holodex_cli.errors import IntegrityError, UsageError
+from holodex_cli.errors import UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
 from holodex_cli.knn.index_store import IndexConfig
@@ -64,10 +64,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     dataset = Dataset.open(dataset_path)
     encoder_path = Path(encoder_path)
     backbone, spec, enc_manifest = load_encoder(encoder_path, device)
-    weights_sha = sha256_file(encoder_path / WEIGHTS)
-    if enc_manifest.get("weights_sha256") not in (None, weights_sha):
-        raise IntegrityError(f"{WEIGHTS} does not match the sha256 in its manifest; the encoder was "
-                             f"altered, re-train or restore it", path=encoder_path)
+    weights_sha = enc_manifest["weights_sha256"]  # verified by load_encoder
 
     cfg.cameras = resolve_cameras(cfg.cameras, spec, dataset)
     episodes = sorted(set(cfg.episodes)) if cfg.episodes is not None else [e.index for e in dataset.episodes]

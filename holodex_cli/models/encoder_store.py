@@ -23,7 +23,7 @@ from torch import nn
 
 from holodex_cli.artefact_kinds import ENCODER
 from holodex_cli.artifacts import sha256_file
-from holodex_cli.errors import InputError
+from holodex_cli.errors import InputError, IntegrityError
 from holodex_cli.models.backbones import build_backbone
 
 WEIGHTS = "backbone.pt"
@@ -68,18 +68,22 @@ def save_encoder(directory: str | Path, backbone: nn.Module, spec: EncoderSpec,
     state = {k: v.detach().cpu().clone() for k, v in backbone.state_dict().items()}
     torch.save(state, directory / WEIGHTS)
     return ENCODER.write_manifest(directory, spec=dataclasses.asdict(spec),
-                          weights_sha256=sha256_file(directory / WEIGHTS), **manifest_fields)
+                                  weights_sha256=sha256_file(directory / WEIGHTS), **manifest_fields)
 
 
 def load_encoder(directory: str | Path, device: str | torch.device = "cpu"
                  ) -> tuple[nn.Module, EncoderSpec, dict[str, Any]]:
-    """(backbone in eval mode, spec, manifest); the weights must match the architecture exactly."""
+    """(backbone in eval mode, spec, manifest); the weights must hash to the manifest's sha256
+    (IntegrityError: the encoder was altered) and match the architecture exactly."""
     directory = Path(directory)
     manifest = ENCODER.read_manifest(directory)
     spec = EncoderSpec.from_dict(manifest["spec"])
     weights = directory / WEIGHTS
     if not weights.is_file():
         raise InputError(f"encoder is missing {WEIGHTS}", path=directory)
+    if sha256_file(weights) != manifest["weights_sha256"]:
+        raise IntegrityError(f"{WEIGHTS} does not match the sha256 in its manifest; the encoder "
+                             f"was altered, re-train or restore it", path=directory)
     backbone = build_backbone(spec.arch)
     state = torch.load(weights, map_location="cpu", weights_only=True)
     result = backbone.load_state_dict(state, strict=False)
