@@ -9,6 +9,7 @@ import typer
 
 from holodex_cli.commands._config import Saved, configurable, joined, negated, provenance_inputs, whole
 from holodex_cli.models.ssl import method_names
+from holodex_cli.vinn_core.options import VinnOptions as _V  # stdlib only: the defaults
 
 
 def _head_dim(value: dict, cfg: dict):
@@ -90,10 +91,10 @@ def register(app: typer.Typer) -> None:
         bc_batch_size: int = typer.Option(32, "--bc-batch-size", help="BC batch size."),
         bc_lr: float = typer.Option(3e-4, "--bc-lr", help="BC learning rate (AdamW)."),
         bc_state: bool = typer.Option(False, "--bc-state", help="Also feed the joint state to the BC head."),
-        weighting: Optional[str] = typer.Option(None, "--weighting", help="VINN weighting: nearest (default), softmax or uniform."),
-        temperature: Optional[float] = typer.Option(None, "--temperature", help="VINN softmax temperature (default 1.0)."),
-        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer of the VINN policy scored in the sim (default 40; Holo-Dex used 10; 0 = off)."),
-        min_step: Optional[float] = typer.Option(None, "--min-step", help="Movable-frame filter and dynamic k of the VINN policy scored in the sim (L2 over the state; default 0.1; 0 = off)."),
+        weighting: Optional[str] = typer.Option(None, "--weighting", help=f"VINN weighting: nearest, softmax or uniform (default {_V.weighting})."),
+        temperature: Optional[float] = typer.Option(None, "--temperature", help=f"VINN softmax temperature (default {_V.temperature})."),
+        buffer: Optional[int] = typer.Option(None, "--buffer", help=f"Recency buffer of the VINN policy scored in the sim (default {_V.buffer}; Holo-Dex used 10; 0 = off)."),
+        min_step: Optional[float] = typer.Option(None, "--min-step", help=f"Movable-frame filter and dynamic k of the VINN policy scored in the sim (L2 over the state; default {_V.min_step}; 0 = off)."),
         offline_mode: str = typer.Option("relative", "--offline-mode", help="Offline VINN prediction: relative (neighbours' own actions, VINN's protocol) or current (sum w s[t*+k] - s_t)."),
         sim_task: Optional[str] = typer.Option(None, "--sim-task", help="Score policies in closed loop on this sim task (default: the task the dataset was recorded from)."),
         sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: no sim)."),

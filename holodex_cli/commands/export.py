@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from holodex_cli.commands._config import Saved, configurable
+from holodex_cli.vinn_core.options import VinnOptions as _V  # stdlib only: the defaults
 
 
 def _index(manifest: dict) -> list[tuple[str, str, None]]:
@@ -32,16 +33,16 @@ def register(app: typer.Typer) -> None:
     def export(
         index: Path = typer.Argument(..., help="Index directory (from build-index)."),
         out: Path = typer.Option(..., "--out", help="Policy bundle directory to write."),
-        k: Optional[int] = typer.Option(None, "--k", help="Neighbours per action (default 1, Holo-Dex)."),
-        weighting: Optional[str] = typer.Option(None, "--weighting", help="nearest (Holo-Dex, default), softmax (VINN) or uniform."),
-        temperature: Optional[float] = typer.Option(None, "--temperature", help="Softmax temperature T (default 1.0)."),
+        k: Optional[int] = typer.Option(None, "--k", help=f"Neighbours per action (default {_V.k}, Holo-Dex)."),
+        weighting: Optional[str] = typer.Option(None, "--weighting", help=f"nearest (Holo-Dex), softmax (VINN) or uniform (default {_V.weighting})."),
+        temperature: Optional[float] = typer.Option(None, "--temperature", help=f"Softmax temperature T (default {_V.temperature})."),
         mode: Optional[str] = typer.Option(None, "--mode", help=r"current: sum w s\[t*+k] - s_t (default); relative: sum w (s\[t*+k] - s\[t*])."),
         k_ahead: Optional[int] = typer.Option(None, "--k-ahead", help="Steps ahead in the neighbour's episode (default: the index's)."),
-        buffer: Optional[int] = typer.Option(None, "--buffer", help="Recency buffer: skip the last B neighbours used (default 40; Holo-Dex used 10; 0 = off)."),
+        buffer: Optional[int] = typer.Option(None, "--buffer", help=f"Recency buffer: skip the last B neighbours used (default {_V.buffer}; Holo-Dex used 10; 0 = off)."),
         state_weight: Optional[float] = typer.Option(None, "--state-weight", help="λ of the state term λ·|s - s_i| added to the image distance (T-Dex)."),
         candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
-        min_step: Optional[float] = typer.Option(None, "--min-step", help="Skip demo frames whose demo never moves the hand this far again, and move the target on past pauses until it is this far (L2 over the state, rad for joints; default 0.1; 0 = off)."),
-        follow: Optional[int] = typer.Option(None, "--follow", help="Follow the chosen demo for F ticks before the next search (default 0: search every tick)."),
+        min_step: Optional[float] = typer.Option(None, "--min-step", help=f"Skip demo frames whose demo never moves the hand this far again, and move the target on past pauses until it is this far (L2 over the state, rad for joints; default {_V.min_step}; 0 = off)."),
+        follow: Optional[int] = typer.Option(None, "--follow", help=f"Follow the chosen demo for F ticks before the next search (default {_V.follow}: search every tick)."),
         quantize: Optional[str] = typer.Option(None, "--quantize", help="int8: also write an int8 encoder (~2x faster on CPU), kept only if it finds the same nearest frame as float for >= 99% of the index's own frames; used when loaded with precision int8."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),

@@ -1,17 +1,19 @@
 """The VINN policy's options (the rule ``vinn_core.retrieval`` and ``vinn_core.vinn`` carry out).
 
-Numpy only, no FAISS: the ablation's sweep config takes its defaults from here.
+Standard library only (no numpy, no FAISS): the ablation's sweep config and the commands' help
+texts take their defaults from here.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
+from numbers import Integral
 from typing import Any
 
-import numpy as np
-
-from holodex_cli.vinn_core.vinn import ACTION_MODES, WEIGHTINGS
+WEIGHTINGS = ("softmax", "uniform", "nearest")
+ACTION_MODES = ("current", "relative")
 
 
 @dataclass
@@ -49,23 +51,23 @@ class VinnOptions:
             if not ok:
                 raise ValueError(message)
 
-        need(isinstance(self.k, (int, np.integer)) and self.k >= 1, f"`k` must be an integer >= 1, got {self.k!r}")
+        need(isinstance(self.k, Integral) and self.k >= 1, f"`k` must be an integer >= 1, got {self.k!r}")
         need(self.weighting in WEIGHTINGS,
              f"unknown `weighting` {self.weighting!r}; choose one of {', '.join(WEIGHTINGS)}")
-        need(np.isfinite(self.temperature) and self.temperature > 0,
+        need(math.isfinite(self.temperature) and self.temperature > 0,
              f"`temperature` must be > 0, got {self.temperature!r}")
         need(self.mode in ACTION_MODES, f"unknown `mode` {self.mode!r}; choose one of {', '.join(ACTION_MODES)}")
-        need(self.k_ahead is None or (isinstance(self.k_ahead, (int, np.integer)) and self.k_ahead >= 0),
+        need(self.k_ahead is None or (isinstance(self.k_ahead, Integral) and self.k_ahead >= 0),
              f"`k_ahead` must be an integer >= 0, got {self.k_ahead!r}")
-        need(isinstance(self.buffer, (int, np.integer)) and self.buffer >= 0,
+        need(isinstance(self.buffer, Integral) and self.buffer >= 0,
              f"`buffer` must be an integer >= 0, got {self.buffer!r}")
-        need(np.isfinite(self.state_weight) and self.state_weight >= 0,
+        need(math.isfinite(self.state_weight) and self.state_weight >= 0,
              f"`state_weight` must be >= 0, got {self.state_weight!r}")
-        need(np.isfinite(self.min_step) and self.min_step >= 0,
+        need(math.isfinite(self.min_step) and self.min_step >= 0,
              f"`min_step` must be >= 0, got {self.min_step!r}")
-        need(isinstance(self.follow, (int, np.integer)) and self.follow >= 0,
+        need(isinstance(self.follow, Integral) and self.follow >= 0,
              f"`follow` must be an integer >= 0, got {self.follow!r}")
-        need(self.candidates is None or (isinstance(self.candidates, (int, np.integer)) and self.candidates >= 1),
+        need(self.candidates is None or (isinstance(self.candidates, Integral) and self.candidates >= 1),
              f"`candidates` must be an integer >= 1, got {self.candidates!r}")
         return self
 

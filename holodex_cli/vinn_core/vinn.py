@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from holodex_cli.vinn_core.options import ACTION_MODES, WEIGHTINGS  # noqa: F401 - re-exported
+
 # The per-frame tables a VINN policy acts from (row i = FAISS id i): in the index artefact and
 # in the bundle alike.
 TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
-
-WEIGHTINGS = ("softmax", "uniform", "nearest")
-ACTION_MODES = ("current", "relative")
 
 
 def next_rows(episode: np.ndarray, k: int) -> np.ndarray:
