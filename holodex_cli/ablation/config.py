@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 from holodex_cli.errors import UsageError
 from holodex_cli.models.ssl import method_class, method_names
-from holodex_cli.vinn_core.options import VinnOptions
+from holodex_cli.vinn_core.options import ACTION_MODES, VinnOptions
 
 SSL_ALGOS = tuple(method_names())  # the SSL registry's methods, in its order
 POLICIES = ("vinn", "bc", "bc-rep")
@@ -186,8 +186,9 @@ def validate(config: SweepConfig) -> SweepConfig:
     if config.sim_episodes < 0:
         raise UsageError(f"`sim_episodes` must be >= 0, got {config.sim_episodes}")
     for name in ("offline_mode", "sim_mode"):
-        if getattr(config, name) not in ("current", "relative"):
-            raise UsageError(f"{name} must be 'current' or 'relative', got {getattr(config, name)!r}")
+        if getattr(config, name) not in ACTION_MODES:
+            raise UsageError(f"`{name}` must be one of {', '.join(ACTION_MODES)}, got "
+                             f"{getattr(config, name)!r}")
     try:  # the VINN rule scored in the sim: the rule's own checks
         VinnOptions(weighting=config.weighting, temperature=config.temperature,
                     buffer=config.buffer, min_step=config.min_step).validate()

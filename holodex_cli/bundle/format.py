@@ -90,9 +90,9 @@ def read_bundle(path: str | Path, *, verify: bool = True) -> Bundle:
     except InputError as e:
         raise BundleError(str(e)) from None
     if not isinstance(manifest["policy"], dict) or "type" not in manifest["policy"]:
-        raise BundleError("manifest has no policy.type; re-export the bundle", path=path)
+        raise BundleError(f"manifest has no policy.type; {FIX}", path=path)
     if not isinstance(manifest["files"], dict):
-        raise BundleError("manifest's files is not a list of sha256 by path; re-export the bundle",
+        raise BundleError(f"manifest's files is not a list of sha256 by path; {FIX}",
                           path=path)
     for rel in manifest["files"]:
         artefact_file(path, rel, what="bundle", fix=FIX, error=BundleError)

@@ -10,6 +10,7 @@ import typer
 
 from holodex_cli.commands._flags import speaks_flags
 
+
 def register(app: typer.Typer) -> None:
     @app.command("rerun")
     @speaks_flags()

@@ -15,6 +15,7 @@ import typer
 
 from holodex_cli.commands._flags import speaks_flags
 
+
 def register(app: typer.Typer) -> None:
     @app.command("serve")
     @speaks_flags()

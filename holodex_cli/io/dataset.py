@@ -33,7 +33,6 @@ from holodex_cli.errors import InputError, UsageError
 from holodex_cli.vinn_core.vinn import next_rows
 
 
-
 @dataclass
 class CameraSpec:
     """One camera stream as stored: name, source topic, stored size, preprocessing applied."""

@@ -10,7 +10,7 @@ import numpy as np
 
 from holodex_cli.artefact_kinds import KINDS
 from holodex_cli.artifacts import MANIFEST
-from holodex_cli.errors import InputError
+from holodex_cli.manifests import load_manifest
 from holodex_cli.io.images import decode_image, image_encoding
 from holodex_cli.io.messages import IMAGE_KINDS, JOINT_STATE, to_image, to_joints
 from holodex_cli.io.recording import Recording, UndecodableTopic
@@ -129,10 +129,7 @@ def describe_artifact(path: Path, manifest: dict[str, Any]) -> dict[str, Any]:
 
 
 def inspect_artifact(path: Path) -> dict[str, Any]:
-    try:
-        manifest = json.loads((path / MANIFEST).read_text())
-    except (OSError, ValueError) as e:
-        raise InputError(f"unreadable manifest: {e}", path=path / MANIFEST) from None
+    manifest = load_manifest(path)
     if manifest.get("kind") != "dataset":
         return describe_artifact(path, manifest)
     from holodex_cli.io.dataset import Dataset

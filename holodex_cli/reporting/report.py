@@ -24,8 +24,8 @@ from holodex_cli.artifacts import atomic_directory, provenance
 from holodex_cli.errors import InputError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.reporting import plots
-from holodex_cli.reporting.render import Section, to_html, to_markdown
 from holodex_cli.reporting.failure_table import failure_table
+from holodex_cli.reporting.render import Section, to_html, to_markdown
 from holodex_cli.reporting.retrieval_table import retrieval_table
 from holodex_cli.reporting.tables import (ALGO_NAMES, Table, mse_table, mse_vs_k_table,
                                           success_table)
@@ -174,10 +174,10 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         (tmp / "report.html").write_text(to_html(title, sections))
         figures = sorted(p.relative_to(tmp).as_posix() for p in fig_dir.glob("*.png"))
         REPORT.write_manifest(tmp, sweeps=[str(p.resolve()) for p in sweeps],
-                       protocol_fingerprint=results.manifest.get("protocol_fingerprint"),
-                       cells=len(results.cells), tables=sorted(TABLE_FILES[n] for n in tables),
-                       figures=figures,
-                       provenance=provenance(command, {f"sweep_{i}": p for i, p in enumerate(sweeps)}))
+                              protocol_fingerprint=results.manifest.get("protocol_fingerprint"),
+                              cells=len(results.cells), tables=sorted(TABLE_FILES[n] for n in tables),
+                              figures=figures,
+                              provenance=provenance(command, {f"sweep_{i}": p for i, p in enumerate(sweeps)}))
         task.advance(1)
     out = Path(out)
     return {"report": str(out), "html": str(out / "report.html"), "markdown": str(out / "report.md"),

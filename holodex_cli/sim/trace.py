@@ -53,12 +53,7 @@ class EpisodeTrace:
         self._lines.append(json.dumps(to_jsonable(record)))
 
     def write(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_file(self.path, "w") as f:
             f.write("\n".join(self._lines) + ("\n" if self._lines else ""))
         return self.path
 
-
-def read_trace(path: str | Path) -> list[dict[str, Any]]:
-    """The records of a trace file, in order."""
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]

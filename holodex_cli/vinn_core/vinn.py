@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from holodex_cli.vinn_core.options import ACTION_MODES, WEIGHTINGS  # noqa: F401 - re-exported
+from holodex_cli.vinn_core.options import ACTION_MODES, WEIGHTINGS
 
 # The per-frame tables a VINN policy acts from (row i = FAISS id i): in the index artefact and
 # in the bundle alike.

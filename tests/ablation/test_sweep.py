@@ -139,6 +139,8 @@ def test_the_sweeps_vinn_rule_is_checked_by_the_rules_own_validation():
 
     for changes, message in (({"buffer": -1}, "`buffer` must be an integer >= 0, got -1"),
                              ({"weighting": "max"}, "unknown `weighting` 'max'"),
-                             ({"min_step": -0.5}, "`min_step` must be >= 0")):
+                             ({"min_step": -0.5}, "`min_step` must be >= 0"),
+                             ({"offline_mode": "sideways"},
+                              "`offline_mode` must be one of current, relative, got 'sideways'")):
         with pytest.raises(UsageError, match=message):
             validate(SweepConfig(**changes))

@@ -7,7 +7,7 @@ import pytest
 
 from holodex_cli.errors import UsageError
 from holodex_cli.sim.evaluate import evaluate
-from holodex_cli.sim.trace import EpisodeTrace, read_trace
+from holodex_cli.sim.trace import EpisodeTrace
 from tests.commands.cli import run
 from tests.sim.test_evaluate import ScriptedPolicy
 
@@ -27,7 +27,7 @@ def test_every_tick_then_the_end_of_each_episode(tmp_path):
     path = tmp_path / "runs" / "trace.jsonl"
     result = evaluate(ExplainingPolicy(), "touch", episodes=2, seed=3, trace=path)
     assert result.trace == str(path)
-    records = read_trace(path)
+    records = [json.loads(line) for line in path.read_text().splitlines()]
     ticks = [r for r in records if r["type"] == "tick"]
     ends = [r for r in records if r["type"] == "end"]
     assert len(ticks) == sum(o.policy_steps for o in result.outcomes) == 100  # 2 x 10 s at 5 Hz
