@@ -35,16 +35,22 @@ def render_state(state: np.ndarray, size: int, background: np.ndarray) -> np.nda
     return img
 
 
+COMMAND_LEAD = np.float32(0.25)  # rad: how far make_dataset's commands lead its states
+
+
 def make_dataset(path: str | Path, *, episodes: int = 3, frames: int = 20,
                  cameras: tuple[str, ...] = ("cam_1",), size: int = 32, state_dim: int = 16,
-                 skip: int = 1, seed: int = 0, depth: bool = False) -> Dataset:
+                 skip: int = 1, seed: int = 0, depth: bool = False,
+                 commands: bool = False) -> Dataset:
+    """``commands``: also store commanded joint targets, each frame's state + ``COMMAND_LEAD``."""
     rng = np.random.default_rng(seed)
     specs = [CameraSpec(name=c, topic=f"/{c}/image", height=size, width=size,
                         source_height=size, source_width=size,
                         depth_topic=f"/{c}/depth" if depth else None) for c in cameras]
     with atomic_directory(path) as tmp:
         w = DatasetWriter(tmp, specs, JOINTS[:state_dim] if state_dim <= 16 else
-                          [f"j{i}" for i in range(state_dim)], skip=skip, hz=5.0)
+                          [f"j{i}" for i in range(state_dim)], skip=skip, hz=5.0,
+                          has_commands=commands)
         for e in range(episodes):
             w.begin_episode(f"episode_{e}", source=f"synthetic://{e}", metadata={"seed": seed})
             t = np.arange(frames) / 5.0
@@ -55,6 +61,7 @@ def make_dataset(path: str | Path, *, episodes: int = 3, frames: int = 20,
             w.append(images={c: imgs for c in cameras}, states=states,
                      timestamps=(1_000_000_000 * (e * 1000 + t)).astype(np.int64),
                      tick_index=np.arange(frames),
+                     commands=states + COMMAND_LEAD if commands else None,
                      depth={c: (imgs[..., 0].astype(np.uint16) * 4) for c in cameras} if depth else None)
             w.end_episode()
         w.close(source="synthetic")

@@ -8,7 +8,8 @@ demo's (privileged) object pose is from the episode's (``holodex_cli.sim.retriev
 
     python bench/vinn_closed_loop.py DATASET --task spin --episodes 20 --seed 2000 \\
         --encoder random:small:64 --encoder runs/enc_byol \\
-        --rule k=1,buffer=10 --rule k=5 --rule k=1,buffer=10,mode=relative
+        --rule k=1,buffer=10 --rule k=5 --rule k=1,buffer=10,mode=relative \\
+        --rule k=1,buffer=40,min_step=0.1,target=state [--control step]
 
 ``--encoder`` is an encoder directory or ``random:ARCH:SIZE`` (random init, the reference a
 trained encoder must beat). ``--rule`` takes VINN options as ``name=value`` pairs. With several
@@ -75,6 +76,9 @@ def main(argv=None) -> int:
     ap.add_argument("--train-episodes", default=None, help="e.g. 0-23 (default: all)")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
     ap.add_argument("--video", default=None, help="an MP4 of the rollouts (first encoder and rule)")
+    ap.add_argument("--control", choices=("ramp", "step"), default="ramp",
+                    help="how targets reach the PD loop (sim eval's default: ramp; step: the rig "
+                         "of the releases before commanded targets)")
     args = ap.parse_args(argv)
 
     from holodex_cli.ablation import adapters
@@ -106,9 +110,10 @@ def main(argv=None) -> int:
                 policy = base.variant(**rule)
                 t0 = time.perf_counter()
                 r = evaluate(policy, args.task, episodes=args.episodes, seed=seed,
-                             objects=args.objects, demos=args.dataset,
+                             objects=args.objects, demos=args.dataset, ramp=args.control == "ramp",
                              video=args.video if not results else None)
-                row = {"encoder": enc, "rule": rule, "seed": seed, "successes": r.successes,
+                row = {"encoder": enc, "rule": rule, "seed": seed, "control": r.control,
+                       "successes": r.successes,
                        "episodes": r.episodes, "ci95": [round(v, 3) for v in r.ci95],
                        "retrieval": getattr(r, "retrieval", None),
                        "failures": r.failures,

@@ -54,9 +54,10 @@ ENCODER = ArtefactKind(
 INDEX = ArtefactKind(
     "index", 1, (1,), ("config", "num_rows", "embedding_dim", "cameras", "joint_names"),
     "an embedding index over a dataset's frames (holodex build-index)", "rebuild the index")
-# 2: manifest.sha256 beside the manifest; 3: ONNX graphs; 4: optional int8 encoder
+# 2: manifest.sha256 beside the manifest; 3: ONNX graphs; 4: optional int8 encoder;
+# 5: VINN's optional commanded-target table (tables/command.npy) and its `target` option
 POLICY = ArtefactKind(
-    "policy", 4, (1, 2, 3, 4), ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"),
+    "policy", 5, (1, 2, 3, 4, 5), ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"),
     "a policy bundle a robot loads (holodex export)", "re-export the bundle")
 SWEEP = ArtefactKind(
     "sweep", 1, (1,), ("config", "protocol", "protocol_fingerprint", "dataset"),

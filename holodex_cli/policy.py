@@ -21,7 +21,8 @@ class PolicyLike(Protocol):
     def act(self, images: Mapping[str, np.ndarray], state: np.ndarray) -> np.ndarray:
         """Images (camera -> HxWx3 uint8 RGB) and the current joint state -> joint-space action.
 
-        The robot then moves towards ``state + action``.
+        The robot then moves towards ``state + action``, reaching it at the end of the tick
+        (``1 / rate_hz`` s; the sim interpolates the target linearly over the tick).
         """
 
     def reset(self) -> None:

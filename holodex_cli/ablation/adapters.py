@@ -115,28 +115,19 @@ def embed_rows(backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any, camer
 def write_vinn_policy(directory: Path, backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any,
                       cameras: list[str], rows: np.ndarray, embeddings: np.ndarray, *, k: int,
                       weighting: str, temperature: float, mode: str, source: dict[str, Any],
-                      buffer: int | None = None, min_step: float | None = None) -> None:
+                      buffer: int | None = None, min_step: float | None = None,
+                      target: str | None = None) -> None:
     """A VINN bundle over ``rows`` (whole episodes) into ``directory`` (made atomic by the caller)."""
     from holodex_cli.bundle.vinn import write_vinn_bundle
     from holodex_cli.vinn_core.faiss_index import make_faiss_index
     from holodex_cli.vinn_core.retrieval import VinnOptions
+    from holodex_cli.vinn_core.tables import frame_tables
 
-    rows = np.asarray(rows, dtype=np.int64)
-    to_local = np.full(dataset.num_frames, -1, dtype=np.int64)
-    to_local[rows] = np.arange(len(rows))
-    episode = np.asarray(dataset.episode_index[rows], dtype=np.int32)
-    starts = {e.index: e.start for e in dataset.episodes}
-    tables = {
-        "state": np.asarray(dataset.states[rows], dtype=np.float32),
-        "next_row": to_local[np.asarray(dataset.next_indices())[rows]],
-        "episode": episode,
-        "frame": rows - np.array([starts[int(e)] for e in episode], dtype=np.int64),
-        "dataset_row": rows,
-        "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
-    }
+    tables = frame_tables(dataset, rows)
     options = VinnOptions(k=int(k), weighting=weighting, temperature=float(temperature), mode=mode,
                           buffer=VinnOptions.buffer if buffer is None else int(buffer),
                           min_step=VinnOptions.min_step if min_step is None else float(min_step),
+                          target=VinnOptions.target if target is None else target,
                           k_ahead=int(dataset.skip)).validate()
     write_vinn_bundle(directory, backbone=backbone, spec=spec, cameras=list(cameras),
                       camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)),
@@ -216,12 +207,13 @@ def sim_reference(cell_policy: str, dataset_path: Any) -> Any:
 
 
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
-                 progress: ProgressFactory = null_progress) -> dict[str, Any]:
+                 progress: ProgressFactory = null_progress, ramp: bool = True) -> dict[str, Any]:
     """Closed-loop success of ``policy`` (a PolicyLike, or the sim's "teacher" / "random") on
-    ``objects`` ("train" or "unseen")."""
+    ``objects`` ("train" or "unseen"); ``ramp`` as ``sim.evaluate.evaluate``'s."""
     from holodex_cli.sim.evaluate import evaluate
 
-    r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress)
+    r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress,
+                 ramp=ramp)
     return {"objects": objects, "episodes": int(r.episodes), "successes": int(r.successes),
             "retrieval": r.retrieval,
             "rate": float(r.success_rate), "ci95": [float(v) for v in r.ci95],

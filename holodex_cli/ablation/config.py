@@ -34,6 +34,7 @@ RANDOM_POLICY = "random-policy"  # random actions: the floor
 REPLAY = "replay"  # a random training demo played back open loop: does the task need to look?
 STATE_NN = "state-nn"  # VINN on the joint state only: do the images add anything?
 SIM_REFERENCES = (TEACHER, RANDOM_POLICY, REPLAY, STATE_NN)  # sim-only cells (demos 0)
+SIM_CONTROLS = ("ramp", "step")  # sim.evaluate's ``ramp`` True / False
 
 
 @dataclass
@@ -52,6 +53,10 @@ class SweepConfig:
     buffer: int = VinnOptions.buffer  # its recency buffer
     min_step: float = VinnOptions.min_step  # its movable-frame filter and dynamic k
     temperature: float = VinnOptions.temperature
+    target: str = VinnOptions.target  # what its s_{t*+k} is: commanded target or measured state
+    # how the sim's PD target follows each action: "ramp" (over the tick, sim eval's default) or
+    # "step"; in the protocol, so a sweep scored on the stepped rig is not resumed on the other
+    sim_control: str = "ramp"
     # offline VINN prediction: "relative" = weighted neighbours' own actions s_{t*+k} - s_{t*}
     # (VINN's offline protocol); "current" = sum w s_{t*+k} - s_t (the deployed rule)
     offline_mode: str = "relative"
@@ -189,9 +194,12 @@ def validate(config: SweepConfig) -> SweepConfig:
         if getattr(config, name) not in ACTION_MODES:
             raise UsageError(f"`{name}` must be one of {', '.join(ACTION_MODES)}, got "
                              f"{getattr(config, name)!r}")
+    if config.sim_control not in SIM_CONTROLS:
+        raise UsageError(f"`sim_control` must be one of {', '.join(SIM_CONTROLS)}, got "
+                         f"{config.sim_control!r}")
     try:  # the VINN rule scored in the sim: the rule's own checks
         VinnOptions(weighting=config.weighting, temperature=config.temperature,
-                    buffer=config.buffer, min_step=config.min_step).validate()
+                    buffer=config.buffer, min_step=config.min_step, target=config.target).validate()
     except ValueError as e:
         raise UsageError(str(e)) from None
     return config

@@ -114,7 +114,7 @@ def _vinn_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, sp
     _policy_and_sim(ctx, cell, rec, lambda d, src: adapters.write_vinn_policy(
         d, backbone, spec, ctx.dataset, ctx.cameras, db_rows, emb[db_rows], k=k,
         weighting=cfg.weighting, temperature=cfg.temperature, mode=cfg.sim_mode,
-        buffer=cfg.buffer, min_step=cfg.min_step, source=src))
+        buffer=cfg.buffer, min_step=cfg.min_step, target=cfg.target, source=src))
     return rec
 
 
@@ -183,7 +183,8 @@ def _sim_reference_cell(ctx: SweepContext, cell: Cell) -> dict:
     policy = adapters.sim_reference(cell.policy, ctx.dataset_path)
     with ctx.timed("sim"):
         for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
-            out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects)
+            out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects,
+                                                 ramp=cfg.sim_control == "ramp")
             ctx.counters["sim_reference_evaluations"] += 1
     rec["sim"] = out
     return rec
@@ -244,7 +245,7 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
             for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
                 # no bar per evaluation: the sweep's own bar shows the cells
                 out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects)
+                                                     objects, ramp=cfg.sim_control == "ramp")
                 ctx.counters["sim_evaluations"] += 1
         rec["sim"] = out
 

@@ -1,5 +1,6 @@
 """The VINN bundle writer (``policy.type`` "vinn"): the encoder (``holodex_cli.bundle.encoder``),
-``index/index.faiss`` and ``tables/*.npy`` (``holodex_cli.vinn_core.vinn.TABLES``); what
+``index/index.faiss`` and ``tables/*.npy`` (``holodex_cli.vinn_core.vinn.TABLES``, and from
+format 5 ``tables/command.npy`` where the dataset recorded commanded joint targets); what
 ``holodex_cli.runtime.vinn`` reads.
 
 Optionally (``Int8Request``, ``holodex export --quantize int8``) an int8 copy of the ONNX encoder,
@@ -30,7 +31,7 @@ from holodex_cli.bundle.encoder import encoder_manifest, write_encoder
 from holodex_cli.models.encoder_store import EncoderSpec
 from holodex_cli.vinn_core.faiss_index import index_type_of, reconstruct, search_params, write_index
 from holodex_cli.vinn_core.retrieval import VinnOptions
-from holodex_cli.vinn_core.vinn import TABLES
+from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES
 
 
 @dataclass
@@ -116,7 +117,7 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
     write_index(faiss_index, directory / "index" / "index.faiss")
     (directory / "tables").mkdir(exist_ok=True)
     table_files = {}
-    for name in TABLES:
+    for name in TABLES + tuple(n for n in OPTIONAL_TABLES if n in tables):
         table_files[name] = f"tables/{name}.npy"
         np.save(directory / table_files[name], np.ascontiguousarray(tables[name]))
     opts = dataclasses.asdict(options)

@@ -45,12 +45,18 @@ def _rerun_options(manifest: dict) -> tuple[str, ...]:
     return ()
 
 
+def _stepped(value, section) -> bool | None:
+    """sim_control "step" -> --step-targets."""
+    return None if value is None else value == "step"
+
+
 # the sweep manifest's ``config`` (SweepConfig, resolved) -> ablate's options
 SAVED = Saved(
     kind="sweep", command=("ablate",), section="config",
     fields={"algos": ("algos", joined), "policies": ("policies", joined), "demos": ("demos", joined),
             "seeds": "seeds", "seed": "seed", "k": ("k", joined), "policy_k": "policy-k",
             "weighting": "weighting", "buffer": "buffer", "min_step": "min-step", "temperature": "temperature",
+            "target": "target", "sim_control": ("step-targets", _stepped),
             "offline_mode": "offline-mode", "val_episodes": "val-episodes", "cameras": "camera",
             "backbone": "backbone", "image_size": "image-size", "encoder_steps": "steps",
             "encoder_epochs": ("epochs", whole), "encoder_batch_size": "batch-size",
@@ -95,6 +101,8 @@ def register(app: typer.Typer) -> None:
         temperature: Optional[float] = typer.Option(None, "--temperature", help=f"VINN softmax temperature (default {_V.temperature})."),
         buffer: Optional[int] = typer.Option(None, "--buffer", help=f"Recency buffer of the VINN policy scored in the sim (default {_V.buffer}; Holo-Dex used 10; 0 = off)."),
         min_step: Optional[float] = typer.Option(None, "--min-step", help=f"Movable-frame filter and dynamic k of the VINN policy scored in the sim (L2 over the state; default {_V.min_step}; 0 = off)."),
+        target: Optional[str] = typer.Option(None, "--target", help=f"What s[t*+k] of the VINN policy scored in the sim is: command, state or auto (default {_V.target}: the commanded joint target where the dataset has one)."),
+        step_targets: bool = typer.Option(False, "--step-targets", help="Score in the sim with the PD target stepped once per tick, not moved linearly over it (sim eval --step-targets)."),
         offline_mode: str = typer.Option("relative", "--offline-mode", help="Offline VINN prediction: relative (neighbours' own actions, VINN's protocol) or current (sum w s[t*+k] - s_t)."),
         sim_task: Optional[str] = typer.Option(None, "--sim-task", help="Score policies in closed loop on this sim task (default: the task the dataset was recorded from)."),
         sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: no sim)."),
@@ -129,7 +137,8 @@ def register(app: typer.Typer) -> None:
         if epochs is not None:
             steps = None
         algo_list = parse_algos(algos)
-        given = {"weighting": weighting, "temperature": temperature, "buffer": buffer, "min_step": min_step}
+        given = {"weighting": weighting, "temperature": temperature, "buffer": buffer, "min_step": min_step,
+                 "target": target}
         rule = {name: value for name, value in given.items() if value is not None}  # else VinnOptions'
         cfg = SweepConfig(
             algos=algo_list, policies=parse_policies(policies), demos=parse_demos(demos),
@@ -140,7 +149,8 @@ def register(app: typer.Typer) -> None:
             method_options=head_options(algo_list, head_dim) if head_dim else {},
             bc_steps=bc_steps, bc_epochs=bc_epochs, bc_batch_size=bc_batch_size, bc_lr=bc_lr,
             bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,
-            sim_unseen=not no_unseen, keep_policies=keep_policies, device=device)
+            sim_unseen=not no_unseen, sim_control="step" if step_targets else "ramp",
+            keep_policies=keep_policies, device=device)
         summary = run_sweep(paths[0], out, cfg, shard=parse_shard(shard), overwrite=overwrite,
                             progress=_ui.rich_progress)
         if as_json:

@@ -22,7 +22,8 @@ SAVED = Saved(
     fields={"options.k": "k", "options.weighting": "weighting", "options.temperature": "temperature",
             "options.mode": "mode", "options.k_ahead": "k-ahead", "options.buffer": "buffer",
             "options.state_weight": "state-weight", "options.candidates": "candidates",
-            "options.follow": "follow", "options.min_step": "min-step", "quantize": "quantize"},
+            "options.follow": "follow", "options.min_step": "min-step", "options.target": "target",
+            "quantize": "quantize"},
     ignore=frozenset({"index"}),  # the argument
     inputs=_index)
 
@@ -43,6 +44,7 @@ def register(app: typer.Typer) -> None:
         candidates: Optional[int] = typer.Option(None, "--candidates", help="Frames fetched before re-ranking with the state term (default max(64, 4(k+B)))."),
         min_step: Optional[float] = typer.Option(None, "--min-step", help=f"Skip demo frames whose demo never moves the hand this far again, and move the target on past pauses until it is this far (L2 over the state, rad for joints; default {_V.min_step}; 0 = off)."),
         follow: Optional[int] = typer.Option(None, "--follow", help=f"Follow the chosen demo for F ticks before the next search (default {_V.follow}: search every tick)."),
+        target: Optional[str] = typer.Option(None, "--target", help=rf"What s\[t*+k] is: command (the demo's commanded joint target), state (its measured joint state) or auto (default {_V.target}: command where the dataset recorded a command topic)."),
         quantize: Optional[str] = typer.Option(None, "--quantize", help="int8: also write an int8 encoder (~2x faster on CPU), kept only if it finds the same nearest frame as float for >= 99% of the index's own frames; used when loaded with precision int8."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
@@ -53,7 +55,7 @@ def register(app: typer.Typer) -> None:
 
         options = {"k": k, "weighting": weighting, "temperature": temperature, "mode": mode,
                    "k_ahead": k_ahead, "buffer": buffer, "state_weight": state_weight,
-                   "candidates": candidates, "follow": follow, "min_step": min_step}
+                   "candidates": candidates, "follow": follow, "min_step": min_step, "target": target}
         summary = export_policy(index, out, options, overwrite=overwrite, quantize=quantize,
                                 progress=_ui.rich_progress)
         if as_json:
@@ -63,7 +65,7 @@ def register(app: typer.Typer) -> None:
             _ui.result(f"wrote {out}: vinn policy over {summary['rows']} frames ({summary['index_type']}), "
                      f"k={o['k']} {o['weighting']} T={o['temperature']} mode={o['mode']} "
                      f"k_ahead={o['k_ahead']} buffer={o['buffer']} min_step={o['min_step']} "
-                     f"state_weight={o['state_weight']}, "
+                     f"state_weight={o['state_weight']} target={summary['target']}, "
                      f"{summary['size_bytes'] / 1e6:.1f} MB")
             if "int8_check" in summary:
                 c = summary["int8_check"]

@@ -88,7 +88,7 @@ def register(app: typer.Typer) -> None:
                                              "demos (for the replay, state-nn and pose-nn references)."),
         video: Optional[Path] = typer.Option(None, "--video", help="Write an MP4 grid of the rollouts."),
         trace: Optional[Path] = typer.Option(None, "--trace", help="Write a tick-by-tick trace (.jsonl): the object's privileged pose, the neighbour acted on, its pose error, the action."),
-        ramp_targets: bool = typer.Option(False, "--ramp-targets", help="Ramp the PD target linearly over each control tick instead of stepping it once per tick."),
+        ramp_targets: bool = typer.Option(True, "--ramp-targets/--step-targets", help="Move the PD target linearly over each control tick (default), or step it once per tick."),
         json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON document."),
     ) -> None:
         """Score a policy in closed loop: success rate (95% Wilson interval), time to success."""

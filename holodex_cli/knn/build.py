@@ -21,6 +21,7 @@ from holodex_cli.knn.index_store import IndexConfig
 from holodex_cli.knn.embedding import embed_dataset
 from holodex_cli.vinn_core.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
                                                write_index)
+from holodex_cli.vinn_core.tables import frame_tables
 from holodex_cli.models.device import resolve_device
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
@@ -99,21 +100,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
                              ivf_nprobe=cfg.ivf_nprobe)
     index_s = time.perf_counter() - t1
 
-    # per-row tables, in index-row space
-    to_index_row = np.full(dataset.num_frames, -1, dtype=np.int64)
-    to_index_row[rows] = np.arange(len(rows))
-    next_row = to_index_row[np.asarray(dataset.next_indices(cfg.k_ahead))[rows]]
-    assert (next_row >= 0).all(), "k-ahead rows left their episode"  # whole episodes are indexed
-    starts = {e.index: e.start for e in dataset.episodes}
-    episode = np.asarray(dataset.episode_index[rows], dtype=np.int32)
-    tables = {
-        "state": np.asarray(dataset.states[rows], dtype=np.float32),
-        "next_row": next_row.astype(np.int64),
-        "episode": episode,
-        "frame": (rows - np.array([starts[int(e)] for e in episode], dtype=np.int64)).astype(np.int64),
-        "dataset_row": rows.astype(np.int64),
-        "timestamp": np.asarray(dataset.timestamps[rows], dtype=np.int64),
-    }
+    tables = frame_tables(dataset, rows, cfg.k_ahead)  # whole episodes are indexed
 
     frames = len(rows) * len(cfg.cameras)
     with atomic_directory(out, overwrite, inputs=[dataset_path, encoder_path]) as tmp:

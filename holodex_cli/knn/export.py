@@ -28,7 +28,7 @@ from holodex_cli.knn.index_store import load_index
 from holodex_cli.models.encoder_store import EncoderSpec, load_encoder
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.vinn_core.retrieval import VinnOptions, next_rows
-from holodex_cli.vinn_core.vinn import TABLES
+from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,12 @@ def export_policy(index_path: str | Path, out: str | Path,
     index_k = int(art.manifest["config"]["k_ahead"])
     opts = resolve_options(options, index_k)
     backbone, spec, _ = load_encoder(art.encoder_dir)
-    tables = {name: np.asarray(art.tables[name]) for name in TABLES}
+    tables = {name: np.asarray(art.tables[name]) for name in TABLES + OPTIONAL_TABLES
+              if name in art.tables}
+    if opts.target == "command" and "command" not in tables:
+        raise UsageError("`target` command needs the commanded joint targets, and this index has "
+                         "none (its dataset was ingested without a command topic); use `target` "
+                         "state or auto", path=index_path)
     if opts.k_ahead != index_k:
         tables["next_row"] = next_rows(tables["episode"], opts.k_ahead)
     m = art.manifest
@@ -139,5 +144,6 @@ def export_policy(index_path: str | Path, out: str | Path,
     int8_check = {k: v for k, v in manifest["encoder"].items() if k.startswith("int8_")}
     return {"path": str(out), "type": "vinn", "rows": art.num_rows, "cameras": list(m["cameras"]),
             "options": dataclasses.asdict(opts), "index_type": m["index"]["type"],
+            "target": "command" if opts.target != "state" and "command" in tables else "state",
             "quantize": quantize, **({"int8_check": int8_check} if int8_check else {}),
             "size_bytes": size, "files": manifest["files"]}

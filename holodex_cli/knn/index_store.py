@@ -12,6 +12,7 @@ frame order)::
     tables/frame.npy      int64   (N,)     frame number within the episode
     tables/dataset_row.npy int64  (N,)     row in the dataset
     tables/timestamp.npy  int64   (N,)     ns, the dataset's tick time
+    tables/command.npy    float32 (N, D)   commanded joint target (only where the dataset has one)
     encoder/              a copy of the encoder artefact (manifest.json + backbone.pt)
 """
 
@@ -26,7 +27,7 @@ import numpy as np
 from holodex_cli.artefact_kinds import INDEX
 from holodex_cli.artifacts import verify_files
 from holodex_cli.errors import InputError
-from holodex_cli.vinn_core.vinn import TABLES
+from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES
 
 EMBEDDINGS = "embeddings.npy"
 FAISS_FILE = "index.faiss"
@@ -94,9 +95,11 @@ def load_index(path: str | Path, *, verify: bool = True) -> IndexArtifact:
     if verify:
         verify_files(path, manifest.get("files", {}), "index", "rebuild it")
     art = IndexArtifact(path, manifest)
-    for name in TABLES:
+    for name in TABLES + OPTIONAL_TABLES:
         f = path / table_file(name)
         if not f.is_file():
+            if name in OPTIONAL_TABLES:
+                continue
             raise InputError(f"index is missing {table_file(name)}; rebuild it", path=path)
         art.tables[name] = np.load(f, mmap_mode="r")
         if len(art.tables[name]) != art.num_rows:

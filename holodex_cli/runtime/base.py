@@ -195,7 +195,8 @@ class Policy:
         """Images (camera -> HxWx3 uint8) and the current joint state -> joint-space action.
 
         ``channel_order`` declares the images' order: "RGB" (default) or "BGR" (converted).
-        The robot moves towards ``state + action`` (float64, order = ``joint_names``).
+        The robot moves towards ``state + action`` (float64, order = ``joint_names``), a target
+        for the end of the tick (``1 / rate_hz`` s), interpolated over it as the sim does.
         """
         s = self.check_state(state)
         return self.act_on_embedding(self.embed(images, channel_order=channel_order), s)

@@ -1,8 +1,9 @@
 """The VINN policy type: nearest demo frames by embedding, move towards their future states.
 
 Bundle files: ``index/index.faiss`` and ``tables/{state,next_row,episode,frame,dataset_row,
-timestamp}.npy`` (row i = FAISS id i). See ``holodex_cli.vinn_core.retrieval`` for how neighbours
-are chosen (state term, recency buffer) and ``holodex_cli.vinn_core.vinn`` for the action rule.
+timestamp}.npy`` (row i = FAISS id i), and ``tables/command.npy`` (the commanded joint targets)
+where the dataset recorded them. See ``holodex_cli.vinn_core.retrieval`` for how neighbours are
+chosen (state term, recency buffer) and ``holodex_cli.vinn_core.vinn`` for the action rule.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from holodex_cli.bundle.format import BundleError
 from holodex_cli.runtime.base import Policy
 from holodex_cli.vinn_core.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
 from holodex_cli.vinn_core.retrieval import NeighbourSearch, Neighbours, VinnOptions, last_rows, next_rows
-from holodex_cli.vinn_core.vinn import TABLES, neighbour_weights, vinn_actions
+from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES, neighbour_weights, vinn_actions
 
 SEARCH_OPTIONS = ("ef_search", "nprobe")  # recall knobs of hnsw / ivf indices
 
@@ -31,6 +32,8 @@ class VinnPolicy(Policy):
         set_faiss_threads(self.runtime.threads)
         self.index = read_index(self.bundle.file(v["index"]))
         self.tables = {name: np.load(self.bundle.file(v["tables"][name])) for name in TABLES}
+        self.tables.update({name: np.load(self.bundle.file(v["tables"][name]))
+                            for name in OPTIONAL_TABLES if name in v["tables"]})
         n = self.index.ntotal
         if self.index.d != self.embedding_dim or any(len(t) != n for t in self.tables.values()):
             raise BundleError(f"index ({n} x {self.index.d}) and tables "
@@ -48,7 +51,14 @@ class VinnPolicy(Policy):
     def _set_options(self, opts: VinnOptions) -> None:
         if opts.k_ahead is None:
             opts = dataclasses.replace(opts, k_ahead=self._export_k_ahead)
+        if opts.target == "command" and "command" not in self.tables:
+            raise BundleError("`target` command needs the commanded joint targets, and this bundle "
+                              "has none (its dataset recorded no command topic); use `target` "
+                              "state or auto", path=self.bundle.path)
         self.vinn_options = opts
+        use_command = opts.target != "state" and "command" in self.tables
+        self.targets = self.tables["command"] if use_command else self.tables["state"]
+        self.target_source = "command" if use_command else "state"
         self.next_row = (self.tables["next_row"] if opts.k_ahead == self._export_k_ahead
                          else next_rows(self.tables["episode"], opts.k_ahead))
         self.search = NeighbourSearch(self.index, self.tables["state"], opts,
@@ -77,7 +87,7 @@ class VinnPolicy(Policy):
         w = neighbour_weights(nb.distances[None], opts.weighting, opts.temperature)[0]
         action = vinn_actions(nb.ids[None], w[None], self.tables["state"], self.next_row,
                               current=state[None], mode=opts.mode, last_row=self.last_row,
-                              min_step=opts.min_step)[0]
+                              min_step=opts.min_step, targets=self.targets)[0]
         self.search.remember(nb.ids, w)
         t = self.tables
         self._last = [

@@ -3,12 +3,15 @@
 At the policy's rate (5 Hz unless it says otherwise) the loop renders the cameras the policy
 names at the sizes it expects, passes them with the current joint state (in the policy's joint
 order), and sets ``state + action`` as the PD target until the task succeeds or its time
-limit passes. By default the target steps once per tick (the PD loop then pulls the fingers
-towards it). With ``ramp`` it moves linearly from the previous target to the new one over the
-control period, as a position controller with a trajectory interpolator would; measured on
-the development seeds (rotate, 50 episodes each) it changed VINN's success by 1-2 episodes and
-pose-nn's by 5, so the default stays the stepped rig that every README figure was scored on. Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded
-bundle, an in-memory policy (the ablation stage), or the references in ``sim.references``.
+limit passes. The target moves linearly from the previous one to the new one over the control
+period (``ramp``, the default), as a position controller with a trajectory interpolator would,
+and as the teacher's own commands moved while it was recorded; ``ramp=False`` steps it once per
+tick (the PD loop then pulls the fingers towards it at once). Stepped, a target read from the
+demo's commands arrives as a jolt the teacher never gave: measured on the development seeds
+(README "Results") the commanded targets gained only when ramped.
+
+Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded bundle, an
+in-memory policy (the ablation stage), or the references in ``sim.references``.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ class EvalResult:
     trace: str | None = None  # the tick-by-tick trace file (sim.trace), when asked for
     # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
     retrieval: dict[str, Any] | None = None
-    control: str = "step"  # how targets reach the PD loop: step (once per tick) | ramp
+    control: str = "ramp"  # how targets reach the PD loop: ramp (over each tick) | step (once per tick)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -140,7 +143,7 @@ def _describe(policy) -> str:
 
 def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
                 rate: float, video=None, probe: RetrievalProbe | None = None,
-                ramp: bool = False, trace: EpisodeTrace | None = None) -> EpisodeOutcome:
+                ramp: bool = True, trace: EpisodeTrace | None = None) -> EpisodeOutcome:
     sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
     start = start_episode(task, objects, seed, episode, max(sizes))
     world = start.world
@@ -214,7 +217,7 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
 def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
              progress: ProgressFactory = null_progress, demos: str | Path | None = None,
-             retrieval: bool = True, ramp: bool = False,
+             retrieval: bool = True, ramp: bool = True,
              trace: str | Path | None = None) -> EvalResult:
     """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
 

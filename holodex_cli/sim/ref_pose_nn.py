@@ -4,7 +4,7 @@ Privileged, like the teacher, and only possible in the sim: at every tick the de
 the one whose recorded object pose (``sim.privileged``, the task's own ``pose_error`` cost: mm
 and degrees) plus ``JOINT_WEIGHT`` x the joint-state distance (rad) is smallest, with the image
 policy's rule around it (k = 1, the recency buffer, the default ``min_step``,
-``a_t = s_{t*+k} - s_t``). It shows what
+``a_t = s_{t*+k} - s_t``, the default ``target``). It shows what
 retrieval by the true pose does with those demos: an image policy well below it has an encoder
 problem, one level with it is limited by the demos and the action rule. It is not a strict
 ceiling (the image policy scored above it on can-spin: the images also show where the fingers
@@ -21,7 +21,7 @@ from holodex_cli.errors import InputError
 from holodex_cli.vinn_core.retrieval import RecencyBuffer, VinnOptions, last_rows, unfinished
 from holodex_cli.vinn_core.vinn import vinn_actions
 from holodex_cli.sim import privileged
-from holodex_cli.sim.references import open_demos
+from holodex_cli.sim.references import demo_targets, open_demos
 
 # 1 rad of joint-state distance (L2 over the 16 joints) costs as much as 25 mm or 25 degrees of
 # object-pose error: the hand's configuration and the object's both decide the next move.
@@ -55,6 +55,7 @@ class PoseNNPolicy:
         self.table_objects = [objects[r] for r in self.rows]
         self.states = np.asarray(ds.states, dtype=np.float64)
         self.row_states = self.states[self.rows]  # the candidates' states, gathered once
+        self.targets = demo_targets(ds, self.options)
         self.next_row = np.asarray(ds.next_indices(self.options.k_ahead), dtype=np.int64)
         self.episode = np.asarray(ds.episode_index, dtype=np.int64)
         self.last_row = last_rows(self.episode)
@@ -90,7 +91,7 @@ class PoseNNPolicy:
         row = int(self.rows[i])
         action = vinn_actions(np.array([[row]]), np.ones((1, 1)), self.states, self.next_row,
                               current=s[None], mode="current", last_row=self.last_row,
-                              min_step=self.options.min_step)[0]
+                              min_step=self.options.min_step, targets=self.targets)[0]
         self.buffer.add(np.array([row]))
         self._last = [{"policy": "pose-nn", "row": row, "dataset_row": row,
                        "episode": int(self.episode[row]), "next_row": int(self.next_row[row]),

@@ -5,7 +5,8 @@ frame t* to the current joint state ``s_t`` (Euclidean over the 16 joints, a FAI
 ``IndexFlatL2`` over the dataset's measured states), k = 1 with the image policy's default
 recency buffer (the first of the B + 1 nearest that is not among the last B picks), and the action
 ``a_t = s_{t*+k} - s_t`` with k the dataset's default skip, ``t*+k`` clamped at the end of the
-neighbour's own demo (``Dataset.next_indices``). The search and the buffer are
+neighbour's own demo (``Dataset.next_indices``), and ``s_{t*+k}`` the commanded joint target
+where the dataset has one (the image policy's default ``target``). The search and the buffer are
 ``holodex_cli.vinn_core.retrieval.NeighbourSearch`` with ``VinnOptions(k=1)`` (so also its
 default ``min_step``: frames from which the demo never moves the hand again are passed over,
 and the target moves on past pauses); the action
@@ -23,7 +24,7 @@ import numpy as np
 from holodex_cli.vinn_core.faiss_index import set_faiss_threads
 from holodex_cli.vinn_core.retrieval import NeighbourSearch, VinnOptions, last_rows
 from holodex_cli.vinn_core.vinn import neighbour_weights, vinn_actions
-from holodex_cli.sim.references import open_demos
+from holodex_cli.sim.references import demo_targets, open_demos
 
 HOLODEX_BUFFER = VinnOptions.buffer  # the image policy's default recency buffer
 
@@ -52,6 +53,7 @@ class StateNNPolicy:
         index.add(self.states)
         self.search = NeighbourSearch(index, self.states, self.options, episode=self.episode,
                                       next_row=self.next_row)
+        self.targets = demo_targets(ds, self.options)
         self._last: list[dict[str, Any]] = []
 
     def reset(self) -> None:
@@ -64,7 +66,7 @@ class StateNNPolicy:
         w = neighbour_weights(nb.distances[None], self.options.weighting)[0]
         action = vinn_actions(nb.ids[None], w[None], self.states, self.next_row, current=s[None],
                               mode=self.options.mode, last_row=self.last_row,
-                              min_step=self.options.min_step)[0]
+                              min_step=self.options.min_step, targets=self.targets)[0]
         self.search.remember(nb.ids, w)
         self._last = [{"policy": "state-nn", "row": int(i), "episode": int(self.episode[i]),
                        "next_row": int(self.next_row[i]), "state_distance": float(nb.distances[r]),

@@ -123,6 +123,14 @@ def open_demos(demos):
     return ds
 
 
+def demo_targets(ds, options) -> np.ndarray:
+    """What the demo-retrieving references move towards, as the image policy does
+    (``VinnOptions.target``): the commanded joint targets where the dataset has them."""
+    if options.target != "state" and ds.commands is not None:
+        return np.asarray(ds.commands, dtype=np.float64)
+    return np.asarray(ds.states, dtype=np.float64)
+
+
 def reference_policy(name: str, *, demos=None, **kwargs: Any):
     """The reference called ``name``; the ``DEMO_REFERENCES`` need ``demos`` (a dataset)."""
     if name not in REFERENCE_NAMES:
@@ -151,4 +159,4 @@ def reference_policy(name: str, *, demos=None, **kwargs: Any):
 
 
 __all__ = ["CAMERAS", "DEMO_REFERENCES", "REFERENCE_NAMES", "RandomPolicy", "TeacherPolicy",
-           "open_demos", "reference_policy"]
+           "demo_targets", "open_demos", "reference_policy"]

@@ -14,6 +14,9 @@ from typing import Any
 
 WEIGHTINGS = ("softmax", "uniform", "nearest")
 ACTION_MODES = ("current", "relative")
+# What the action moves towards: the neighbour's commanded joint targets or its measured state.
+# auto = the commanded targets where the index has them (the dataset recorded a command topic).
+TARGETS = ("auto", "command", "state")
 
 
 @dataclass
@@ -44,6 +47,12 @@ class VinnOptions:
     min_step: float = 0.1
     # follow the chosen demo for this many ticks before the next query; 0 = query every tick
     follow: int = 0
+    # s_{t*+k} in the rule is the neighbour's commanded joint target at that frame (command) or
+    # its measured joint state (state). Pressing on an object, the measured state stops at the
+    # surface while the teacher's command went on into it (the squeeze): a policy that moves
+    # to measured states presses less hard than the teacher did. auto = command where the
+    # index has the commanded targets, else state. Measured in the rig (README "Results").
+    target: str = "auto"
 
     def validate(self) -> "VinnOptions":
         """Raise ValueError naming the bad option; returns self."""
@@ -67,6 +76,8 @@ class VinnOptions:
              f"`min_step` must be >= 0, got {self.min_step!r}")
         need(isinstance(self.follow, Integral) and self.follow >= 0,
              f"`follow` must be an integer >= 0, got {self.follow!r}")
+        need(self.target in TARGETS,
+             f"unknown `target` {self.target!r}; choose one of {', '.join(TARGETS)}")
         need(self.candidates is None or (isinstance(self.candidates, Integral) and self.candidates >= 1),
              f"`candidates` must be an integer >= 1, got {self.candidates!r}")
         return self

@@ -3,7 +3,9 @@
 ``a_t = sum_i w_i * s_{t*_i + k} - s_t`` (mode ``"current"``, the default) or the
 neighbour-relative ``sum_i w_i * (s_{t*_i + k} - s_{t*_i})`` (mode ``"relative"``), with
 ``w = softmax(-d / T)`` over true Euclidean distances (VINN), uniform, or the single nearest.
-Pure numpy: used by the runtime, the offline evaluation and the ablation alike.
+``s_{t*+k}`` is read from a target table: the measured states, or the commanded joint targets
+of the same frames (``VinnOptions.target``); the distances that move the row on are always
+measured states. Pure numpy: used by the runtime, the offline evaluation and the ablation alike.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from holodex_cli.vinn_core.options import ACTION_MODES, WEIGHTINGS
 # The per-frame tables a VINN policy acts from (row i = FAISS id i): in the index artefact and
 # in the bundle alike.
 TABLES = ("state", "next_row", "episode", "frame", "dataset_row", "timestamp")
+# Present where the dataset recorded a command topic: each frame's commanded joint target.
+OPTIONAL_TABLES = ("command",)
 
 
 def next_rows(episode: np.ndarray, k: int) -> np.ndarray:
@@ -113,7 +117,7 @@ def movable_rows(rows: np.ndarray, reference: np.ndarray, states: np.ndarray,
 def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray,
                  next_index: np.ndarray, current: np.ndarray | None = None,
                  mode: str = "current", *, last_row: np.ndarray | None = None,
-                 min_step: float = 0.0) -> np.ndarray:
+                 min_step: float = 0.0, targets: np.ndarray | None = None) -> np.ndarray:
     """Actions for Q queries.
 
     neighbours: (Q, k) row ids into the state table; weights: (Q, k); states: (N, D) table;
@@ -121,6 +125,8 @@ def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray
     robot states (mode ``"current"`` only). With ``min_step`` > 0 each neighbour's future row
     moves on in its demo (``advance_rows``) until its state is that far from the reference
     (the current state, or the neighbour's own in mode ``"relative"``); ``last_row`` is needed.
+    targets: (N, D) what ``s_{t*+k}`` is read from (default ``states``), e.g. the commanded
+    joint targets of the same rows.
     """
     neighbours = np.asarray(neighbours)
     safe = np.where(neighbours < 0, 0, neighbours)  # padded ids carry weight 0
@@ -132,7 +138,7 @@ def vinn_actions(neighbours: np.ndarray, weights: np.ndarray, states: np.ndarray
             raise ValueError("mode 'current' needs the current state")
         ref = np.asarray(current) if mode == "current" else states[safe]
         rows = advance_rows(rows, ref, states, last_row, min_step)
-    future = states[rows].astype(np.float64)  # (Q, k, D)
+    future = (states if targets is None else targets)[rows].astype(np.float64)  # (Q, k, D)
     w = np.asarray(weights, dtype=np.float64)[..., None]
     if mode == "current":
         if current is None:

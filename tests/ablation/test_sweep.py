@@ -111,7 +111,22 @@ def test_changed_protocol_is_refused_on_resume(full_sweep, sweep_dataset, tmp_pa
         run_sweep(sweep_dataset, out, tiny_config(bc_steps=5))
 
 
+def test_a_sweep_scored_on_another_rig_is_refused_on_resume(full_sweep, sweep_dataset, tmp_path):
+    # the sim's control and VINN's target are protocol: a sweep of a release that stepped the
+    # targets (and so stored neither field) is not resumed with ramped ones
+    import json
+
+    out = tmp_path / "old"
+    shutil.copytree(full_sweep[0], out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["protocol"]["sim_control"] == "ramp" and manifest["protocol"]["target"] == "auto"
+    with pytest.raises(UsageError, match="different protocol settings.*sim_control: 'ramp' -> 'step'"):
+        run_sweep(sweep_dataset, out, tiny_config(sim_control="step"))
+
+
 @pytest.mark.parametrize("changes, message", [
+    (dict(sim_control="jump"), "`sim_control` must be one of ramp, step, got 'jump'"),
+    (dict(target="plan"), "unknown `target` 'plan'"),
     (dict(algos=["byol", "dino"]), "unknown algorithm.*dino.*byol, simclr, vicreg, mocov3"),
     (dict(policies=["vinn", "gail"]), "unknown policy.*gail"),
     (dict(demos=[1, 10]), "`demos` 10 asks for more demos than exist.*at most 4"),

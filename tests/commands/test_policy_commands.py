@@ -49,6 +49,9 @@ def test_errors_are_one_line_with_exit_codes(tmp_path, capsys):
     assert code == EXIT_USAGE and "unknown --mode 'sideways'" in err
     code, _, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--buffer", "-1")
     assert code == EXIT_USAGE and "--buffer must be an integer >= 0, got -1" in err
+    code, _, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--target", "command")
+    assert code == EXIT_USAGE and "--target command needs the commanded joint targets" in err
+    assert "use --target state or auto" in err
     assert not (tmp_path / "pol").exists()
     assert run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol")[0] == 0
     code, _, err = run(capsys, "act", tmp_path / "pol", ds.path / "states.bin")

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from holodex_cli.artefact_kinds import POLICY
 from holodex_cli.artifacts import hash_tree, seal_manifest, sha256_file
 from holodex_cli.bundle import vinn as vinn_bundle
 from holodex_cli.errors import UsageError
@@ -27,7 +28,7 @@ def built(tmp_path_factory):
 def test_int8_bundle_carries_a_checked_int8_encoder(built):
     root, ds, plain, path, summary = built
     m = json.loads((path / "manifest.json").read_text())
-    assert m["format_version"] == 4 and m["config"]["quantize"] == "int8"
+    assert m["format_version"] == POLICY.format_version and m["config"]["quantize"] == "int8"
     assert "encoder/encoder.int8.onnx" in m["files"] and m["files"] == hash_tree(path)
     enc = m["encoder"]
     assert enc["onnx_int8"] == "encoder/encoder.int8.onnx" and enc["onnx"] == "encoder/encoder.onnx"

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from holodex_cli.artefact_kinds import POLICY
 from holodex_cli.artifacts import hash_tree, seal_manifest, sha256_file
 from holodex_cli.errors import OutputExistsError, UsageError
 from holodex_cli.knn.export import export_policy
@@ -41,7 +42,7 @@ def test_bundle_layout_and_manifest(built):
     assert enc["arch"] == "small" and enc["image_size"] == 32 and enc["channel_order"] == "RGB"
     assert enc["mean"] == [0.5, 0.45, 0.4] and enc["memory_format"] == "channels_last"
     assert enc["onnx"] == "encoder/encoder.onnx" and enc["onnx_max_abs_error"] <= 1e-4
-    assert enc["onnx_checked_on"] >= 1 and m["format_version"] == 4
+    assert enc["onnx_checked_on"] >= 1 and m["format_version"] == POLICY.format_version
     assert m["preprocess"]["camera_preprocess"]["cam_1"]["height"] == 32
     assert m["joint_names"] == ds.joint_names and m["rate_hz"] == 5.0
     assert m["source"]["dataset"]["manifest_sha256"] == sha256_file(ds.path / "manifest.json")

@@ -147,10 +147,10 @@ def test_ramp_moves_the_target_linearly_over_each_tick(monkeypatch):
         return original(self, q)
 
     monkeypatch.setattr(SimWorld, "set_target", spy)
-    stepped = evaluate(Step(), "touch", episodes=1, seed=3)
+    stepped = evaluate(Step(), "touch", episodes=1, seed=3, ramp=False)
     n_stepped = len(calls)
     calls.clear()
-    ramped = evaluate(Step(), "touch", episodes=1, seed=3, ramp=True)
+    ramped = evaluate(Step(), "touch", episodes=1, seed=3)  # the default
     assert (stepped.control, ramped.control) == ("step", "ramp")
     ticks = ramped.outcomes[0].policy_steps
     assert n_stepped == stepped.outcomes[0].policy_steps  # one target per tick

@@ -73,7 +73,7 @@ def test_pose_nn_ignores_a_buffer_that_holds_every_movable_frame(spin_demos):
     # image search, rather than leaving only passed-over frames (all at cost inf, argmin row 0)
     policy = PoseNNPolicy(spin_demos, buffer=100_000)
     # a min_step these short demos often cannot reach again, so that some frames are passed over
-    policy.options = dataclasses.replace(policy.options, min_step=0.6)
+    policy.options = dataclasses.replace(policy.options, min_step=0.8)
     costs, passed_over = [], []
     act = policy.act
 

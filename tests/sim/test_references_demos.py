@@ -83,6 +83,16 @@ def test_state_nn_uses_the_image_policys_recency_buffer(line_demos):
     assert p.explain()[0]["row"] == 1  # reset clears the buffer
 
 
+def test_state_nn_moves_towards_the_commanded_target_where_the_demos_have_one(tmp_path):
+    # as the image policy's default target: the neighbour is found (and moved on) by measured
+    # states, and the action goes to the command of its next row
+    states = [_axis(0, [0, 1, 2, 3])]
+    ds = _write(tmp_path / "cmd", states, commands=[_axis(0, [0.5, 1.5, 2.5, 3.5])])
+    p = StateNNPolicy(ds)
+    np.testing.assert_allclose(p.act({}, _state(0, 1.1)), _state(0, 2.5 - 1.1), atol=1e-6)
+    assert p.explain()[0]["row"] == 1 and p.explain()[0]["next_row"] == 2
+
+
 def test_state_nn_takes_the_dataset_skip_as_k(tmp_path):
     ds = _write(tmp_path / "skip2", [_axis(0, [0, 1, 2, 3, 4])], skip=2)
     p = StateNNPolicy(ds)

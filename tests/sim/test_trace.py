@@ -54,7 +54,9 @@ def test_cli_writes_the_trace_and_says_where(tmp_path, capsys):
     code, out, err = run(capsys, "sim", "eval", "random", "--task", "touch", "--episodes", "1",
                          "--seed", "5", "--trace", path, quiet=False)
     assert code == 0 and f"trace: {path}" in err
-    assert sum(1 for line in path.read_text().splitlines() if json.loads(line)["type"] == "tick") == 50
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    end = [x for x in lines if x["type"] == "end"]
+    assert len(end) == 1 and sum(x["type"] == "tick" for x in lines) == end[0]["policy_steps"] > 0
     code, _, err = run(capsys, "sim", "eval", "random", "--task", "touch", "--episodes", "1",
                        "--trace", tmp_path / "t.csv")
     assert code != 0 and "--trace must name a .jsonl file" in err
