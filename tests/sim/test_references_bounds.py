@@ -55,7 +55,9 @@ def _check(task, name, demos):
 # Rotate and can-spin: state-nn follows the image policy's default rule, and since that rule
 # passes over demo frames with nothing left to do (min_step 0.1, buffer 40, frame-skip 1) a blind
 # policy no longer stalls: it keeps replaying strokes until the object happens to turn
-# (rotate 30/50, can-spin 18/50 here; 6/50 and 1/50 with the previous rule).
+# (rotate 30/50, can-spin 18/50 here; 6/50 and 1/50 with the previous rule). These counts are from
+# the stepped rig; with targets ramped over each tick and commanded targets (this release) blind
+# policies do better still (report seeds: state-nn 60-78%, replay on spin 30-32%; README "Results").
 KNOWN_FAILURES = {
     ("spin", "replay"): "spin: a blind replay of a demo turns the handle too often (19/50; bound 35%)",
     ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle too often (>= 22/50; bound 35%)",
