@@ -105,10 +105,10 @@ def export_policy(index_path: str | Path, out: str | Path,
     backbone, spec, _ = load_encoder(art.encoder_dir)
     tables = {name: np.asarray(art.tables[name]) for name in TABLES + OPTIONAL_TABLES
               if name in art.tables}
-    if opts.target == "command" and "command" not in tables:
-        raise UsageError("`target` command needs the commanded joint targets, and this index has "
-                         "none (its dataset was ingested without a command topic); use `target` "
-                         "state or auto", path=index_path)
+    try:
+        target = opts.target_source("command" in tables)
+    except ValueError as e:
+        raise UsageError(str(e), path=index_path) from None
     if opts.k_ahead != index_k:
         tables["next_row"] = next_rows(tables["episode"], opts.k_ahead)
     m = art.manifest
@@ -144,6 +144,6 @@ def export_policy(index_path: str | Path, out: str | Path,
     int8_check = {k: v for k, v in manifest["encoder"].items() if k.startswith("int8_")}
     return {"path": str(out), "type": "vinn", "rows": art.num_rows, "cameras": list(m["cameras"]),
             "options": dataclasses.asdict(opts), "index_type": m["index"]["type"],
-            "target": "command" if opts.target != "state" and "command" in tables else "state",
+            "target": target,
             "quantize": quantize, **({"int8_check": int8_check} if int8_check else {}),
             "size_bytes": size, "files": manifest["files"]}

@@ -51,14 +51,12 @@ class VinnPolicy(Policy):
     def _set_options(self, opts: VinnOptions) -> None:
         if opts.k_ahead is None:
             opts = dataclasses.replace(opts, k_ahead=self._export_k_ahead)
-        if opts.target == "command" and "command" not in self.tables:
-            raise BundleError("`target` command needs the commanded joint targets, and this bundle "
-                              "has none (its dataset recorded no command topic); use `target` "
-                              "state or auto", path=self.bundle.path)
+        try:
+            self.target_source = opts.target_source("command" in self.tables)
+        except ValueError as e:
+            raise BundleError(str(e), path=self.bundle.path) from None
         self.vinn_options = opts
-        use_command = opts.target != "state" and "command" in self.tables
-        self.targets = self.tables["command"] if use_command else self.tables["state"]
-        self.target_source = "command" if use_command else "state"
+        self.targets = self.tables[self.target_source]
         self.next_row = (self.tables["next_row"] if opts.k_ahead == self._export_k_ahead
                          else next_rows(self.tables["episode"], opts.k_ahead))
         self.search = NeighbourSearch(self.index, self.tables["state"], opts,

@@ -126,9 +126,8 @@ def open_demos(demos):
 def demo_targets(ds, options) -> np.ndarray:
     """What the demo-retrieving references move towards, as the image policy does
     (``VinnOptions.target``): the commanded joint targets where the dataset has them."""
-    if options.target != "state" and ds.commands is not None:
-        return np.asarray(ds.commands, dtype=np.float64)
-    return np.asarray(ds.states, dtype=np.float64)
+    source = options.target_source(ds.commands is not None)
+    return np.asarray(ds.commands if source == "command" else ds.states, dtype=np.float64)
 
 
 def reference_policy(name: str, *, demos=None, **kwargs: Any):

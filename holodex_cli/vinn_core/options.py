@@ -82,6 +82,15 @@ class VinnOptions:
              f"`candidates` must be an integer >= 1, got {self.candidates!r}")
         return self
 
+    def target_source(self, has_commands: bool) -> str:
+        """What ``s_{t*+k}`` is read from, "command" or "state", for demos that do or do not
+        carry commanded targets; ValueError when ``target`` asks for commands that are not there."""
+        if self.target == "command" and not has_commands:
+            raise ValueError("`target` command needs the commanded joint targets, and these demos "
+                             "have none (their dataset was ingested without a command topic); use "
+                             "`target` state or auto")
+        return "command" if self.target != "state" and has_commands else "state"
+
     def replace(self, **changes: Any) -> "VinnOptions":
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(changes) - names)

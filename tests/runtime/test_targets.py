@@ -54,6 +54,6 @@ def test_a_bundle_without_commands_moves_to_states_and_refuses_target_command(bu
         Policy.load(path, target="command")
     from holodex_cli.knn.export import export_policy
 
-    with pytest.raises(UsageError, match="this index has none"):
+    with pytest.raises(UsageError, match="these demos have none"):
         export_policy(root / "plain_policy_index", root / "refused", {"target": "command"})
     assert not (root / "refused").exists()

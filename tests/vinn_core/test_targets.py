@@ -52,7 +52,12 @@ def test_frame_tables_refuse_rows_that_are_not_whole_episodes(tmp_path):
         frame_tables(ds, np.arange(4))
 
 
-def test_target_option_is_checked():
+def test_target_option_is_checked_and_resolved():
     assert VinnOptions().target == "auto"
+    assert [VinnOptions(target=t).target_source(True) for t in ("auto", "command", "state")] == [
+        "command", "command", "state"]
+    assert [VinnOptions(target=t).target_source(False) for t in ("auto", "state")] == ["state", "state"]
+    with pytest.raises(ValueError, match="`target` command needs the commanded joint targets"):
+        VinnOptions(target="command").target_source(False)
     with pytest.raises(ValueError, match="unknown `target` 'plan'; choose one of auto, command, state"):
         VinnOptions(target="plan").validate()
