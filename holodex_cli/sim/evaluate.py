@@ -21,7 +21,7 @@ import statistics
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -177,14 +177,14 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
             target = np.empty(len(JOINT_NAMES))
             target[joint_index] = state + np.nan_to_num(action)
             if ramp:
-                previous = world.data.ctrl[world.actuator_ids].copy()
-                target = world.set_target(target)  # clipped to the joint limits
+                previous = world.target()
+                path = world.target_ramp(previous, world.set_target(target), per_tick)
             else:
                 world.set_target(target)
             ticks += 1
             for i in range(per_tick):
                 if ramp:
-                    world.set_target(previous + (i + 1) / per_tick * (target - previous))
+                    world.put_target(path[i])
                 world.step(1)
                 steps += 1
                 if video is not None and steps % frame_every == 0:
@@ -218,12 +218,16 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              objects: str | Sequence[str] | None = "train", video: str | Path | None = None,
              progress: ProgressFactory = null_progress, demos: str | Path | None = None,
              retrieval: bool = True, ramp: bool = True,
-             trace: str | Path | None = None) -> EvalResult:
+             trace: str | Path | None = None,
+             stop: Callable[[Sequence[EpisodeOutcome]], bool] | None = None) -> EvalResult:
     """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
 
     With ``retrieval`` (and a policy that retrieves rows of a sim-recorded dataset: ``demos``, or
     the dataset its bundle records) the result carries the retrieval-quality diagnostic.
     ``trace``: a .jsonl file for the tick-by-tick trace (``sim.trace``), written at the end.
+    ``stop(outcomes)``, asked after each episode, ends the run early when true (e.g. once the
+    rest of the seeded episodes cannot change a pass/fail verdict); ``episodes`` in the result is
+    then the number run, each episode the same as in a full run.
     """
     if isinstance(policy, str):
         policy = reference_policy(policy)
@@ -246,6 +250,9 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
                                   ramp=ramp, trace=tracer)
             outcomes.append(outcome)
             bar.advance(1, ok=sum(o.success for o in outcomes))
+            if stop is not None and ep + 1 < episodes and stop(outcomes):
+                break
+    episodes = len(outcomes)
     k = sum(o.success for o in outcomes)
     times = [o.time_to_success_s for o in outcomes if o.success]
     video_path = str(recorder.write()) if recorder is not None else None

@@ -40,6 +40,11 @@ class SimWorld:
                           for f in hand_mjcf.FINGERS}
         self.tip_geoms = {f: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{f}_tip")
                           for f in hand_mjcf.FINGERS}
+        first = int(self.actuator_ids[0])
+        contiguous = np.array_equal(self.actuator_ids, np.arange(first, first + len(JOINT_NAMES)))
+        # a view of the actuators' ctrl entries where they are contiguous: a per-step write
+        # without fancy indexing (the ramped targets write one row per physics step)
+        self._ctrl = self.data.ctrl[first:first + len(JOINT_NAMES)] if contiguous else None
         self.timestep = float(m.opt.timestep)
         self.max_image_size = int(max_image_size)
         self._renderer = None
@@ -75,6 +80,21 @@ class SimWorld:
         q = np.clip(np.nan_to_num(q, nan=0.0), JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
         self.data.ctrl[self.actuator_ids] = q
         return q
+
+    @staticmethod
+    def target_ramp(start: np.ndarray, end: np.ndarray, steps: int) -> np.ndarray:
+        """(steps, joints): targets moving linearly from ``start`` to ``end`` over ``steps``
+        physics steps (row i = start + (i + 1) / steps * (end - start), clipped to the limits)."""
+        fractions = np.arange(1, steps + 1) / steps
+        path = start[None, :] + fractions[:, None] * (end - start)[None, :]
+        return np.clip(path, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+
+    def put_target(self, q: np.ndarray) -> None:
+        """Set a target already clipped (a ``target_ramp`` row): the per-step fast path."""
+        if self._ctrl is not None:
+            self._ctrl[:] = q
+        else:
+            self.data.ctrl[self.actuator_ids] = q
 
     def step(self, n: int = 1) -> None:
         mujoco.mj_step(self.model, self.data, nstep=int(n))

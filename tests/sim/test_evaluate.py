@@ -99,6 +99,23 @@ def test_same_seed_same_result():
     assert [o.progress for o in a.outcomes] == [o.progress for o in b.outcomes]
 
 
+def test_a_stopped_run_holds_the_full_runs_first_episodes():
+    full = evaluate("teacher", "touch", episodes=3, seed=5)
+    asked = []
+
+    def stop(outcomes):
+        asked.append(len(outcomes))
+        return len(outcomes) == 2
+
+    early = evaluate("teacher", "touch", episodes=3, seed=5, stop=stop)
+    assert asked == [1, 2]  # asked after each episode but the last
+    assert early.episodes == 2 and early.outcomes == full.outcomes[:2]
+    assert early.successes == sum(o.success for o in full.outcomes[:2])
+    assert early.success_rate == early.successes / 2
+    never = evaluate("teacher", "touch", episodes=3, seed=5, stop=lambda o: False)
+    assert never.outcomes == full.outcomes
+
+
 def test_bad_policies_get_clear_errors():
     with pytest.raises(UsageError, match="needs camera\\(s\\) cam_9 that the sim does not have"):
         evaluate(ScriptedPolicy(cameras=("cam_9",)), "touch", episodes=1)
@@ -140,13 +157,19 @@ def test_ramp_moves_the_target_linearly_over_each_tick(monkeypatch):
             return np.full(len(state), 0.05)  # a step of 0.05 rad on every joint
 
     calls = []
-    original = SimWorld.set_target
+    original, original_put = SimWorld.set_target, SimWorld.put_target
 
     def spy(self, q):
         calls.append(np.asarray(q, float).copy())
         return original(self, q)
 
+    def spy_put(self, q):  # the ramp's per-step writes
+        calls.append(np.asarray(q, float).copy())
+        original_put(self, q)
+        np.testing.assert_array_equal(self.target(), q)
+
     monkeypatch.setattr(SimWorld, "set_target", spy)
+    monkeypatch.setattr(SimWorld, "put_target", spy_put)
     stepped = evaluate(Step(), "touch", episodes=1, seed=3, ramp=False)
     n_stepped = len(calls)
     calls.clear()
@@ -162,3 +185,17 @@ def test_ramp_moves_the_target_linearly_over_each_tick(monkeypatch):
     target = np.clip(new, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
     np.testing.assert_allclose(ramp[per_tick // 2 - 1], previous + 0.5 * (target - previous), atol=1e-9)
     np.testing.assert_allclose(ramp[-1], target, atol=1e-12)
+
+
+def test_the_ramp_rows_are_the_per_step_interpolation_bit_for_bit():
+    from holodex_cli.sim.world import JOINT_LIMITS, SimWorld
+
+    rng = np.random.default_rng(0)
+    lo, hi = JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]
+    start = rng.uniform(lo, hi)
+    end = np.clip(start + rng.normal(0, 0.5, len(start)), lo, hi)
+    end[:3] = hi[:3]  # at the limit: the clip keeps rounding from stepping past it
+    path = SimWorld.target_ramp(start, end, 25)
+    for i in range(25):  # what the loop computed per physics step before
+        np.testing.assert_array_equal(path[i], np.clip(start + (i + 1) / 25 * (end - start), lo, hi))
+    np.testing.assert_array_equal(path[-1], end)

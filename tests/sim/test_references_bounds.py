@@ -4,8 +4,11 @@
 
 These are the issue's acceptance bounds, not tuned to pass: a task that fails one is a task
 that does not yet measure what it should (e.g. one a blind replay solves), and the test stays
-red until the task is fixed.
+red until the task is fixed. A run stops as soon as the remaining seeded episodes cannot change
+the verdict (``verdict_decided``), so each case gives the 50-episode run's pass or fail in less time.
 """
+
+import math
 
 import pytest
 
@@ -40,13 +43,52 @@ def demos(tmp_path_factory):
     return get
 
 
+def success_range(lo, hi, episodes=EPISODES):
+    """The success counts of ``episodes`` within the rate bounds ``lo..hi``."""
+    return math.ceil(lo * episodes - 1e-9), math.floor(hi * episodes + 1e-9)
+
+
+def verdict_decided(lo, hi, episodes=EPISODES):
+    """``evaluate``'s ``stop``: true once the episodes left cannot change pass or fail."""
+    least, most = success_range(lo, hi, episodes)
+
+    def decided(outcomes):
+        k, left = sum(o.success for o in outcomes), episodes - len(outcomes)
+        return k > most or k + left < least or (k >= least and k + left <= most)
+
+    return decided
+
+
+def passes(successes, run, lo, hi, episodes=EPISODES):
+    """Whether ``successes`` of the first ``run`` episodes pass whatever the others do."""
+    least, most = success_range(lo, hi, episodes)
+    return least <= successes and successes + (episodes - run) <= most
+
+
+def test_the_early_verdict_is_the_full_runs():
+    import itertools
+    from types import SimpleNamespace
+
+    for lo, hi, n in ((0.9, 1.0, 6), (0.0, 0.35, 6), (0.0, 0.05, 5)):
+        for results in itertools.product((False, True), repeat=n):
+            outcomes = [SimpleNamespace(success=r) for r in results]
+            stop, run = verdict_decided(lo, hi, n), n
+            for i in range(1, n):
+                if stop(outcomes[:i]):
+                    run = i
+                    break
+            full = lo * n - 1e-9 <= sum(results) <= hi * n + 1e-9
+            assert passes(sum(results[:run]), run, lo, hi, n) == full, (lo, hi, results, run)
+
+
 def _check(task, name, demos):
     policy = reference_policy(name, demos=demos(task) if name in ("replay", "state-nn") else None)
-    result = evaluate(policy, task, episodes=EPISODES, seed=EVAL_SEED, objects="train")
     lo, hi = BOUNDS[name]
-    assert lo <= result.success_rate <= hi, (
-        f"{name} on {task}: {result.successes}/{result.episodes} (95% CI {result.ci95[0]:.2f}-"
-        f"{result.ci95[1]:.2f}), outside the yardstick's {lo:.0%}..{hi:.0%}")
+    result = evaluate(policy, task, episodes=EPISODES, seed=EVAL_SEED, objects="train",
+                      stop=verdict_decided(lo, hi))
+    assert passes(result.successes, result.episodes, lo, hi), (
+        f"{name} on {task}: {result.successes} of the first {result.episodes} of {EPISODES} "
+        f"episodes succeeded, outside the yardstick's {lo:.0%}..{hi:.0%} whatever the rest do")
 
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
