@@ -50,12 +50,14 @@ def _parse_rule(text: str) -> dict:
 
 def _encoder(spec_text: str, dataset, cameras, train_rows, seed: int):
     from holodex_cli.ablation import adapters
-    from holodex_cli.models.bc import RowView, image_stats
+    from holodex_cli.models.bc import RowView
+    from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
     from holodex_cli.models.encoder_store import load_encoder
 
     if spec_text.startswith("random:"):
         _, arch, size = spec_text.split(":")
-        mean, std = image_stats({c: RowView(dataset.images(c), train_rows) for c in cameras}, seed=seed)
+        mean, std = channel_stats({c: RowView(dataset.images(c), train_rows) for c in cameras},
+                                   sample=STATS_SAMPLE, seed=seed)
         backbone, spec = adapters.random_encoder(arch, int(size), list(cameras), dataset, seed, mean, std)
         return backbone, spec
     backbone, spec, _ = load_encoder(spec_text)

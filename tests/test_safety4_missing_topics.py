@@ -67,7 +67,7 @@ def test_a_later_recording_without_the_command_stream_is_skipped(tmp_path):
 def test_a_first_recording_without_the_named_topic_stays_an_options_error(tmp_path, capsys):
     a = write_recording(tmp_path / "a.mcap", Spec(duration=1.0))
     b = write_recording(tmp_path / "b.mcap", Spec(cams=[CAM_2], duration=1.0))
-    code, _, err = run(capsys, "ingest", a, b, "--out", tmp_path / "ds", "--camera", CAM_2.topic)
+    code, _, err = run(capsys, "ingest", a, b, "--out", tmp_path / "ds", "--camera-topic", CAM_2.topic)
     assert code == 3 and f"no topic '{CAM_2.topic}' in {a}" in err and not (tmp_path / "ds").exists()
     # every later recording lacking the stream: nothing usable but the first, which is kept
     code, _, err = run(capsys, "ingest", b, a, "--out", tmp_path / "ds")

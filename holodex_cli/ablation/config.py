@@ -104,6 +104,33 @@ class SweepConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
+    def validate(self) -> "SweepConfig":
+        """Check a config built in code the same way the CLI's parsers check options."""
+        self.algos = parse_algos(self.algos)
+        self.policies = parse_policies(self.policies)
+        self.demos = parse_demos(self.demos)
+        self.k = parse_ks(self.k)
+        if self.seeds < 1:
+            raise UsageError(f"`seeds` must be >= 1, got {self.seeds}")
+        if self.val_episodes is not None and self.val_episodes < 1:
+            raise UsageError(f"`val_episodes` must be >= 1 (held-out episodes are the test set), "
+                             f"got {self.val_episodes}")
+        if self.sim_episodes < 0:
+            raise UsageError(f"`sim_episodes` must be >= 0, got {self.sim_episodes}")
+        for name in ("offline_mode", "sim_mode"):
+            if getattr(self, name) not in ACTION_MODES:
+                raise UsageError(f"`{name}` must be one of {', '.join(ACTION_MODES)}, got "
+                                 f"{getattr(self, name)!r}")
+        if self.sim_control not in SIM_CONTROLS:
+            raise UsageError(f"`sim_control` must be one of {', '.join(SIM_CONTROLS)}, got "
+                             f"{self.sim_control!r}")
+        try:  # the VINN rule scored in the sim: the rule's own checks
+            VinnOptions(weighting=self.weighting, temperature=self.temperature,
+                        buffer=self.buffer, min_step=self.min_step, target=self.target).validate()
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        return self
+
 
 def split_list(text: str | Sequence[Any]) -> list[str]:
     if isinstance(text, str):
@@ -152,9 +179,9 @@ def parse_ks(text: str | Sequence[Any]) -> list[int]:
     try:
         ks = sorted({int(p) for p in split_list(text)})
     except ValueError:
-        raise UsageError(f"--k must be comma-separated integers, got {text!r}") from None
+        raise UsageError(f"`k` must be comma-separated integers, got {text!r}") from None
     if not ks or ks[0] < 1:
-        raise UsageError(f"--k values must be >= 1, got {text!r}")
+        raise UsageError(f"`k` values must be >= 1, got {text!r}")
     return ks
 
 
@@ -175,31 +202,3 @@ def head_options(algos: Sequence[str], dim: int) -> dict[str, dict[str, Any]]:
     """Projector/predictor widths of every method set to ``dim`` (cheap heads for quick sweeps;
     the paper defaults are 4096-8192 wide)."""
     return {algo: {k: int(dim) for k in method_class(algo).head_width_options()} for algo in algos}
-
-
-def validate(config: SweepConfig) -> SweepConfig:
-    """Check a config built in code the same way the CLI's parsers check options."""
-    config.algos = parse_algos(config.algos)
-    config.policies = parse_policies(config.policies)
-    config.demos = parse_demos(config.demos)
-    config.k = parse_ks(config.k)
-    if config.seeds < 1:
-        raise UsageError(f"`seeds` must be >= 1, got {config.seeds}")
-    if config.val_episodes is not None and config.val_episodes < 1:
-        raise UsageError(f"`val_episodes` must be >= 1 (held-out episodes are the test set), "
-                         f"got {config.val_episodes}")
-    if config.sim_episodes < 0:
-        raise UsageError(f"`sim_episodes` must be >= 0, got {config.sim_episodes}")
-    for name in ("offline_mode", "sim_mode"):
-        if getattr(config, name) not in ACTION_MODES:
-            raise UsageError(f"`{name}` must be one of {', '.join(ACTION_MODES)}, got "
-                             f"{getattr(config, name)!r}")
-    if config.sim_control not in SIM_CONTROLS:
-        raise UsageError(f"`sim_control` must be one of {', '.join(SIM_CONTROLS)}, got "
-                         f"{config.sim_control!r}")
-    try:  # the VINN rule scored in the sim: the rule's own checks
-        VinnOptions(weighting=config.weighting, temperature=config.temperature,
-                    buffer=config.buffer, min_step=config.min_step, target=config.target).validate()
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    return config

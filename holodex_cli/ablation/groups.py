@@ -23,7 +23,8 @@ from holodex_cli.ablation.context import SweepContext
 from holodex_cli.ablation.grid import Cell, Group
 from holodex_cli.ablation.protocol import action_targets, derived_seed
 from holodex_cli.artifacts import MANIFEST, atomic_directory
-from holodex_cli.models.bc import BCConfig, RowView, bc_data, image_stats, predict_bc, train_bc
+from holodex_cli.models.bc import BCConfig, RowView, bc_data, predict_bc, train_bc
+from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
 from holodex_cli.progress import ProgressTask
 
 log = logging.getLogger(__name__)
@@ -73,8 +74,8 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
     sd = ctx.seeds[group.seed]
     cfg = ctx.config
     # normalisation from training frames only, as a trained encoder's would be
-    mean, std = image_stats({c: RowView(ctx.dataset.images(c), sd.train_rows) for c in ctx.cameras},
-                            seed=group.seed)
+    mean, std = channel_stats({c: RowView(ctx.dataset.images(c), sd.train_rows) for c in ctx.cameras},
+                              sample=STATS_SAMPLE, seed=group.seed)
     backbone, spec = adapters.random_encoder(cfg.backbone, cfg.image_size, ctx.cameras, ctx.dataset,
                                              derived_seed(group.seed, "random-encoder"), mean, std)
     emb = None

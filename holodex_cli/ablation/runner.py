@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from holodex_cli.ablation import adapters
-from holodex_cli.ablation.config import SweepConfig, validate
+from holodex_cli.ablation.config import SweepConfig
 from holodex_cli.ablation.context import SweepContext, make_seed_data
 from holodex_cli.ablation.grid import build_groups, seed_values, shard_groups
 from holodex_cli.ablation.groups import run_group
@@ -45,7 +45,7 @@ def _resolve_sim(config: SweepConfig, dataset: Dataset) -> tuple[str | None, str
 
 def prepare(dataset_path: str | Path, config: SweepConfig) -> tuple[Dataset, SweepConfig, list, str]:
     """Open the dataset and resolve every default of ``config`` against it (validated)."""
-    config = validate(dataclasses.replace(config))
+    config = dataclasses.replace(config).validate()
     dataset = Dataset.open(dataset_path)
     config.cameras = list(dict.fromkeys(config.cameras or dataset.cameras))
     for cam in config.cameras:

@@ -15,12 +15,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import torch
 
 from holodex_cli.artefact_kinds import POLICY
 from holodex_cli.artifacts import hash_tree, provenance, seal_manifest
+from holodex_cli.camera_preprocess import CameraPreprocess, preprocess_dicts
 from holodex_cli.bundle.encoder import MAX_BATCH, encoder_manifest, write_encoder
 from holodex_cli.bundle.format import HEAD_ONNX, HEAD_PROGRAM, HEAD_STATE
 from holodex_cli.bundle.onnx_export import OnnxExportError, export_onnx
@@ -58,7 +59,7 @@ def _head_onnx_fields(head: BCHead, input_dim: int, state_dim: int, path: Path) 
     return {"onnx": HEAD_ONNX, "onnx_max_abs_error": check["onnx_max_abs_error"]}
 
 
-def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess: dict[str, Any],
+def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess: Mapping[str, CameraPreprocess],
                     joint_names: list[str], rate_hz: float, k_ahead: int,
                     source: dict[str, Any] | None = None, command: str | None = None
                     ) -> dict[str, Any]:
@@ -80,7 +81,7 @@ def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess:
         encoder=encoder_manifest(arch=model.arch, feature_dim=net.feature_dim,
                                  image_size=model.image_size, mean=model.mean, std=model.std,
                                  algo=model.encoder_algo, **enc_onnx),
-        preprocess={"cameras": list(model.cameras), "camera_preprocess": camera_preprocess,
+        preprocess={"cameras": list(model.cameras), "camera_preprocess": preprocess_dicts(camera_preprocess),
                     "channel_order": "RGB"},
         joint_names=list(joint_names),
         rate_hz=float(rate_hz),

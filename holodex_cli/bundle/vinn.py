@@ -25,6 +25,7 @@ from torch import nn
 
 from holodex_cli.artefact_kinds import POLICY
 from holodex_cli.artifacts import hash_tree, provenance, seal_manifest
+from holodex_cli.camera_preprocess import CameraPreprocess, preprocess_dicts
 from holodex_cli.bundle import format as fmt
 from holodex_cli.bundle.format import INT8_MAX_REL_ERROR, INT8_MIN_AGREEMENT
 from holodex_cli.bundle.encoder import encoder_manifest, write_encoder
@@ -96,7 +97,7 @@ def write_int8_encoder(directory: Path, request: Int8Request, faiss_index, camer
 
 
 def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec,
-                      cameras: list[str], camera_preprocess: dict[str, dict[str, Any]],
+                      cameras: list[str], camera_preprocess: Mapping[str, CameraPreprocess],
                       faiss_index, tables: Mapping[str, np.ndarray], options: VinnOptions,
                       joint_names: list[str], rate_hz: float, source: dict[str, Any] | None = None,
                       config: Any = None, command: str | None = None,
@@ -127,7 +128,7 @@ def write_vinn_bundle(directory: Path, *, backbone: nn.Module, spec: EncoderSpec
         encoder=encoder_manifest(arch=spec.arch, feature_dim=spec.feature_dim,
                                  image_size=spec.image_size, mean=spec.mean, std=spec.std,
                                  algo=spec.algo, **(program | onnx)),
-        preprocess={"cameras": list(cameras), "camera_preprocess": camera_preprocess,
+        preprocess={"cameras": list(cameras), "camera_preprocess": preprocess_dicts(camera_preprocess),
                     "channel_order": "RGB"},
         joint_names=list(joint_names),
         rate_hz=float(rate_hz),

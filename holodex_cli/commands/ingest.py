@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import List, Optional
 
@@ -24,10 +25,14 @@ def _sources(manifest: dict) -> list[tuple[str, str, None]]:
     return provenance_inputs(manifest, *((r, None) for r in roles))
 
 
+# ingest's --camera named a topic where every other command's names a camera: renamed this release
+CAMERA_DEPRECATED = ("ingest --camera TOPIC is deprecated and will name a camera, as in the other "
+                     "commands, in the next release: use --camera-topic TOPIC[=NAME]")
+
 # the dataset manifest's ``options`` (IngestConfig) -> ingest's options
 SAVED = Saved(
     kind="dataset", command=("ingest",), section="options",
-    fields={"cameras": ("camera", pairs), "depth": ("depth", pairs), "no_depth": "no-depth",
+    fields={"cameras": ("camera-topic", pairs), "depth": ("depth", pairs), "no_depth": "no-depth",
             "state": "state", "command": "command", "hz": "hz", "state_sync": "state-sync",
             "tolerance": "tolerance", "min_motion": "min-motion", "skip": "skip",
             "crop": ("crop", _crops), "size": "size", "time_source": "time-source",
@@ -47,8 +52,11 @@ def register(app: typer.Typer) -> None:
                                                         "files, or folders of them; one episode each; or a "
                                                         "LeRobot v3 dataset folder (an episode per episode)."),
         out: Path = typer.Option(..., "--out", "-o", help="Dataset directory to create."),
-        camera: List[str] = typer.Option([], "--camera", help="Camera topic, TOPIC[=NAME]; repeatable. "
-                                         "Default: every colour image topic, named by its first path component."),
+        camera_topic: List[str] = typer.Option([], "--camera-topic", help="Camera topic, TOPIC[=NAME] (a "
+                                               "LeRobot source: an image feature); repeatable. Default: every "
+                                               "colour image topic, named by its first path component."),
+        camera: List[str] = typer.Option([], "--camera", hidden=True,
+                                         help="Deprecated spelling of --camera-topic (it named a topic)."),
         depth: List[str] = typer.Option([], "--depth", help="Depth topic for a camera, TOPIC=CAMERA; repeatable. "
                                         "Default: a 16UC1/32FC1 topic under the camera's first path component."),
         no_depth: bool = typer.Option(False, "--no-depth", help="Store no depth."),
@@ -86,7 +94,9 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.io.ingest_options import parse_cameras, parse_crops, parse_depth
         from holodex_cli.io.video_config import VideoConfig, parse_videos
 
-        cfg = IngestConfig(cameras=parse_cameras(camera), depth=parse_depth(depth), no_depth=no_depth,
+        if camera:
+            logging.getLogger(__name__).warning(CAMERA_DEPRECATED)
+        cfg = IngestConfig(cameras=parse_cameras([*camera_topic, *camera]), depth=parse_depth(depth), no_depth=no_depth,
                            state=state, command=command, hz=hz, state_sync=state_sync, tolerance=tolerance,
                            min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size,
                            time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan,

@@ -29,6 +29,7 @@ import numpy as np
 
 from holodex_cli.artefact_kinds import DATASET
 from holodex_cli.artifacts import artefact_file
+from holodex_cli.camera_preprocess import CameraPreprocess
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.vinn_core.vinn import next_rows
 
@@ -47,6 +48,11 @@ class CameraSpec:
     crop: tuple[int, int, int, int] | None = None  # x, y, w, h in source pixels
     depth_topic: str | None = None  # set when depth is stored for this camera
     encoding: str | None = None  # e.g. "jpeg", "rgb8", "bgr8"
+
+    @property
+    def preprocess(self) -> CameraPreprocess:
+        """How the stored frames were made from the raw images (what the runtime repeats)."""
+        return CameraPreprocess.of_camera(self)
 
 
 @dataclass

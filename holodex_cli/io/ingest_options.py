@@ -59,7 +59,7 @@ def parse_cameras(values: Iterable[str]) -> dict[str, str | None]:
         if not topic:
             raise UsageError(f"`camera` {v!r}: expected TOPIC or TOPIC=NAME")
         if topic in out:
-            raise UsageError(f"`camera` {topic} given twice")
+            raise UsageError(f"`camera_topic` {topic} given twice")
         out[topic] = name or None
     return out
 

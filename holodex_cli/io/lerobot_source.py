@@ -2,7 +2,7 @@
 
 Every image/video feature (``observation.images.<camera>``) is a raw image topic and every
 vector feature a joint state topic (its ``names`` are the joints), so cameras and the state
-are chosen as for any recording: automatically when unambiguous, else with ``--camera`` and
+are chosen as for any recording: automatically when unambiguous, else with ``--camera-topic`` and
 ``--state`` naming the features. ``action`` features are listed but not read (holodex derives
 its actions from the states, as for every source). Frame ``k`` is stamped at ``k / fps`` on a
 nanosecond grid (``round(1e9 / fps)`` apart, the grid ingest's ticks use, so ``--hz`` equal to

@@ -19,10 +19,11 @@ from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
 from holodex_cli.knn.index_store import IndexConfig
 from holodex_cli.knn.embedding import embed_dataset
-from holodex_cli.vinn_core.faiss_index import (INDEX_TYPES, make_faiss_index, resolve_index_type, search_params,
+from holodex_cli.vinn_core.faiss_index import (make_faiss_index, resolve_index_type, search_params,
                                                write_index)
 from holodex_cli.vinn_core.tables import frame_tables
 from holodex_cli.models.device import resolve_device
+from holodex_cli.camera_preprocess import preprocess_dicts
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -32,7 +33,7 @@ log = logging.getLogger(__name__)
 
 
 def resolve_cameras(requested: list[str] | None, spec: EncoderSpec, dataset: Dataset) -> list[str]:
-    """--camera names, else the encoder's training cameras, else every camera of the dataset."""
+    """The ``requested`` cameras, else the encoder's training cameras, else every camera of the dataset."""
     if requested:
         cams = list(dict.fromkeys(requested))
         for c in cams:
@@ -55,11 +56,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
                 config: IndexConfig | None = None, *, overwrite: bool = False,
                 progress: ProgressFactory = null_progress, command: str | None = None) -> dict[str, Any]:
     """Embed the chosen episodes' frames and write an index directory; returns a summary."""
-    cfg = dataclasses.replace(config) if config is not None else IndexConfig()
-    if cfg.index_type not in INDEX_TYPES + ("auto",):
-        raise UsageError(f"unknown index type {cfg.index_type!r}; choose one of auto, {', '.join(INDEX_TYPES)}")
-    if cfg.batch_size < 1:
-        raise UsageError(f"`batch_size` must be >= 1, got {cfg.batch_size}")
+    cfg = (dataclasses.replace(config) if config is not None else IndexConfig()).validate()
     device = resolve_device(cfg.device)
     refuse_output_over_inputs(out, [dataset_path, encoder_path])  # before the work, not only at the end
     dataset = Dataset.open(dataset_path)
@@ -75,8 +72,6 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     cfg.episodes = episodes
     cfg.index_type = resolve_index_type(cfg.index_type, len(rows))
     cfg.k_ahead = dataset.skip if cfg.k_ahead is None else int(cfg.k_ahead)
-    if cfg.k_ahead < 0:
-        raise UsageError(f"`k_ahead` must be >= 0, got {cfg.k_ahead}")
     if cfg.index_type == "ivf" and cfg.ivf_nlist and cfg.ivf_nlist > len(rows):
         raise UsageError(f"`ivf_nlist` {cfg.ivf_nlist} exceeds the {len(rows)} frames to index")
     if cfg.threads:
@@ -120,7 +115,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
             embedding_dim=int(embeddings.shape[1]),
             feature_dim=spec.feature_dim,
             cameras=cfg.cameras,
-            camera_preprocess=preprocess,
+            camera_preprocess=preprocess_dicts(preprocess),
             joint_names=dataset.joint_names,
             hz=dataset.hz,
             skip=dataset.skip,

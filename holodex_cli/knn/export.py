@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from holodex_cli.artifacts import MANIFEST, atomic_directory, refuse_output_over_inputs, sha256_file
+from holodex_cli.camera_preprocess import preprocess_table
 from holodex_cli.bundle.onnx_export import OnnxExportError
 from holodex_cli.bundle.vinn import Int8Request, write_vinn_bundle
 from holodex_cli.errors import InputError, UsageError
@@ -130,7 +131,7 @@ def export_policy(index_path: str | Path, out: str | Path,
             with atomic_directory(out, overwrite, inputs=[index_path, art.encoder_dir]) as tmp:
                 manifest = write_vinn_bundle(
                     tmp, backbone=backbone, spec=spec, cameras=list(m["cameras"]),
-                    camera_preprocess=m["camera_preprocess"], faiss_index=art.faiss_index(),
+                    camera_preprocess=preprocess_table(m["camera_preprocess"]), faiss_index=art.faiss_index(),
                     tables=tables, options=opts, joint_names=art.joint_names, rate_hz=float(m["hz"]),
                     source=source, config=dataclasses.asdict(cfg), command=command,
                     check_inputs=encoder_check_inputs(art, spec, list(m["cameras"])), int8=int8)

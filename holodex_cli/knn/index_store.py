@@ -26,7 +26,8 @@ import numpy as np
 
 from holodex_cli.artefact_kinds import INDEX
 from holodex_cli.artifacts import verify_files
-from holodex_cli.errors import InputError
+from holodex_cli.errors import InputError, UsageError
+from holodex_cli.vinn_core.faiss_index import INDEX_TYPES
 from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES
 
 EMBEDDINGS = "embeddings.npy"
@@ -54,6 +55,21 @@ class IndexConfig:
     hnsw_ef_search: int = 64
     ivf_nlist: int | None = None  # None: about sqrt(N)
     ivf_nprobe: int = 16
+
+    def validate(self) -> "IndexConfig":
+        """The checks that need no inputs (the frame count's come with the dataset)."""
+        if self.index_type not in INDEX_TYPES + ("auto",):
+            raise UsageError(f"unknown index type {self.index_type!r}; choose one of auto, "
+                             f"{', '.join(INDEX_TYPES)}")
+        for name in ("batch_size", "hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "ivf_nprobe"):
+            if int(getattr(self, name)) < 1:
+                raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        for name in ("threads", "ivf_nlist"):
+            if getattr(self, name) is not None and int(getattr(self, name)) < 1:
+                raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if self.k_ahead is not None and int(self.k_ahead) < 0:
+            raise UsageError(f"`k_ahead` must be >= 0, got {self.k_ahead}")
+        return self
 
 
 @dataclass

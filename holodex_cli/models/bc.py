@@ -30,6 +30,8 @@ from holodex_cli.errors import TrainingError, UsageError
 from holodex_cli.imageops import to_model_input
 from holodex_cli.models.backbones import build_backbone
 from holodex_cli.models.embed import embed
+from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
+from holodex_cli.models.mlp import mlp
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
@@ -51,6 +53,22 @@ class BCConfig:
     weight_decay: float = 1e-4
     seed: int = 0
     device: str = "cpu"
+
+    def validate(self) -> "BCConfig":
+        if self.epochs is None and self.steps < 1:
+            raise UsageError(f"`steps` must be >= 1, got {self.steps}")
+        if self.epochs is not None and not self.epochs > 0:
+            raise UsageError(f"`epochs` must be > 0, got {self.epochs}")
+        for name in ("batch_size", "hidden_dim"):
+            if getattr(self, name) < 1:
+                raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if self.num_layers < 0:
+            raise UsageError(f"`num_layers` must be >= 0, got {self.num_layers}")
+        if self.image_size < 16:
+            raise UsageError(f"`image_size` must be >= 16, got {self.image_size}")
+        if not self.lr > 0:
+            raise UsageError(f"`lr` must be > 0, got {self.lr}")
+        return self
 
 
 @dataclass
@@ -100,16 +118,6 @@ def bc_data(dataset: Any, rows: np.ndarray, cameras: Sequence[str], horizon: int
                   states=states[rows].copy(), actions=(states[nxt[rows]] - states[rows]).copy())
 
 
-def _mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
-    mods: list[nn.Module] = []
-    d = in_dim
-    for _ in range(layers):
-        mods += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]
-        d = hidden
-    mods.append(nn.Linear(d, out_dim))
-    return nn.Sequential(*mods)
-
-
 class BCNet(nn.Module):
     """Encoder (shared across cameras) + MLP head; ``forward`` returns actions in joint units."""
 
@@ -124,7 +132,7 @@ class BCNet(nn.Module):
         self.use_state = use_state
         self.frozen_encoder = frozen_encoder
         in_dim = self.feature_dim * num_cameras + (state_dim if use_state else 0)
-        self.head = _mlp(in_dim, hidden_dim, num_layers, state_dim)
+        self.head = mlp([in_dim] + [hidden_dim] * num_layers + [state_dim], batch_norm=False)
         f = self.feature_dim * num_cameras
         # Frozen features are standardised with training statistics (SSL features have
         # arbitrary scale); identity for end-to-end BC.
@@ -187,24 +195,6 @@ class BCModel:
         return self.net.frozen_encoder
 
 
-def image_stats(images: Mapping[str, Any], limit: int = 512, seed: int = 0
-                ) -> tuple[list[float], list[float]]:
-    """Per-channel mean/std on [0, 1] pixels over (a sample of) the frames of all cameras.
-
-    End-to-end BC's statistics, deliberately not ``models.frames.channel_stats`` (the encoder's:
-    every frame, float64, std floor 1/255): BC's published baselines were measured with this
-    float32 sample (std floor 1e-3), and one function would move them.
-    """
-    rng = np.random.default_rng(seed)
-    chunks = []
-    for imgs in images.values():
-        idx = np.sort(rng.choice(len(imgs), size=min(limit, len(imgs)), replace=False))
-        chunks.append(np.asarray(imgs[idx], dtype=np.float32).reshape(-1, 3) / 255.0)
-    px = np.concatenate(chunks)
-    std = np.maximum(px.std(axis=0), 1e-3)
-    return px.mean(axis=0).tolist(), std.tolist()
-
-
 def _model_input(images: Mapping[str, Any], cameras: Sequence[str], idx: np.ndarray,
                  image_size: int, mean: Sequence[float], std: Sequence[float],
                  device: torch.device) -> torch.Tensor:
@@ -235,8 +225,7 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
     ``data``'s frames (the ablation reuses the embeddings it already has); since a frozen
     eval-mode encoder is a fixed function, training on them is the same as running it per step.
     """
-    if config.steps < 1 and config.epochs is None:
-        raise UsageError(f"BC steps must be >= 1, got {config.steps}")
+    config.validate()
     device = torch.device(config.device)
     torch.manual_seed(config.seed)
     cameras = data.cameras
@@ -249,7 +238,7 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
         arch, algo = encoder_spec.arch, encoder_spec.algo
     else:
         image_size, arch, algo = config.image_size, config.arch, "bc"
-        mean, std = image_stats(data.images, seed=config.seed)
+        mean, std = channel_stats(data.images, sample=STATS_SAMPLE, seed=config.seed)
         encoder = build_backbone(config.arch)
     net = BCNet(encoder, len(cameras), d, hidden_dim=config.hidden_dim,
                 num_layers=config.num_layers, use_state=config.use_state,

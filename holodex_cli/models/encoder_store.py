@@ -23,6 +23,7 @@ from torch import nn
 
 from holodex_cli.artefact_kinds import ENCODER
 from holodex_cli.artifacts import sha256_file
+from holodex_cli.camera_preprocess import CameraPreprocess, preprocess_table
 from holodex_cli.errors import InputError, IntegrityError
 from holodex_cli.models.backbones import build_backbone
 
@@ -39,8 +40,11 @@ class EncoderSpec:
     std: list[float]
     channel_order: str = "RGB"
     algo: str = "none"  # byol | simclr | vicreg | mocov3 | none (random init) | bc
-    # per camera: {"source_height", "source_width", "crop", "height", "width"} from the dataset
-    camera_preprocess: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # per camera: how the dataset's frames were made from the raw images
+    camera_preprocess: dict[str, CameraPreprocess] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.camera_preprocess = preprocess_table(self.camera_preprocess)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "EncoderSpec":
@@ -48,16 +52,9 @@ class EncoderSpec:
         return cls(**{k: v for k, v in d.items() if k in names})
 
 
-def camera_preprocess_from_dataset(dataset: Any, cameras: list[str]) -> dict[str, dict[str, Any]]:
+def camera_preprocess_from_dataset(dataset: Any, cameras: list[str]) -> dict[str, CameraPreprocess]:
     """How each camera's stored frames were made from the raw images (from the dataset)."""
-    out = {}
-    for name in cameras:
-        c = dataset.camera(name)
-        out[name] = {"source_height": c.source_height or c.height,
-                     "source_width": c.source_width or c.width,
-                     "crop": list(c.crop) if c.crop else None,
-                     "height": c.height, "width": c.width}
-    return out
+    return {name: dataset.camera(name).preprocess for name in cameras}
 
 
 def save_encoder(directory: str | Path, backbone: nn.Module, spec: EncoderSpec,

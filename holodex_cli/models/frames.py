@@ -9,7 +9,7 @@ decoded or resized per epoch.
 from __future__ import annotations
 
 import logging
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -18,6 +18,9 @@ from holodex_cli.imageops import crop_resize
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
+
+STATS_SAMPLE = 512  # frames per camera, for the models whose statistics come from a sample
+_STATS_CHUNK_PIXELS = 1 << 22  # pixels per float64 pass of channel_stats (~100 MB)
 
 
 def load_frames(dataset, cameras: Sequence[str], rows: np.ndarray, image_size: int,
@@ -40,20 +43,35 @@ def load_frames(dataset, cameras: Sequence[str], rows: np.ndarray, image_size: i
     return out
 
 
-def channel_stats(frames: torch.Tensor, chunk: int = 4096) -> tuple[list[float], list[float]]:
-    """Per-channel mean and std of uint8 (N, H, W, 3) frames, on [0, 1] pixel values."""
-    total = torch.zeros(3, dtype=torch.float64)
-    total_sq = torch.zeros(3, dtype=torch.float64)
+def channel_stats(frames: Any, *, sample: int | None = None, seed: int = 0
+                  ) -> tuple[list[float], list[float]]:
+    """Per-channel mean and std, on [0, 1] pixel values, of uint8 (N, H, W, 3) frames.
+
+    The input normalisation of every image model here: the SSL encoder's over all its training
+    frames, BC's and the random-init encoder's over ``sample`` frames per camera (drawn without
+    replacement with ``seed``, the cost of reading full-size frames). ``frames``: an array or CPU
+    tensor, or a mapping camera -> frames, pooled. Sums in float64; a flat channel keeps std 1/255.
+    """
+    groups = list(frames.values()) if isinstance(frames, Mapping) else [frames]
+    rng = np.random.default_rng(seed)
+    total = np.zeros(3, dtype=np.float64)
+    total_sq = np.zeros(3, dtype=np.float64)
     count = 0
-    for start in range(0, len(frames), chunk):
-        x = frames[start:start + chunk].reshape(-1, 3).to(torch.float64)
-        total += x.sum(dim=0)
-        total_sq += (x * x).sum(dim=0)
-        count += x.shape[0]
+    for images in groups:
+        n = len(images)
+        rows = (np.sort(rng.choice(n, size=min(sample, n), replace=False)) if sample is not None
+                else np.arange(n))
+        if not len(rows):
+            continue
+        per_chunk = max(1, _STATS_CHUNK_PIXELS // int(np.prod(images[rows[:1]].shape[1:3])))
+        for start in range(0, len(rows), per_chunk):
+            x = np.asarray(images[rows[start:start + per_chunk]]).reshape(-1, 3).astype(np.float64)
+            total += x.sum(axis=0)
+            total_sq += np.einsum("ij,ij->j", x, x)
+            count += x.shape[0]
     mean = total / max(count, 1)
-    var = (total_sq / max(count, 1) - mean * mean).clamp(min=0)
-    std = torch.sqrt(var).clamp(min=1.0)  # on the 0-255 scale; a flat channel keeps std 1/255
-    return (mean / 255.0).tolist(), (std / 255.0).tolist()
+    std = np.maximum(np.sqrt(np.maximum(total_sq / max(count, 1) - mean * mean, 0.0)), 1.0)
+    return (mean / 255.0).tolist(), (std / 255.0).tolist()  # std floor: 1 grey level
 
 
 def place(frames: torch.Tensor, device: torch.device, max_fraction: float = 0.5) -> torch.Tensor:

@@ -77,6 +77,26 @@ class TrainConfig:
     num_threads: int | None = None  # torch / FAISS CPU threads; None: all cores
     method_options: dict[str, Any] = field(default_factory=dict)
 
+    def validate(self) -> "TrainConfig":
+        """Checks that need no data."""
+        if self.optimizer not in OPTIMIZERS:
+            raise UsageError(f"unknown optimizer {self.optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+        if self.lr_schedule not in SCHEDULES:
+            raise UsageError(f"unknown lr schedule {self.lr_schedule!r}; choose one of {', '.join(SCHEDULES)}")
+        if self.epochs is not None and self.steps is not None:
+            raise UsageError("give either `epochs` or `steps`, not both")
+        for name in ("epochs", "steps"):
+            v = getattr(self, name)
+            if v is not None and v <= 0:
+                raise UsageError(f"`{name}` must be > 0, got {v}")
+        if self.batch_size < 2:
+            raise UsageError(f"`batch_size` must be >= 2 (batch statistics), got {self.batch_size}")
+        if self.image_size < 16:
+            raise UsageError(f"`image_size` must be >= 16, got {self.image_size}")
+        if self.lr is not None and not self.lr > 0:
+            raise UsageError(f"`lr` must be > 0, got {self.lr}")
+        return self
+
 
 def cpu_has_fast_bf16() -> bool:
     for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
@@ -126,26 +146,6 @@ def split_episodes(every: list[int], episodes: list[int] | None,
     if not episodes:
         raise UsageError("no training episodes left; check `episodes` / `val_episodes`")
     return list(episodes), list(val_episodes)
-
-
-def validate(c: TrainConfig) -> None:
-    """Checks that need no data."""
-    if c.optimizer not in OPTIMIZERS:
-        raise UsageError(f"unknown optimizer {c.optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
-    if c.lr_schedule not in SCHEDULES:
-        raise UsageError(f"unknown lr schedule {c.lr_schedule!r}; choose one of {', '.join(SCHEDULES)}")
-    if c.epochs is not None and c.steps is not None:
-        raise UsageError("give either `epochs` or `steps`, not both")
-    for name in ("epochs", "steps"):
-        v = getattr(c, name)
-        if v is not None and v <= 0:
-            raise UsageError(f"--{name} must be > 0, got {v}")
-    if c.batch_size < 2:
-        raise UsageError(f"`batch_size` must be >= 2 (batch statistics), got {c.batch_size}")
-    if c.image_size < 16:
-        raise UsageError(f"`image_size` must be >= 16, got {c.image_size}")
-    if c.lr is not None and not c.lr > 0:
-        raise UsageError(f"`lr` must be > 0, got {c.lr}")
 
 
 def fingerprint(c: TrainConfig) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from holodex_cli.models.encoder_store import EncoderSpec, camera_preprocess_from
 from holodex_cli.models.frames import channel_stats, load_frames, place
 from holodex_cli.models.ssl import METHODS
 from holodex_cli.models.train_config import (DEFAULT_LR, DEFAULT_WEIGHT_DECAY, TrainConfig,
-                                             resolve_precision, split_episodes, validate)
+                                             resolve_precision, split_episodes)
 from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
@@ -49,7 +49,7 @@ class Prepared:
 
 
 def check_request(config: TrainConfig) -> None:
-    validate(config)
+    config.validate()
     if config.algo not in METHODS:
         raise UsageError(f"unknown algorithm {config.algo!r}; choose one of {', '.join(METHODS)}")
     if config.backbone not in BACKBONES:

@@ -31,6 +31,7 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from holodex_cli.bundle.format import Bundle, BundleError, read_bundle
+from holodex_cli.camera_preprocess import preprocess_table
 from holodex_cli.registry import load
 from holodex_cli.runtime.encoders import BACKENDS, OnnxEncoder, TorchEncoder, choose_backend
 
@@ -131,11 +132,14 @@ class Policy:
         m = bundle.manifest
         pre = m["preprocess"]
         self.cameras = list(pre["cameras"])
-        cams = pre["camera_preprocess"]
-        self.camera_shapes = {c: (int(cams[c]["source_height"]), int(cams[c]["source_width"]))
-                              for c in self.cameras}
-        self.stored_shapes = {c: (int(cams[c]["height"]), int(cams[c]["width"])) for c in self.cameras}
-        self._crops = {c: tuple(cams[c]["crop"]) if cams[c].get("crop") else None for c in self.cameras}
+        try:
+            cams = preprocess_table({c: pre["camera_preprocess"][c] for c in self.cameras})
+        except ValueError as e:  # e.g. a crop that is not x, y, w, h
+            raise BundleError(f"inconsistent bundle (camera_preprocess: {e}); re-export it",
+                              path=bundle.path) from None
+        self.camera_shapes = {c: cams[c].source_shape for c in self.cameras}
+        self.stored_shapes = {c: cams[c].stored_shape for c in self.cameras}
+        self._crops = {c: cams[c].crop for c in self.cameras}
         self.joint_names = list(m["joint_names"])
         self.rate_hz = float(m["rate_hz"])
         enc = m["encoder"]

@@ -132,7 +132,7 @@ def test_a_sweep_scored_on_another_rig_is_refused_on_resume(full_sweep, sweep_da
     (dict(demos=[1, 10]), "`demos` 10 asks for more demos than exist.*at most 4"),
     (dict(val_episodes=5), "leaves no training episodes"),
     (dict(val_episodes=0), "held-out"),
-    (dict(k=[0, 3]), "--k values must be >= 1"),
+    (dict(k=[0, 3]), "`k` values must be >= 1"),
     (dict(policy_k=4), "`policy_k` 4 must be one of `k`"),
 ])
 def test_bad_input_is_a_clear_error(sweep_dataset, tmp_path, changes, message):
@@ -150,7 +150,7 @@ def test_single_episode_dataset_has_no_split(tmp_path):
 
 
 def test_the_sweeps_vinn_rule_is_checked_by_the_rules_own_validation():
-    from holodex_cli.ablation.config import SweepConfig, validate
+    from holodex_cli.ablation.config import SweepConfig
 
     for changes, message in (({"buffer": -1}, "`buffer` must be an integer >= 0, got -1"),
                              ({"weighting": "max"}, "unknown `weighting` 'max'"),
@@ -158,4 +158,4 @@ def test_the_sweeps_vinn_rule_is_checked_by_the_rules_own_validation():
                              ({"offline_mode": "sideways"},
                               "`offline_mode` must be one of current, relative, got 'sideways'")):
         with pytest.raises(UsageError, match=message):
-            validate(SweepConfig(**changes))
+            SweepConfig(**changes).validate()

@@ -68,7 +68,7 @@ def test_warnings_while_a_command_runs_name_its_flags():
 
 # -- the library never spells a flag ------------------------------------------------------------
 
-FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]+")
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
 # flags of other tools that a message may quote
 FOREIGN = {"--storage-preset-profile"}
 PACKAGE = Path(holodex_cli.__file__).parent

@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from holodex_cli.errors import EXIT_EXISTS, EXIT_INPUT, EXIT_LOSSY, EXIT_USAGE
+from holodex_cli.io.dataset import Dataset
 from tests.io.recordings import Cam, Spec, truncate, write_recording
 from tests.commands.cli import run
 
@@ -18,7 +19,7 @@ def recording(tmp_path):
 
 
 def test_ingest_json_then_inspect_dataset(tmp_path, capsys, recording):
-    code, out, _ = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--camera",
+    code, out, _ = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--camera-topic",
                        "/cam_1/color/image_raw/compressed=front", "--depth", "/cam_1/depth/image_raw=front",
                        "--crop", "front=0,0,24,24", "--size", "16", "--skip", "2", "--json")
     assert code == 0
@@ -79,3 +80,16 @@ def test_console_script_process(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == EXIT_INPUT and r.stdout == ""
     assert "error:" in r.stderr and "no camera images" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_old_camera_spelling_still_names_a_topic_and_says_it_is_deprecated(tmp_path, capsys, recording):
+    topic = "/cam_1/color/image_raw/compressed"
+    code, out, err = run(capsys, "ingest", recording, "--out", tmp_path / "old", "--camera",
+                         f"{topic}=front", "--no-depth", "--json", quiet=False)
+    assert code == 0, err
+    assert json.loads(out)["topics"]["cameras"] == {"front": topic}
+    assert "ingest --camera TOPIC is deprecated" in err and "use --camera-topic TOPIC[=NAME]" in err
+    code, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "new", "--camera-topic",
+                       f"{topic}=front", "--no-depth", quiet=False)
+    assert code == 0 and "deprecated" not in err
+    assert Dataset.open(tmp_path / "old").cameras == Dataset.open(tmp_path / "new").cameras == ["front"]

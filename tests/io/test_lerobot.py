@@ -193,11 +193,11 @@ def test_foreign_dataset_state_chosen_like_topics_and_resampled(tmp_path, capsys
 
 def test_camera_option_names_a_feature(tmp_path, capsys):
     src = _foreign(tmp_path / "foreign", frames=6)
-    code, _, err = run(["ingest", src, "--state", "observation.state", "--camera",
+    code, _, err = run(["ingest", src, "--state", "observation.state", "--camera-topic",
                         "observation.images.front=top", "--out", tmp_path / "c"], capsys)
     assert code == 0, err
     assert Dataset.open(tmp_path / "c").cameras == ["top"]
-    code, _, err = run(["ingest", src, "--state", "observation.state", "--camera", "observation.images.nope",
+    code, _, err = run(["ingest", src, "--state", "observation.state", "--camera-topic", "observation.images.nope",
                         "--out", tmp_path / "d"], capsys)
     assert code == 3 and "observation.images.nope" in err
 

@@ -91,3 +91,20 @@ def test_empty_training_set_is_a_clear_error():
     with pytest.raises(UsageError, match="training set is empty"):
         BCData(images={"cam_1": np.zeros((0, 8, 8, 3), np.uint8)},
                states=np.zeros((0, 4), np.float32), actions=np.zeros((0, 4), np.float32))
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(steps=0), "^`steps` must be >= 1, got 0$"),
+    (dict(epochs=0.0), "^`epochs` must be > 0, got 0.0$"),
+    (dict(batch_size=0), "^`batch_size` must be >= 1, got 0$"),
+    (dict(num_layers=-1), "^`num_layers` must be >= 0, got -1$"),
+    (dict(image_size=8), "^`image_size` must be >= 16, got 8$"),
+    (dict(lr=0.0), "^`lr` must be > 0, got 0.0$"),
+])
+def test_bc_config_validates_itself_by_field(changes, message):
+    from holodex_cli.errors import UsageError
+    from holodex_cli.models.bc import BCConfig
+
+    with pytest.raises(UsageError, match=message):
+        BCConfig(**changes).validate()
+    assert BCConfig(steps=0, epochs=1.5).validate().epochs == 1.5  # epochs replace steps

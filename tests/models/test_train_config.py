@@ -35,3 +35,18 @@ def test_fingerprint_ignores_fields_that_do_not_change_the_result():
     b = TrainConfig(dataset="d", out="b", checkpoint_every=99, resume=True, num_threads=1)
     assert fingerprint(a) == fingerprint(b)
     assert fingerprint(a) != fingerprint(TrainConfig(dataset="d", out="a", lr=0.1))
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(optimizer="rmsprop"), "unknown optimizer 'rmsprop'; choose one of adam, sgd, lars"),
+    (dict(epochs=2, steps=10), "give either `epochs` or `steps`, not both"),
+    (dict(steps=0), "^`steps` must be > 0, got 0$"),
+    (dict(epochs=-1), "^`epochs` must be > 0, got -1$"),
+    (dict(batch_size=1), "^`batch_size` must be >= 2 \\(batch statistics\\), got 1$"),
+    (dict(lr=0.0), "^`lr` must be > 0, got 0.0$"),
+])
+def test_train_config_validates_itself_by_field(changes, message):
+    with pytest.raises(UsageError, match=message):
+        TrainConfig(dataset="d", out="o", **changes).validate()
+    cfg = TrainConfig(dataset="d", out="o")
+    assert cfg.validate() is cfg

@@ -25,14 +25,15 @@ def test_default_vinn_beats_random_actions_in_closed_loop(tmp_path):
     from holodex_cli.io.dataset import Dataset
     from holodex_cli.io.ingest import IngestConfig, ingest
     from holodex_cli.vinn_core.retrieval import VinnOptions
-    from holodex_cli.models.bc import RowView, image_stats
+    from holodex_cli.models.bc import RowView
+    from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
     from holodex_cli.runtime import Policy
     from holodex_cli.sim.evaluate import evaluate
 
     ingest([SAMPLES], tmp_path / "ds", IngestConfig())
     ds = Dataset.open(tmp_path / "ds")
     cams, rows = list(ds.cameras), ds.rows()
-    mean, std = image_stats({c: RowView(ds.images(c), rows) for c in cams}, seed=0)
+    mean, std = channel_stats({c: RowView(ds.images(c), rows) for c in cams}, sample=STATS_SAMPLE, seed=0)
     backbone, spec = adapters.random_encoder("small-spatial", 64, cams, ds, 0, mean, std)
     emb = adapters.embed_rows(backbone, spec, ds, cams)
     d = VinnOptions()

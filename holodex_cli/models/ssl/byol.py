@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from holodex_cli.models.ssl.base import Projected, SSLMethod, feature_dim
-from holodex_cli.models.ssl.heads import mlp
+from holodex_cli.models.mlp import mlp
 from holodex_cli.models.ssl.momentum import cosine_tau, ema_update, make_target
 
 

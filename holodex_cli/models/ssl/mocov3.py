@@ -16,7 +16,7 @@ from torch import nn
 
 from holodex_cli.models import distributed
 from holodex_cli.models.ssl.base import Projected, SSLMethod, feature_dim
-from holodex_cli.models.ssl.heads import mlp
+from holodex_cli.models.mlp import mlp
 from holodex_cli.models.ssl.momentum import cosine_tau, ema_update, make_target
 
 

@@ -14,7 +14,7 @@ from torch import nn
 
 from holodex_cli.models import distributed
 from holodex_cli.models.ssl.base import Projected, SSLMethod, feature_dim
-from holodex_cli.models.ssl.heads import mlp
+from holodex_cli.models.mlp import mlp
 
 
 def nt_xent_loss(z1: torch.Tensor, z2: torch.Tensor, temperature: float = 0.2) -> torch.Tensor:

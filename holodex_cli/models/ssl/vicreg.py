@@ -15,7 +15,7 @@ from torch import nn
 
 from holodex_cli.models import distributed
 from holodex_cli.models.ssl.base import Projected, SSLMethod, feature_dim
-from holodex_cli.models.ssl.heads import mlp
+from holodex_cli.models.mlp import mlp
 
 
 def variance_loss(x: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
