@@ -8,8 +8,6 @@ red until the task is fixed. A run stops as soon as the remaining seeded episode
 the verdict (``verdict_decided``), so each case gives the 50-episode run's pass or fail in less time.
 """
 
-import math
-
 import pytest
 
 from holodex_cli.io.ingest import ingest
@@ -17,6 +15,7 @@ from holodex_cli.sim.evaluate import evaluate
 from holodex_cli.sim.recorder import RecordConfig, record
 from holodex_cli.sim.references import reference_policy
 from holodex_cli.sim.tasks import task_names
+from tests.sim.verdicts import passes, verdict_decided
 
 EPISODES = 50
 EVAL_SEED = 7000
@@ -43,28 +42,6 @@ def demos(tmp_path_factory):
     return get
 
 
-def success_range(lo, hi, episodes=EPISODES):
-    """The success counts of ``episodes`` within the rate bounds ``lo..hi``."""
-    return math.ceil(lo * episodes - 1e-9), math.floor(hi * episodes + 1e-9)
-
-
-def verdict_decided(lo, hi, episodes=EPISODES):
-    """``evaluate``'s ``stop``: true once the episodes left cannot change pass or fail."""
-    least, most = success_range(lo, hi, episodes)
-
-    def decided(outcomes):
-        k, left = sum(o.success for o in outcomes), episodes - len(outcomes)
-        return k > most or k + left < least or (k >= least and k + left <= most)
-
-    return decided
-
-
-def passes(successes, run, lo, hi, episodes=EPISODES):
-    """Whether ``successes`` of the first ``run`` episodes pass whatever the others do."""
-    least, most = success_range(lo, hi, episodes)
-    return least <= successes and successes + (episodes - run) <= most
-
-
 def test_the_early_verdict_is_the_full_runs():
     import itertools
     from types import SimpleNamespace
@@ -85,8 +62,8 @@ def _check(task, name, demos):
     policy = reference_policy(name, demos=demos(task) if name in ("replay", "state-nn") else None)
     lo, hi = BOUNDS[name]
     result = evaluate(policy, task, episodes=EPISODES, seed=EVAL_SEED, objects="train",
-                      stop=verdict_decided(lo, hi))
-    assert passes(result.successes, result.episodes, lo, hi), (
+                      stop=verdict_decided(lo, hi, EPISODES))
+    assert passes(result.successes, result.episodes, lo, hi, EPISODES), (
         f"{name} on {task}: {result.successes} of the first {result.episodes} of {EPISODES} "
         f"episodes succeeded, outside the yardstick's {lo:.0%}..{hi:.0%} whatever the rest do")
 
@@ -115,7 +92,7 @@ def _cases():
         for name in REFERENCES:
             reason = KNOWN_FAILURES.get((task, name))
             marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-            yield pytest.param(task, name, marks=marks, id=f"{task}-{name}")
+            yield pytest.param(task, name, marks=marks, id=f"{task}/{name}")  # split per task
 
 
 @pytest.mark.slow

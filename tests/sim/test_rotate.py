@@ -169,7 +169,11 @@ def test_teacher_succeeds_and_random_does_not():
     task was added: teacher 58/60, random 0/50 (seed 0); teacher 60/60 on seed 1."""
     from holodex_cli.sim.evaluate import evaluate
 
-    teacher = evaluate("teacher", "rotate", episodes=50, seed=0, objects="all")
-    assert teacher.success_rate >= 0.9, teacher.successes
-    random = evaluate("random", "rotate", episodes=50, seed=0, objects="all")
-    assert random.success_rate <= 0.05, random.successes
+    from tests.sim.verdicts import passes, verdict_decided
+
+    teacher = evaluate("teacher", "rotate", episodes=50, seed=0, objects="all",
+                       stop=verdict_decided(0.9, 1.0))
+    assert passes(teacher.successes, teacher.episodes, 0.9, 1.0), teacher.successes
+    random = evaluate("random", "rotate", episodes=50, seed=0, objects="all",
+                      stop=verdict_decided(0.0, 0.05))
+    assert passes(random.successes, random.episodes, 0.0, 0.05), random.successes
