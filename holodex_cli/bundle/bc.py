@@ -59,7 +59,8 @@ def _head_onnx_fields(head: BCHead, input_dim: int, state_dim: int, path: Path) 
     return {"onnx": HEAD_ONNX, "onnx_max_abs_error": check["onnx_max_abs_error"]}
 
 
-def write_bc_bundle(directory: str | Path, model: BCModel, *, camera_preprocess: Mapping[str, CameraPreprocess],
+def write_bc_bundle(directory: str | Path, model: BCModel, *,
+                    camera_preprocess: Mapping[str, CameraPreprocess],
                     joint_names: list[str], rate_hz: float, k_ahead: int,
                     source: dict[str, Any] | None = None, command: str | None = None
                     ) -> dict[str, Any]:

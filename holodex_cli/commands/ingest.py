@@ -96,7 +96,8 @@ def register(app: typer.Typer) -> None:
 
         if camera:
             logging.getLogger(__name__).warning(CAMERA_DEPRECATED)
-        cfg = IngestConfig(cameras=parse_cameras([*camera_topic, *camera]), depth=parse_depth(depth), no_depth=no_depth,
+        cfg = IngestConfig(cameras=parse_cameras([*camera_topic, *camera]), depth=parse_depth(depth),
+                           no_depth=no_depth,
                            state=state, command=command, hz=hz, state_sync=state_sync, tolerance=tolerance,
                            min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size,
                            time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan,

@@ -82,7 +82,8 @@ class TrainConfig:
         if self.optimizer not in OPTIMIZERS:
             raise UsageError(f"unknown optimizer {self.optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
         if self.lr_schedule not in SCHEDULES:
-            raise UsageError(f"unknown lr schedule {self.lr_schedule!r}; choose one of {', '.join(SCHEDULES)}")
+            raise UsageError(f"unknown lr schedule {self.lr_schedule!r}; choose one of "
+                             f"{', '.join(SCHEDULES)}")
         if self.epochs is not None and self.steps is not None:
             raise UsageError("give either `epochs` or `steps`, not both")
         for name in ("epochs", "steps"):
