@@ -50,6 +50,11 @@ class QuickstartConfig:
     seed: int = 0
     device: str = "cpu"
 
+    def validate(self) -> "QuickstartConfig":
+        """Its settings become a sweep's: that config's checks, before any work is done."""
+        _sweep_config(self, [self.camera] if self.camera else []).validate()
+        return self
+
 
 def _has_recordings(d: Path) -> bool:
     return any(p.suffix in (".mcap", ".bag", ".db3") or (p / "metadata.yaml").is_file()
@@ -146,7 +151,7 @@ def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
     from holodex_cli.reporting.report import build_report
     from holodex_cli.runtime import Policy
 
-    cfg = dataclasses.replace(config) if config is not None else QuickstartConfig()
+    cfg = (dataclasses.replace(config) if config is not None else QuickstartConfig()).validate()
     data = find_data_samples(cfg.data)
     out = Path(out)
     _prepare_out(out, overwrite)

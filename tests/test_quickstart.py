@@ -54,3 +54,14 @@ def test_quickstart_refuses_an_existing_output(recordings, tmp_path):
 def test_missing_data_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="no such recordings directory"):
         find_data_samples(tmp_path / "nope")
+
+
+def test_bad_settings_fail_before_anything_is_written(recordings, tmp_path):
+    from holodex_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match="`sim_episodes` must be >= 0, got -1"):
+        run_quickstart(tmp_path / "qs", QuickstartConfig(data=str(recordings), sim_episodes=-1))
+    with pytest.raises(UsageError, match="unknown algorithm"):
+        QuickstartConfig(algo="dino").validate()
+    assert not (tmp_path / "qs").exists()
+    assert QuickstartConfig().validate().algo == "byol"

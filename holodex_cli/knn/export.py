@@ -42,6 +42,16 @@ class ExportConfig:
     options: VinnOptions = field(default_factory=VinnOptions)
     quantize: str | None = None  # "int8": also an int8 encoder (an option at load)
 
+    def validate(self) -> "ExportConfig":
+        if self.quantize is not None and self.quantize not in QUANTIZE:
+            raise UsageError(f"unknown quantization {self.quantize!r}; choose "
+                             f"{', '.join(QUANTIZE)} (or none)")
+        try:
+            self.options.validate()
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        return self
+
 
 def resolve_options(given: Mapping[str, Any] | VinnOptions | None, default_k_ahead: int) -> VinnOptions:
     """Defaults, then the given (non-None) options; k_ahead defaults to the index's."""
@@ -97,8 +107,7 @@ def export_policy(index_path: str | Path, out: str | Path,
     """Write a VINN bundle from an index directory; returns a summary. ``quantize="int8"``
     also writes an int8 encoder (module docstring), or fails with UsageError saying why."""
     index_path = Path(index_path)
-    if quantize is not None and quantize not in QUANTIZE:
-        raise UsageError(f"unknown quantization {quantize!r}; choose {', '.join(QUANTIZE)} (or none)")
+    ExportConfig(index=str(index_path), quantize=quantize).validate()  # before any loading
     refuse_output_over_inputs(out, [index_path])
     art = load_index(index_path)
     index_k = int(art.manifest["config"]["k_ahead"])

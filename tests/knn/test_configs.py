@@ -1,9 +1,12 @@
-"""IndexConfig validates itself, naming its fields (the command layer shows them as flags)."""
+"""IndexConfig and ExportConfig validate themselves, naming their fields (the command layer
+shows them as flags)."""
 
 import pytest
 
 from holodex_cli.errors import UsageError
+from holodex_cli.knn.export import ExportConfig
 from holodex_cli.knn.index_store import IndexConfig
+from holodex_cli.vinn_core.options import VinnOptions
 
 
 @pytest.mark.parametrize("changes, message", [
@@ -24,3 +27,11 @@ def test_defaults_and_unset_fields_pass():
     cfg = IndexConfig()
     assert cfg.validate() is cfg
     IndexConfig(k_ahead=0, threads=None, ivf_nlist=None, index_type="hnsw").validate()
+
+
+def test_export_config_checks_the_quantization_and_the_rule():
+    assert ExportConfig(quantize="int8").validate().quantize == "int8"
+    with pytest.raises(UsageError, match="unknown quantization 'fp4'; choose int8 \\(or none\\)"):
+        ExportConfig(quantize="fp4").validate()
+    with pytest.raises(UsageError, match="`buffer` must be an integer >= 0, got -1"):
+        ExportConfig(options=VinnOptions(buffer=-1)).validate()
