@@ -207,13 +207,13 @@ def sim_reference(cell_policy: str, dataset_path: Any) -> Any:
 
 
 def sim_evaluate(policy: Any, task: str, episodes: int, seed: int, objects: str,
-                 progress: ProgressFactory = null_progress, ramp: bool = True) -> dict[str, Any]:
+                 progress: ProgressFactory = null_progress, control: str = "ramp") -> dict[str, Any]:
     """Closed-loop success of ``policy`` (a PolicyLike, or the sim's "teacher" / "random") on
-    ``objects`` ("train" or "unseen"); ``ramp`` as ``sim.evaluate.evaluate``'s."""
+    ``objects`` ("train" or "unseen"); ``control`` is the sweep's ``sim_control`` (ramp | step)."""
     from holodex_cli.sim.evaluate import evaluate
 
     r = evaluate(policy, task, episodes=episodes, seed=seed, objects=objects, progress=progress,
-                 ramp=ramp)
+                 ramp=control == "ramp")
     return {"objects": objects, "episodes": int(r.episodes), "successes": int(r.successes),
             "retrieval": r.retrieval,
             "rate": float(r.success_rate), "ci95": [float(v) for v in r.ci95],

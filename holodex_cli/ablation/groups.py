@@ -185,7 +185,7 @@ def _sim_reference_cell(ctx: SweepContext, cell: Cell) -> dict:
     with ctx.timed("sim"):
         for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
             out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects,
-                                                 ramp=cfg.sim_control == "ramp")
+                                                 control=cfg.sim_control)
             ctx.counters["sim_reference_evaluations"] += 1
     rec["sim"] = out
     return rec
@@ -246,7 +246,7 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
             for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
                 # no bar per evaluation: the sweep's own bar shows the cells
                 out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects, ramp=cfg.sim_control == "ramp")
+                                                     objects, control=cfg.sim_control)
                 ctx.counters["sim_evaluations"] += 1
         rec["sim"] = out
 

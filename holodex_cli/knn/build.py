@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from holodex_cli.artefact_kinds import INDEX
+from holodex_cli.camera_preprocess import preprocess_dicts
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
                                    refuse_output_over_inputs, sha256_file)
 from holodex_cli.errors import UsageError
@@ -23,7 +24,6 @@ from holodex_cli.vinn_core.faiss_index import (make_faiss_index, resolve_index_t
                                                write_index)
 from holodex_cli.vinn_core.tables import frame_tables
 from holodex_cli.models.device import resolve_device
-from holodex_cli.camera_preprocess import preprocess_dicts
 from holodex_cli.models.encoder_store import (WEIGHTS, EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
 from holodex_cli.progress import ProgressFactory, null_progress

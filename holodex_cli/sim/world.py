@@ -40,11 +40,6 @@ class SimWorld:
                           for f in hand_mjcf.FINGERS}
         self.tip_geoms = {f: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{f}_tip")
                           for f in hand_mjcf.FINGERS}
-        first = int(self.actuator_ids[0])
-        contiguous = np.array_equal(self.actuator_ids, np.arange(first, first + len(JOINT_NAMES)))
-        # a view of the actuators' ctrl entries where they are contiguous: a per-step write
-        # without fancy indexing (the ramped targets write one row per physics step)
-        self._ctrl = self.data.ctrl[first:first + len(JOINT_NAMES)] if contiguous else None
         self.timestep = float(m.opt.timestep)
         self.max_image_size = int(max_image_size)
         self._renderer = None
@@ -91,10 +86,7 @@ class SimWorld:
 
     def put_target(self, q: np.ndarray) -> None:
         """Set a target already clipped (a ``target_ramp`` row): the per-step fast path."""
-        if self._ctrl is not None:
-            self._ctrl[:] = q
-        else:
-            self.data.ctrl[self.actuator_ids] = q
+        self.data.ctrl[self.actuator_ids] = q
 
     def step(self, n: int = 1) -> None:
         mujoco.mj_step(self.model, self.data, nstep=int(n))

@@ -112,8 +112,8 @@ def test_changed_protocol_is_refused_on_resume(full_sweep, sweep_dataset, tmp_pa
 
 
 def test_a_sweep_scored_on_another_rig_is_refused_on_resume(full_sweep, sweep_dataset, tmp_path):
-    # the sim's control and VINN's target are protocol: a sweep of a release that stepped the
-    # targets (and so stored neither field) is not resumed with ramped ones
+    # the sim's control and VINN's target are protocol: a sweep scored with ramped targets is
+    # not resumed with stepped ones
     import json
 
     out = tmp_path / "old"
