@@ -322,7 +322,8 @@ def bench_serve(path: Path, local, images, states, calls: int) -> None:
 
 
 def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
-    """An IVF index over the same embeddings: search time and recall@1 against the flat one.
+    """The previous auto IVF rule (nlist about sqrt N, nprobe 16) and HNSW over the same
+    embeddings: search time and recall@1 against the flat one (bench_ivf.py has the whole grid).
 
     Queries are stored embeddings plus small noise (0.3 of the embeddings' per-dimension spread:
     a live frame near a demo frame); on random
@@ -332,7 +333,7 @@ def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
 
     emb = flat.reconstruct_n(0, flat.ntotal)
     t = time.perf_counter()
-    ivf = make_faiss_index(emb, "ivf", ivf_nprobe=8)
+    ivf = make_faiss_index(emb, "ivf", ivf_nlist=round(flat.ntotal ** 0.5), ivf_nprobe=16)
     build_s = time.perf_counter() - t
     search = NeighbourSearch(ivf, flat_policy.tables["state"], flat_policy.vinn_options,
                             episode=flat_policy.tables["episode"], next_row=flat_policy.next_row)
@@ -342,7 +343,7 @@ def bench_ivf(flat, flat_policy, calls: int, rng) -> None:
     times = timed(lambda i: search.search(queries[i % 256], state), calls * 5)
     truth = flat.search(queries, 1)[1][:, 0]
     found = ivf.search(queries, 1)[1][:, 0]
-    row(flat.ntotal, "search", f"IVF nlist {ivf.nlist}, nprobe 8 (the old default)", times,
+    row(flat.ntotal, "search", f"IVF nlist {ivf.nlist}, nprobe 16 (the previous default)", times,
         f"  recall@1 {np.mean(truth == found):.3f}, built in {build_s:.1f} s")
     del ivf, search
     t = time.perf_counter()

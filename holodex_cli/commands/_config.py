@@ -51,7 +51,9 @@ class Saved:
     dict to ``KEY=VALUE`` pairs). ``ignore``: saved fields that no option sets and that do not
     change the result (the inputs, which are arguments; the output; fields resolved from
     others). ``fixed``: library-only settings with the value the command always uses; a saved
-    config with another value cannot be remade from the command line (an error). Any other
+    config with another value cannot be remade from the command line (an error), unless
+    ``superseded`` lists it: a value an older release's command always used for that setting,
+    read as today's (the rule that replaced it, e.g. IVF's probe count). Any other
     saved field is an error too, so a field added to a config without a table entry is caught.
     ``inputs``: manifest -> [(role, path, option)] of the inputs the artefact was made from
     (option None: a positional argument, in order), for ``holodex rerun``.
@@ -63,6 +65,7 @@ class Saved:
     fields: dict[str, Union[str, tuple[str, Convert]]]
     ignore: frozenset = frozenset()
     fixed: dict[str, Any] = dataclasses.field(default_factory=dict)
+    superseded: dict[str, tuple] = dataclasses.field(default_factory=dict)
     inputs: Callable[[dict], list[tuple[str, str, Optional[str]]]] = lambda m: []
     # extra options for a rerun (e.g. no checkpoints beside --out), or manifest -> those options
     rerun_options: Union[tuple[str, ...], Callable[[dict], tuple[str, ...]]] = ()
@@ -244,7 +247,7 @@ def from_manifest(path: Path, manifest: dict, saved: Optional[Saved], name: str)
         if field in saved.ignore:
             continue
         if field in saved.fixed:
-            if value != saved.fixed[field]:
+            if value != saved.fixed[field] and value not in saved.superseded.get(field, ()):
                 raise UsageError(f"--config: saved field {saved.section}.{field} is {value!r}, which "
                                  f"no option of {name} sets (it always uses "
                                  f"{saved.fixed[field]!r})", path=path)

@@ -15,9 +15,11 @@ SAVED = Saved(
     fields={"cameras": "camera", "episodes": ("episodes", index_list), "index_type": "index",
             "k_ahead": "k-ahead", "batch_size": "batch-size", "device": "device",
             "threads": "threads"},
-    # FAISS parameters only the library sets, at these values from the command line
+    # FAISS parameters only the library sets, at these values from the command line (None: the
+    # auto rule by index size); earlier releases always probed 16 IVF lists
     fixed={"hnsw_m": 32, "hnsw_ef_construction": 40, "hnsw_ef_search": 64, "ivf_nlist": None,
-           "ivf_nprobe": 16},
+           "ivf_nprobe": None},
+    superseded={"ivf_nprobe": (16,)},
     inputs=lambda m: provenance_inputs(m, ("dataset", None), ("encoder", "--encoder")))
 
 

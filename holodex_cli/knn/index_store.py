@@ -53,18 +53,18 @@ class IndexConfig:
     hnsw_m: int = 32
     hnsw_ef_construction: int = 40
     hnsw_ef_search: int = 64
-    ivf_nlist: int | None = None  # None: about sqrt(N)
-    ivf_nprobe: int = 16
+    ivf_nlist: int | None = None  # None: one list per 50 frames (faiss_index.auto_nlist)
+    ivf_nprobe: int | None = None  # None: faiss_index.auto_nprobe(nlist)
 
     def validate(self) -> "IndexConfig":
         """The checks that need no inputs (the frame count's come with the dataset)."""
         if self.index_type not in INDEX_TYPES + ("auto",):
             raise UsageError(f"unknown index type {self.index_type!r}; choose one of auto, "
                              f"{', '.join(INDEX_TYPES)}")
-        for name in ("batch_size", "hnsw_m", "hnsw_ef_construction", "hnsw_ef_search", "ivf_nprobe"):
+        for name in ("batch_size", "hnsw_m", "hnsw_ef_construction", "hnsw_ef_search"):
             if int(getattr(self, name)) < 1:
                 raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
-        for name in ("threads", "ivf_nlist"):
+        for name in ("threads", "ivf_nlist", "ivf_nprobe"):
             if getattr(self, name) is not None and int(getattr(self, name)) < 1:
                 raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
         if self.k_ahead is not None and int(self.k_ahead) < 0:

@@ -13,14 +13,14 @@ import faiss
 import numpy as np
 
 INDEX_TYPES = ("flat", "hnsw", "ivf")
-# "auto": exact search up to this many frames, IVF above. Exact search costs ~0.07-0.1 ms per 1k
-# 512-d frames on one core (p50 / p99 0.71 / 1.08 ms at 10k on an idle machine: over the 1 ms
-# target), so from 5k frames IVF (nlist ~sqrt N, nprobe 16) takes over. Measured on one core
-# under load ~5 (bench/bench_runtime.py, README), p50 / p99: at 10k 0.33 / 0.63 ms against
-# flat's 0.70 / 1.24 ms; at 100k 1.26 / 1.86 ms. recall@1 against exact search, stored embeddings + noise of
-# 0.3 their spread: 1.000 at 10k and 100k (0.6: 1.000 at 10k, 0.978 at 100k); held-out episodes
-# of ResNet-18 features of the sim sample, the same probed fraction as at 10k: 0.999 (nprobe 8
-# there: 0.990, hence 16). HNSW (M 32) reached recall@1 0.71 at 100k on random embeddings.
+# "auto": exact search up to this many frames, IVF above. Exact search costs ~0.1 ms per 1k 512-d
+# frames on one core (p50 / p99 1.06 / 1.45 ms at 10k on an idle machine: over the 1 ms target).
+# IVF lists hold ~IVF_LIST_FRAMES frames and auto_nprobe of them are probed: the ablation in
+# bench/bench_ivf.py (README "Benchmarks") against the previous rule (nlist ~sqrt N, nprobe 16),
+# one core, VINN's own search: at 100k random embeddings recall@1 0.976 -> 0.998 at noise 0.6
+# of their spread, and on trajectory-like embeddings (random walks) p50 6.8 -> 1.2 ms, since
+# ~sqrt N lists over clustered data are uneven and the probed ones are the big ones.
+# HNSW (M 32) reached recall@1 0.71 at 100k on random embeddings.
 AUTO_FLAT_MAX = 5_000
 
 
@@ -36,15 +36,29 @@ def set_faiss_threads(threads: int) -> None:
     faiss.omp_set_num_threads(int(threads))
 
 
+IVF_LIST_FRAMES = 50  # frames per IVF list in the auto rule (FAISS wants >= 39 to train one)
+
+
 def auto_nlist(n: int) -> int:
-    """IVF list count: about sqrt(N), but at least 39 training points per list (FAISS' rule)."""
-    return max(1, min(int(round(math.sqrt(max(n, 1)))), n // 39))
+    """IVF list count: one list per ``IVF_LIST_FRAMES`` frames."""
+    return max(1, int(n) // IVF_LIST_FRAMES)
+
+
+def auto_nprobe(nlist: int) -> int:
+    """IVF lists probed per query: 32, and 0.55 sqrt(nlist) from 3386 lists (169k frames) on.
+
+    32 of 10k frames' 200 lists is the 16% that the previous rule probed there (its recall on
+    real ResNet-18 features: README); at 100k random embeddings 32 of 2000 gave recall@1 0.998
+    at noise 0.6, and 0.55 sqrt(nlist) keeps the probes growing with the lists beyond.
+    """
+    return max(1, min(int(nlist), max(32, math.ceil(0.55 * math.sqrt(max(int(nlist), 1))))))
 
 
 def make_faiss_index(embeddings: np.ndarray, index_type: str = "flat", *, hnsw_m: int = 32,
                      hnsw_ef_construction: int = 40, hnsw_ef_search: int = 64,
-                     ivf_nlist: int | None = None, ivf_nprobe: int = 16) -> faiss.Index:
-    """Build and fill an index over (N, E) float32 embeddings; row i gets id i.
+                     ivf_nlist: int | None = None, ivf_nprobe: int | None = None) -> faiss.Index:
+    """Build and fill an index over (N, E) float32 embeddings; row i gets id i. IVF's list and
+    probe counts default to ``auto_nlist`` / ``auto_nprobe``.
 
     IVF indices get a direct map so that stored vectors can be read back (``reconstruct``),
     which the self-retrieval check uses.
@@ -67,7 +81,7 @@ def make_faiss_index(embeddings: np.ndarray, index_type: str = "flat", *, hnsw_m
         index = faiss.IndexIVFFlat(quantizer, dim, nlist, faiss.METRIC_L2)
         index.cp.seed = 1234  # k-means seed: the same embeddings give the same lists
         index.train(x)
-        index.nprobe = min(int(ivf_nprobe), nlist)
+        index.nprobe = auto_nprobe(nlist) if ivf_nprobe is None else min(int(ivf_nprobe), nlist)
     else:
         raise ValueError(f"unknown index type {index_type!r}; choose one of {', '.join(INDEX_TYPES)}")
     index.add(x)

@@ -260,6 +260,26 @@ def test_a_saved_encoder_config_reads_back_as_train_encoder_options(tmp_path):
                  "opt": ["temperature=0.2"]}  # steps: from the epochs; resume/overwrite: never
 
 
+def test_an_index_saved_before_the_auto_probe_rule_reads_back_and_other_probe_counts_do_not(tmp_path):
+    """Earlier releases saved ``ivf_nprobe`` 16, which build-index always used then: it reads as
+    today's auto rule. A value no release's command used cannot be remade from the command line."""
+    import dataclasses
+
+    from holodex_cli.errors import UsageError
+    from holodex_cli.knn.index_store import IndexConfig
+
+    cfg = dataclasses.asdict(IndexConfig(cameras=["cam_1"], episodes=[0, 2], index_type="ivf", k_ahead=2))
+    for nprobe in (None, 16):
+        v = _read_saved(tmp_path, "idx.json", {"kind": "index", "format_version": 1,
+                                               "config": {**cfg, "ivf_nprobe": nprobe}})
+        assert v == {"camera": ["cam_1"], "episodes": "0,2", "index": "ivf", "k_ahead": 2,
+                     "batch_size": 64, "device": "cpu"}
+    with pytest.raises(UsageError, match=r"saved field config.ivf_nprobe is 8, which no option of "
+                                         r"holodex build-index sets \(it always uses None\)"):
+        _read_saved(tmp_path, "idx.json", {"kind": "index", "format_version": 1,
+                                           "config": {**cfg, "ivf_nprobe": 8}})
+
+
 def test_a_list_for_a_single_valued_option_is_named_as_such(tmp_path, capsys, recording):
     (tmp_path / "c.toml").write_text("size = [16]\n")
     rc, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--config", tmp_path / "c.toml")

@@ -118,6 +118,16 @@ def test_altered_encoder_and_index_are_refused(setup, tmp_path):
         load_index(tmp_path / "idx2")
 
 
+def test_the_auto_ivf_rule_probes_more_lists_as_they_grow():
+    """The rule bench/bench_ivf.py measured: 50 frames per list; 32 probes up to 3385 lists,
+    then 0.55 sqrt(nlist)."""
+    from holodex_cli.vinn_core.faiss_index import auto_nlist, auto_nprobe
+
+    assert [auto_nlist(n) for n in (1, 49, 50, 6_000, 10_000, 100_000)] == [1, 1, 1, 120, 200, 2_000]
+    assert [auto_nprobe(n) for n in (1, 5, 32, 200, 2_000, 3_385, 3_386, 20_000)] == \
+        [1, 5, 32, 32, 32, 32, 33, 78]
+
+
 def test_auto_index_is_exact_for_small_databases_and_ivf_for_large_ones(setup, tmp_path):
     from holodex_cli.vinn_core.faiss_index import AUTO_FLAT_MAX, resolve_index_type
 
@@ -131,5 +141,7 @@ def test_auto_index_is_exact_for_small_databases_and_ivf_for_large_ones(setup, t
     assert resolve_index_type("auto", 10_000) == "ivf"  # exact search there misses p99 <= 1 ms
     emb = np.random.default_rng(0).standard_normal((6000, 8)).astype(np.float32)
     ivf = make_faiss_index(emb, "ivf")
-    assert search_params(ivf) == {"nprobe": 16, "nlist": 77}  # the default probes ~1/5 of the lists
+    assert search_params(ivf) == {"nprobe": 32, "nlist": 120}  # one list per 50 frames
+    assert search_params(make_faiss_index(emb, "ivf", ivf_nlist=10, ivf_nprobe=30)) == \
+        {"nprobe": 10, "nlist": 10}  # capped at the list count
     assert resolve_index_type("hnsw", 10) == "hnsw"

@@ -190,6 +190,6 @@ def test_search_knobs_of_approximate_indices(tmp_path):
     path = make_bundle(tmp_path, ds, index_type="ivf", ivf_nlist=2)
     p = Policy.load(path, nprobe=1)
     assert p.index.nprobe == 1 and p.bundle.manifest["vinn"]["index_params"]["nlist"] == 2
-    assert Policy.load(path).index.nprobe == 2  # as built (16, capped at nlist)
+    assert Policy.load(path).index.nprobe == 2  # as built (auto: 32, capped at nlist)
     a = p.act(frame(ds, 33), ds.states[33])
     assert np.isfinite(a).all() and len(p.explain()) == p.vinn_options.k
