@@ -20,6 +20,7 @@ from holodex_cli.artifacts import provenance
 from holodex_cli.errors import UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.vinn_core.options import VinnOptions
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,10 @@ def prepare(dataset_path: str | Path, config: SweepConfig) -> tuple[Dataset, Swe
     sizes = resolve_demos(config.demos, n_train)
     if config.policy_k is not None and config.policy_k not in config.k:
         raise UsageError(f"`policy_k` {config.policy_k} must be one of `k` {config.k}")
+    try:  # before any cell: the VINN bundles would refuse it
+        VinnOptions(target=config.target).target_source(dataset.commands is not None)
+    except ValueError as e:
+        raise UsageError(str(e), path=dataset.path) from None
     config.sim_task, sim_note = _resolve_sim(config, dataset)
     return dataset, config, sizes, sim_note
 

@@ -127,6 +127,8 @@ def test_a_sweep_scored_on_another_rig_is_refused_on_resume(full_sweep, sweep_da
 @pytest.mark.parametrize("changes, message", [
     (dict(sim_control="jump"), "`sim_control` must be one of ramp, step, got 'jump'"),
     (dict(target="plan"), "unknown `target` 'plan'"),
+    (dict(target="command"), "`target` command needs the commanded joint targets, and these demos "
+                             "have none"),  # before the first cell, not at its bundle
     (dict(algos=["byol", "dino"]), "unknown algorithm.*dino.*byol, simclr, vicreg, mocov3"),
     (dict(policies=["vinn", "gail"]), "unknown policy.*gail"),
     (dict(demos=[1, 10]), "`demos` 10 asks for more demos than exist.*at most 4"),
