@@ -135,6 +135,19 @@ def _on_signal(signum: int, frame: object) -> None:
     raise Interrupted(signum)
 
 
+def _redeliver(unraisable: object) -> None:
+    """``sys.unraisablehook``: an ``Interrupted`` raised while Python ran a callback whose
+    exceptions it ignores (a weakref callback in the import machinery, a ``__del__``) is lost
+    there, with a traceback on stderr. Send the signal again instead, from another thread, so
+    that it lands once the callback has returned: the command still unwinds, quietly."""
+    exc = getattr(unraisable, "exc_value", None)
+    if isinstance(exc, Interrupted) and _received:
+        _received.clear()  # the signal sent again is the first, not a second one
+        threading.Timer(0.001, os.kill, (os.getpid(), exc.signum)).start()
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 @contextlib.contextmanager
 def _signal_handlers() -> Iterator[None]:
     _received.clear()
@@ -142,11 +155,13 @@ def _signal_handlers() -> Iterator[None]:
         yield
         return
     old = {s: signal.signal(s, _on_signal) for s in _SIGNAL_NAMES}
+    old_hook, sys.unraisablehook = sys.unraisablehook, _redeliver
     try:
         yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        sys.unraisablehook = old_hook
 
 
 def _interrupted(signum: int | None = None) -> None:

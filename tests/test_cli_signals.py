@@ -120,6 +120,36 @@ def test_sigterm_in_process_unwinds_like_ctrl_c(monkeypatch, tmp_path, capsys, r
     assert signal.getsignal(signal.SIGTERM) == before  # handlers restored after main()
 
 
+def test_a_signal_lost_in_a_callback_is_sent_again_and_still_unwinds(monkeypatch, tmp_path, capsys,
+                                                                     recording):
+    """A signal whose handler ran inside a weakref callback (as one did in the import machinery)
+    raised where Python ignores exceptions: it printed a traceback and the command ran on. Now
+    the signal comes again, outside the callback, and the command unwinds with one line."""
+    import weakref
+
+    import holodex_cli.io.ingest as ingest_mod
+
+    class Thing:
+        pass
+
+    def swallowed(self, src):
+        (self.tmp / "half-written").write_bytes(b"x")
+        thing = Thing()
+        ref = weakref.ref(thing, lambda _: cli._on_signal(signal.SIGTERM, None))  # noqa: F841
+        del thing  # the callback raises Interrupted, which Python ignores
+        time.sleep(5)
+        raise AssertionError("the signal was not sent again")
+
+    monkeypatch.setattr(ingest_mod._Context, "episode", swallowed)
+    before = sys.unraisablehook
+    with pytest.raises(SystemExit) as e:
+        main(["-q", "ingest", str(recording), "--out", str(tmp_path / "ds")])
+    assert e.value.code == 143
+    assert capsys.readouterr().err.strip() == "error: interrupted (SIGTERM); no partial output was kept"
+    assert not _partials(tmp_path) and not (tmp_path / "ds").exists()
+    assert sys.unraisablehook is before  # restored after main()
+
+
 def test_exit_codes_raised_by_commands_are_kept(monkeypatch, capsys):
     @cli.app.command("_exit_test", hidden=True)
     def _exit_test(code: int = typer.Option(0, "--code")) -> None:
