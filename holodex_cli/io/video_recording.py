@@ -27,6 +27,7 @@ from holodex_cli.errors import InputError, UsageError
 from holodex_cli.io.images import ImageDecodeError
 from holodex_cli.io.messages import RAW_IMAGE, normalise_type
 from holodex_cli.io.recording import RawMessage, Recording, ReadStats, TopicInfo, Truncation, UndecodableTopic
+from holodex_cli.io.run_ahead import run_ahead
 from holodex_cli.io.video_codec import codec_of, frame_flags, h264_flags, open_decoder, to_rgb
 from holodex_cli.io.video_config import METADATA_RECORD, VideoConfig
 from holodex_cli.io.video_decode import GopDecoder, Packet
@@ -199,13 +200,37 @@ class VideoRecording(Recording):
         topics = list(topics)
         base_topics = [t for t in topics if t not in self.tracks]
         its: list[Iterator[RawMessage]] = []
-        if base_topics:
-            its.append(self._base_messages(base_topics, plan or {}))
-        its += [self._track_messages(t, (plan or {}).get(t)) for t in topics if t in self.tracks]
-        if len(its) == 1:
-            yield from its[0]
-        elif its:
-            yield from heapq.merge(*its, key=lambda m: m.log_time)
+        plan = plan or {}
+        in_recording = [t for t in base_topics if t in plan]  # CompressedVideo to decode
+        files = [t for t in topics if t in self.tracks and plan.get(t) is not None]
+        if len(in_recording) + len(files) > 1:
+            # several streams to decode: one thread and one decoder thread each (run_ahead); a
+            # stream in the recording reads the file on its own (cheap next to decoding)
+            threads = self.cfg.threads or 1
+            its += [run_ahead(lambda t=t: self._base_messages([t], {t: plan[t]}, threads),
+                              name=f"decode {t}") for t in in_recording]
+            its += [run_ahead(lambda t=t: self._track_messages(t, plan[t], threads), name=f"decode {t}")
+                    for t in files]
+            rest = [t for t in base_topics if t not in plan]
+            if rest:
+                its.append(self._base_messages(rest, {}, self.cfg.threads))
+            its += [self._track_messages(t, None, self.cfg.threads)
+                    for t in topics if t in self.tracks and t not in files]
+        else:
+            if base_topics:
+                its.append(self._base_messages(base_topics, plan, self.cfg.threads))
+            its += [self._track_messages(t, plan.get(t), self.cfg.threads)
+                    for t in topics if t in self.tracks]
+        try:
+            if len(its) == 1:
+                yield from its[0]
+            elif its:
+                yield from heapq.merge(*its, key=lambda m: m.log_time)
+        finally:  # stops the run-ahead threads when the reader stops early
+            for it in its:
+                close = getattr(it, "close", None)
+                if close is not None:
+                    close()
 
     def _codec(self, topic: str, msg: Any) -> str:
         if topic not in self._codecs:
@@ -217,7 +242,8 @@ class VideoRecording(Recording):
             self.report.setdefault(topic, {})["codec"] = codec
         return self._codecs[topic]
 
-    def _base_messages(self, topics: list[str], plan: dict[str, set[int]]) -> Iterator[RawMessage]:
+    def _base_messages(self, topics: list[str], plan: dict[str, set[int]], threads: int
+                       ) -> Iterator[RawMessage]:
         decoders: dict[str, GopDecoder] = {}
         log_times: dict[str, dict[int, int]] = {t: {} for t in plan}
         done: dict[str, set[int]] = {t: set() for t in plan}
@@ -230,7 +256,7 @@ class VideoRecording(Recording):
             codec = self._codec(m.topic, msg)
             dec = decoders.get(m.topic)
             if dec is None:
-                dec = decoders[m.topic] = GopDecoder(open_decoder(codec, self.path, threads=self.cfg.threads),
+                dec = decoders[m.topic] = GopDecoder(open_decoder(codec, self.path, threads=threads),
                                                      wanted)
             data = _payload(msg)
             if codec == "h264":  # (one pass over the NAL units: flags and the B-slice check)
@@ -255,14 +281,14 @@ class VideoRecording(Recording):
                 why = dec.failed.get(o, "the decoder gave no frame") if dec else "not in the recording"
                 yield RawMessage(topic, log_times[topic].get(o, 0), o, DecodedFrame(None, why))
 
-    def _track_messages(self, topic: str, wanted: set[int] | None) -> Iterator[RawMessage]:
+    def _track_messages(self, topic: str, wanted: set[int] | None, threads: int) -> Iterator[RawMessage]:
         track = self.tracks[topic]
         times = self._offsets[topic] + track.pts_ns
         if wanted is None:  # the timing pass: one stamped message per frame
             for k, t in enumerate(times.tolist()):
                 yield RawMessage(topic, t, k, _STAMP.pack(t))
             return
-        for o, frame, why in track.decode(wanted, self.cfg.threads):
+        for o, frame, why in track.decode(wanted, threads):
             yield RawMessage(topic, int(times[o]), o, DecodedFrame(frame, why))
 
     def _make_decoder(self, topic: str) -> Callable[[bytes], Any]:

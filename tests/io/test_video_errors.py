@@ -98,9 +98,11 @@ def test_video_needs_the_extra(tmp_path, monkeypatch):
         ingest([path], tmp_path / "ds", IngestConfig())
 
 
-def test_compressed_video_with_b_frames_is_one_clear_error(tmp_path, capsys):
-    path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=2.0),
-                                 [VideoCam("/cam_1/video", gop=10, bframes=2)])
+@pytest.mark.parametrize("clean_cams", [0, 1])  # 1: decoded side by side, raised in its thread
+def test_compressed_video_with_b_frames_is_one_clear_error(tmp_path, capsys, clean_cams):
+    cams = [VideoCam("/cam_1/video", gop=10, bframes=2)] + \
+        [VideoCam(f"/cam_{i + 2}/video", gop=10) for i in range(clean_cams)]
+    path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=2.0), cams)
     code, _, err = run_cli(["ingest", str(path), "-o", str(tmp_path / "ds")], capsys)
     assert code == EXIT_INPUT and str(path) in err and "holds a B-frame" in err and "bframes=0" in err
     assert "Traceback" not in err and not (tmp_path / "ds").exists()
