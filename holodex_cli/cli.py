@@ -143,8 +143,11 @@ def _redeliver(unraisable: object) -> None:
     exc = getattr(unraisable, "exc_value", None)
     if isinstance(exc, Interrupted) and _received:
         _received.clear()  # the signal sent again is the first, not a second one
-        threading.Timer(0.001, os.kill, (os.getpid(), exc.signum)).start()
-        return
+        try:  # (its handler must not run in here: the timer waits until this hook has returned)
+            threading.Timer(0.01, os.kill, (os.getpid(), exc.signum)).start()
+            return
+        except RuntimeError:  # no new threads (the interpreter is shutting down)
+            _received.append(exc.signum)
     sys.__unraisablehook__(unraisable)
 
 
