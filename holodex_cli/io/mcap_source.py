@@ -149,6 +149,10 @@ class McapRecording(Recording):
         return self._size
 
     # -- reading -----------------------------------------------------------------------------
+    @property
+    def concurrent_reads(self) -> bool:
+        return True  # each ``messages`` call opens the file itself
+
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         wanted = set(topics)
         if not wanted:

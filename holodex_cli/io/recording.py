@@ -97,6 +97,12 @@ class Recording(abc.ABC):
         """The files that make up this recording (for hashing)."""
         return [self.path]
 
+    @property
+    def concurrent_reads(self) -> bool:
+        """Whether ``messages`` may run in several threads at once (each call reading the files
+        on its own); a reader sharing one handle or connection between calls says no."""
+        return False
+
     # -- reading -----------------------------------------------------------------------------
     @abc.abstractmethod
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
@@ -225,6 +231,10 @@ class ConcatRecording(Recording):
     @property
     def files(self) -> list[Path]:
         return [f for p in self.parts for f in p.files]
+
+    @property
+    def concurrent_reads(self) -> bool:
+        return all(p.concurrent_reads for p in self.parts)
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         offsets: dict[str, int] = {}

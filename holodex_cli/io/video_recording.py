@@ -201,19 +201,21 @@ class VideoRecording(Recording):
         base_topics = [t for t in topics if t not in self.tracks]
         its: list[Iterator[RawMessage]] = []
         plan = plan or {}
-        in_recording = [t for t in base_topics if t in plan]  # CompressedVideo to decode
+        # CompressedVideo streams to decode, each reading the recording on its own where the
+        # reader allows it (cheap next to decoding), and video files to decode
+        in_recording = [t for t in base_topics if t in plan] if self.base.concurrent_reads else []
         files = [t for t in topics if t in self.tracks and plan.get(t) is not None]
         if len(in_recording) + len(files) > 1:
-            # several streams to decode: one thread and one decoder thread each (run_ahead); a
-            # stream in the recording reads the file on its own (cheap next to decoding)
+            # several streams: one thread and one decoder thread each (run_ahead)
             threads = self.cfg.threads or 1
             its += [run_ahead(lambda t=t: self._base_messages([t], {t: plan[t]}, threads),
                               name=f"decode {t}") for t in in_recording]
             its += [run_ahead(lambda t=t: self._track_messages(t, plan[t], threads), name=f"decode {t}")
                     for t in files]
-            rest = [t for t in base_topics if t not in plan]
+            rest = [t for t in base_topics if t not in in_recording]
             if rest:
-                its.append(self._base_messages(rest, {}, self.cfg.threads))
+                its.append(self._base_messages(rest, {t: plan[t] for t in rest if t in plan},
+                                               self.cfg.threads))
             its += [self._track_messages(t, None, self.cfg.threads)
                     for t in topics if t in self.tracks and t not in files]
         else:

@@ -59,6 +59,28 @@ def test_compressed_video_ticks_take_the_right_frame(tmp_path, monkeypatch, flav
     assert report["codec"] == codec and report["time"] == "message timestamp"
 
 
+def test_compressed_video_of_a_reader_without_concurrent_reads_decodes_in_one_reader(tmp_path,
+                                                                                    monkeypatch):
+    """A reader that shares one handle between ``messages`` calls (a bag's) is read by one
+    thread: its CompressedVideo streams decode there, one after another, as exactly."""
+    from holodex_cli.io import video_recording
+    from holodex_cli.io.mcap_source import McapRecording
+
+    started = []
+    real = video_recording.run_ahead
+    monkeypatch.setattr(video_recording, "run_ahead",
+                        lambda make, **kw: started.append(kw["name"]) or real(make, **kw))
+    monkeypatch.setattr(McapRecording, "concurrent_reads", property(lambda self: False))
+    cams = [VideoCam("/cam_1/video", gop=12), VideoCam("/cam_2/video", gop=5, rate=10)]
+    path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=3.0), cams)
+    ingest([path], tmp_path / "ds", IngestConfig())
+    ds = Dataset.open(tmp_path / "ds")
+    assert started == []
+    for cam in cams:
+        name = cam.topic.split("/")[1]
+        assert frames_of(ds, name) == expected(cam.frame_times(3.0), ds.timestamps), name
+
+
 def test_only_the_frames_kept_ticks_need_are_decoded():
     """Decoding restarts at the keyframe before each wanted frame and stops at it."""
     from holodex_cli.io.video_codec import frame_flags, open_decoder
