@@ -23,8 +23,8 @@ class VideoConfig:
     offset: str | None = None
     tolerance_s: float = 1.0  # a video whose duration differs from the recording's by more is reported
     auto: bool = True  # also read ``<recording>/<topic with dots>.mp4`` beside the recording
-    # decoder threads per video; 0: FFmpeg chooses for one video, one each where several video
-    # files decode side by side (each in a thread of its own: faster than frame threads)
+    # decoder threads per video stream; 0: FFmpeg chooses for a lone stream, one each where
+    # several streams decode side by side (each in a thread of its own: faster than frame threads)
     threads: int = 0
 
     def __post_init__(self) -> None:
