@@ -148,7 +148,10 @@ def _redeliver(unraisable: object) -> None:
             return
         except RuntimeError:  # no new threads (the interpreter is shutting down)
             _received.append(exc.signum)
-    sys.__unraisablehook__(unraisable)
+    _unraisable_before[0](unraisable)
+
+
+_unraisable_before = [sys.__unraisablehook__]  # the hook _redeliver replaced, for everything else
 
 
 @contextlib.contextmanager
@@ -158,7 +161,10 @@ def _signal_handlers() -> Iterator[None]:
         yield
         return
     old = {s: signal.signal(s, _on_signal) for s in _SIGNAL_NAMES}
-    old_hook, sys.unraisablehook = sys.unraisablehook, _redeliver
+    old_hook = sys.unraisablehook
+    if old_hook is not _redeliver:  # (not when main() runs inside main())
+        _unraisable_before[0] = old_hook
+    sys.unraisablehook = _redeliver
     try:
         yield
     finally:
