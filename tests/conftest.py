@@ -17,6 +17,14 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 SPLIT_BY_FIRST_PARAM = ("tests/sim/test_references_bounds.py",)
 
 
+def xdist_scope(nodeid: str) -> str:
+    """The unit one worker runs: the test's module, or module::FIRST in SPLIT_BY_FIRST_PARAM."""
+    module, _, rest = nodeid.partition("::")
+    if module in SPLIT_BY_FIRST_PARAM and "[" in rest and "/" in rest:
+        return f"{module}::{rest.split('[', 1)[1].split('/', 1)[0]}"
+    return module
+
+
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
     """Every test module on one worker (they share module-scoped fixtures), except the reference
@@ -25,10 +33,7 @@ def pytest_xdist_make_scheduler(config, log):
 
     class ModuleScopes(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
-            module, _, rest = nodeid.partition("::")
-            if module in SPLIT_BY_FIRST_PARAM and "[" in rest and "/" in rest:
-                return f"{module}::{rest.split('[', 1)[1].split('/', 1)[0]}"
-            return module
+            return xdist_scope(nodeid)
 
     return ModuleScopes(config, log)
 
