@@ -201,28 +201,23 @@ class VideoRecording(Recording):
         base_topics = [t for t in topics if t not in self.tracks]
         its: list[Iterator[RawMessage]] = []
         plan = plan or {}
-        # CompressedVideo streams to decode, each reading the recording on its own where the
-        # reader allows it (cheap next to decoding), and video files to decode
+        # video streams to decode: several go one per thread with one decoder thread each
+        # (run_ahead); a CompressedVideo stream then reads the recording on its own (cheap next
+        # to decoding), where the reader allows it
         in_recording = [t for t in base_topics if t in plan] if self.base.concurrent_reads else []
         files = [t for t in topics if t in self.tracks and plan.get(t) is not None]
-        if len(in_recording) + len(files) > 1:
-            # several streams: one thread and one decoder thread each (run_ahead)
-            threads = self.cfg.threads or 1
-            its += [run_ahead(lambda t=t: self._base_messages([t], {t: plan[t]}, threads),
-                              name=f"decode {t}") for t in in_recording]
-            its += [run_ahead(lambda t=t: self._track_messages(t, plan[t], threads), name=f"decode {t}")
-                    for t in files]
-            rest = [t for t in base_topics if t not in in_recording]
-            if rest:
-                its.append(self._base_messages(rest, {t: plan[t] for t in rest if t in plan},
-                                               self.cfg.threads))
-            its += [self._track_messages(t, None, self.cfg.threads)
-                    for t in topics if t in self.tracks and t not in files]
-        else:
-            if base_topics:
-                its.append(self._base_messages(base_topics, plan, self.cfg.threads))
-            its += [self._track_messages(t, plan.get(t), self.cfg.threads)
-                    for t in topics if t in self.tracks]
+        apart = set(in_recording + files) if len(in_recording) + len(files) > 1 else set()
+        one = self.cfg.threads or 1  # decoder threads of a stream decoded apart
+        for t in in_recording if apart else []:
+            its.append(run_ahead(lambda t=t: self._base_messages([t], {t: plan[t]}, one),
+                                 name=f"decode {t}"))
+        rest = [t for t in base_topics if t not in apart]
+        if rest:
+            its.append(self._base_messages(rest, {t: plan[t] for t in rest if t in plan},
+                                           self.cfg.threads))
+        for t in (t for t in topics if t in self.tracks):
+            its.append(run_ahead(lambda t=t: self._track_messages(t, plan[t], one), name=f"decode {t}")
+                       if t in apart else self._track_messages(t, plan.get(t), self.cfg.threads))
         try:
             if len(its) == 1:
                 yield from its[0]

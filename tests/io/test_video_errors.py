@@ -13,7 +13,7 @@ from holodex_cli.errors import EXIT_INPUT, EXIT_LOSSY, EXIT_USAGE, InputError  #
 from holodex_cli.io.dataset import Dataset  # noqa: E402
 from holodex_cli.io.ingest import IngestConfig, ingest  # noqa: E402
 from tests.io.recordings import Spec, write_recording  # noqa: E402
-from tests.io.test_video_ingest import frames_of, run_cli  # noqa: E402
+from tests.io.test_video_ingest import decoded_apart, frames_of, run_cli  # noqa: E402,F401 (a fixture)
 from tests.io.videos import VideoCam, beside, expected, write_video_file, write_video_recording  # noqa: E402
 
 TOPIC = "/cam_1/color/image_raw"
@@ -99,10 +99,11 @@ def test_video_needs_the_extra(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("clean_cams", [0, 1])  # 1: decoded side by side, raised in its thread
-def test_compressed_video_with_b_frames_is_one_clear_error(tmp_path, capsys, clean_cams):
+def test_compressed_video_with_b_frames_is_one_clear_error(tmp_path, capsys, decoded_apart, clean_cams):
     cams = [VideoCam("/cam_1/video", gop=10, bframes=2)] + \
         [VideoCam(f"/cam_{i + 2}/video", gop=10) for i in range(clean_cams)]
     path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=2.0), cams)
     code, _, err = run_cli(["ingest", str(path), "-o", str(tmp_path / "ds")], capsys)
     assert code == EXIT_INPUT and str(path) in err and "holds a B-frame" in err and "bframes=0" in err
     assert "Traceback" not in err and not (tmp_path / "ds").exists()
+    assert len(decoded_apart) == (2 if clean_cams else 0)

@@ -34,22 +34,28 @@ def run_cli(argv, capsys):
     return code, " ".join(out.out.split()), " ".join(out.err.split())  # (rich wraps at 80 columns)
 
 
-@pytest.mark.parametrize("flavour,codec,bframes", [("foxglove", "h264", 0), ("json", "h264", 0),
-                                                   ("foxglove", "h265", 0), ("foxglove", "av1", 0)])
-def test_compressed_video_ticks_take_the_right_frame(tmp_path, monkeypatch, flavour, codec, bframes):
+@pytest.fixture
+def decoded_apart(monkeypatch):
+    """The names of the streams that decode in threads of their own (run_ahead), as they start."""
     from holodex_cli.io import video_recording
 
-    started = []
+    names = []
     real = video_recording.run_ahead
     monkeypatch.setattr(video_recording, "run_ahead",
-                        lambda make, **kw: started.append(kw["name"]) or real(make, **kw))
+                        lambda make, **kw: names.append(kw["name"]) or real(make, **kw))
+    return names
+
+
+@pytest.mark.parametrize("flavour,codec,bframes", [("foxglove", "h264", 0), ("json", "h264", 0),
+                                                   ("foxglove", "h265", 0), ("foxglove", "av1", 0)])
+def test_compressed_video_ticks_take_the_right_frame(tmp_path, decoded_apart, flavour, codec, bframes):
     cams = [VideoCam("/cam_1/video", codec=codec, flavour=flavour, gop=12, bframes=bframes),
             VideoCam("/cam_2/video", rate=7, times=[0.03 + i / 7 for i in range(21)], flavour=flavour)]
     spec = Spec(cams=[], duration=3.0)
     path = write_video_recording(tmp_path / "ep.mcap", spec, cams)
     ingest([path], tmp_path / "ds", IngestConfig())
     ds = Dataset.open(tmp_path / "ds")
-    assert sorted(started) == ["decode /cam_1/video", "decode /cam_2/video"]  # side by side
+    assert sorted(decoded_apart) == ["decode /cam_1/video", "decode /cam_2/video"]  # side by side
     ticks = T0 + int(0.03 * S) + np.arange(15) * int(0.2 * S)  # from cam_2's first frame
     assert ds.timestamps.tolist() == ticks.tolist()
     assert frames_of(ds, "cam_1") == expected(cams[0].frame_times(3.0), ticks)
@@ -59,23 +65,18 @@ def test_compressed_video_ticks_take_the_right_frame(tmp_path, monkeypatch, flav
     assert report["codec"] == codec and report["time"] == "message timestamp"
 
 
-def test_compressed_video_of_a_reader_without_concurrent_reads_decodes_in_one_reader(tmp_path,
-                                                                                    monkeypatch):
+def test_compressed_video_of_a_reader_without_concurrent_reads_decodes_in_one_reader(
+        tmp_path, monkeypatch, decoded_apart):
     """A reader that shares one handle between ``messages`` calls (a bag's) is read by one
     thread: its CompressedVideo streams decode there, one after another, as exactly."""
-    from holodex_cli.io import video_recording
     from holodex_cli.io.mcap_source import McapRecording
 
-    started = []
-    real = video_recording.run_ahead
-    monkeypatch.setattr(video_recording, "run_ahead",
-                        lambda make, **kw: started.append(kw["name"]) or real(make, **kw))
     monkeypatch.setattr(McapRecording, "concurrent_reads", property(lambda self: False))
     cams = [VideoCam("/cam_1/video", gop=12), VideoCam("/cam_2/video", gop=5, rate=10)]
     path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=3.0), cams)
     ingest([path], tmp_path / "ds", IngestConfig())
     ds = Dataset.open(tmp_path / "ds")
-    assert started == []
+    assert decoded_apart == []
     for cam in cams:
         name = cam.topic.split("/")[1]
         assert frames_of(ds, name) == expected(cam.frame_times(3.0), ds.timestamps), name
@@ -133,16 +134,10 @@ def test_video_beside_the_recording_frame_exact(tmp_path, suffix, bframes):
 
 
 @pytest.mark.parametrize("threads", [0, 2])
-def test_several_videos_beside_the_recording_decode_side_by_side_frame_exact(tmp_path, monkeypatch,
+def test_several_videos_beside_the_recording_decode_side_by_side_frame_exact(tmp_path, decoded_apart,
                                                                             threads):
     """Three files, each decoded in a thread of its own (run_ahead): every camera's ticks take
     their own frames, whatever the B-frames, key interval and frame rate of each file."""
-    from holodex_cli.io import video_recording
-
-    started = []
-    real = video_recording.run_ahead
-    monkeypatch.setattr(video_recording, "run_ahead",
-                        lambda make, **kw: started.append(kw["name"]) or real(make, **kw))
     path = write_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=3.0))
     cams = [VideoCam("/cam_1/color/image_raw", bframes=0, gop=15),
             VideoCam("/cam_2/color/image_raw", bframes=3, gop=10),
@@ -151,7 +146,7 @@ def test_several_videos_beside_the_recording_decode_side_by_side_frame_exact(tmp
         write_video_file(beside(path, cam.topic).with_suffix(".mp4"), cam, 3.0)
     ingest([path], tmp_path / "ds", IngestConfig(video=VideoConfig(threads=threads)))
     ds = Dataset.open(tmp_path / "ds")
-    assert sorted(started) == [f"decode {c.topic}" for c in cams]
+    assert sorted(decoded_apart) == [f"decode {c.topic}" for c in cams]
     assert ds.num_frames == 16
     for cam in cams:
         name = cam.topic.split("/")[1]
