@@ -21,6 +21,17 @@ def place(world, yaw, x=0.0, y=-0.04, z=None):
     mujoco.mj_forward(world.model, world.data)
 
 
+def hold(world, task, seconds=None) -> bool:
+    """Step the physics for ``seconds`` (default: the task's hold time and a tick more),
+    asking ``task.success`` every 20 ms as the scoring loop does; whether it succeeded."""
+    steps = int(round(((task.hold_s + 0.05) if seconds is None else seconds) / world.timestep))
+    for i in range(0, steps, 10):
+        world.step(10)
+        if task.success(world):
+            return True
+    return False
+
+
 def teacher_run(task, objects, seed, episode, seconds, size=32):
     """(sampled start pose, the teacher's commands, the object's final qpos) of a short run."""
     start = start_episode(task, list(objects), seed, episode, size)

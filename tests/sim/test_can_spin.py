@@ -8,7 +8,7 @@ from holodex_cli.sim import scene
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.can_spin import CATALOGUE, CanSpinTask
-from tests.sim.palm_up import assert_reproducible, place, teacher_run
+from tests.sim.palm_up import assert_reproducible, hold, place, teacher_run
 
 
 def _episode(seed=3, episode=0, size=32):
@@ -28,21 +28,22 @@ def test_registered_with_cans_of_both_splits():
     assert len({o.rgba for o in task.catalogue}) == len(task.catalogue)
 
 
-def test_more_than_half_a_turn_counts_unwrapped():
+def test_more_than_half_a_turn_to_the_goal_then_held_there():
     for episode in range(6):
         task, start = _episode(episode=episode)
         world = start.world
         yaw0, needed = world.rot_start_yaw, world.rot_needed
         assert task.turn_range[0] - 1e-9 <= needed <= task.turn_range[1] + 1e-9
         # turned in steps, as the scoring loop sees it (it checks every 20 ms)
-        for turned in np.linspace(0.0, needed - math.radians(2), 8):
+        for turned in np.linspace(0.0, needed - task.goal_tol - math.radians(2), 8):
             place(world, yaw0 + turned)
             assert math.isclose(task.rotation(world), turned, abs_tol=1e-6)
             assert not task.success(world)
         place(world, yaw0 + needed + math.radians(1))
-        # past half a turn: wrapped into (-180, 180] the turn would read negative, never a success
-        assert task.rotation(world) > math.pi * 0.8 and task.success(world)
-        assert task.progress(world) == 1.0
+        # the turn is counted unwrapped (past half a turn it would read negative wrapped) ...
+        assert task.rotation(world) > math.pi * 0.8 and task.progress(world) == 1.0
+        # ... and the goal is the mark's direction, kept for the hold time
+        assert task.at_goal(world) and not task.success(world) and hold(world, task)
         # turning back clockwise takes the count back down
         for turned in (needed - math.radians(60), math.radians(20)):
             place(world, yaw0 + turned)

@@ -70,20 +70,15 @@ def _check(task, name, demos):
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
 # bound fails here until the mark is removed. Spin: a blind sweep through where handles usually
-# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip 1).
-# Rotate and can-spin: state-nn follows the image policy's default rule, and since that rule
-# passes over demo frames with nothing left to do (min_step 0.1, buffer 40, frame-skip 1) a blind
-# policy no longer stalls: it keeps replaying strokes until the object happens to turn
-# (rotate 30/50, can-spin 18/50 here; 6/50 and 1/50 with the previous rule). These counts are from
-# the stepped rig; with targets ramped over each tick and commanded targets (this release) blind
-# policies do better still (report seeds: state-nn 60-78%, replay on spin 30-32%; README "Results").
+# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip 1),
+# since reaching 90 degrees is enough. Holding a goal would stop that, as on rotate and can-spin
+# (whose state-nn failures, 30/50 and 18/50 here, this release's held goal fixed); spin has no
+# goal yet that the cameras show and that a blind push cannot reach: fixed in the room, a demo's
+# last push ends there whatever the start (replay 29/50), and on a dial under the handle the
+# default encoder does not read it (VINN 17/50; README "Results").
 KNOWN_FAILURES = {
     ("spin", "replay"): "spin: a blind replay of a demo turns the handle too often (19/50; bound 35%)",
     ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle too often (>= 22/50; bound 35%)",
-    ("rotate", "state-nn"): "rotate: joint-state nearest neighbour with the default rule turns the "
-                            "object too often (30/50; bound 35%)",
-    ("can-spin", "state-nn"): "can-spin: joint-state nearest neighbour with the default rule spins "
-                              "the can too often (18/50; bound 35%)",
 }
 
 

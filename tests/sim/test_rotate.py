@@ -12,7 +12,7 @@ from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.rotate import CATALOGUE, PALM_TOP, RotateTask, couples
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
-from tests.sim.palm_up import assert_reproducible, place, teacher_run
+from tests.sim.palm_up import assert_reproducible, hold, place, teacher_run
 
 mujoco = gl.import_mujoco()
 
@@ -70,13 +70,33 @@ def test_the_goal_is_a_visible_orientation_reached_from_a_random_start():
         assert task.turn_range[0] - 1e-9 <= turn <= task.turn_range[1] + 1e-9
         assert math.isclose(world.rot_needed, turn, abs_tol=1e-9)
         needed.append(turn)
-        # short of the goal direction: not yet; at it: success (the mark points at the fingers)
-        place(world, task.goal_yaw - math.radians(3))
+        # short of the goal's window: not there, however long it rests
+        place(world, task.goal_yaw - task.goal_tol - math.radians(4))
         assert not task.success(world) and 0.5 < task.progress(world) < 1.0
-        place(world, task.goal_yaw + math.radians(1))
-        assert task.success(world)
+        assert not hold(world, task) and task.failure(world) == "timed out"
+        # inside it (the mark near the fingers): a success once it has stayed there
+        place(world, task.goal_yaw - task.goal_tol + math.radians(4))
+        assert task.at_goal(world) and not task.success(world)  # just arrived
+        assert not hold(world, task, task.hold_s - 0.1)
+        assert hold(world, task, 0.2)
         world.close()
     assert max(needed) - min(needed) > math.radians(30)  # how far to turn varies per episode
+
+
+def test_turning_through_the_goal_is_not_a_success():
+    task, start = _episode(episode=4)
+    world = start.world
+    # the mark sweeps through the goal's window without stopping: never held long enough
+    for yaw in np.linspace(task.goal_yaw - math.radians(60), task.goal_yaw + math.radians(60), 60):
+        place(world, yaw)
+        world.step(10)
+        assert not task.success(world)
+    assert not hold(world, task) and task.failure(world) == "turned past"
+    # back in the window (turned clockwise again): the hold starts over, and then counts
+    place(world, task.goal_yaw)
+    assert not task.success(world)
+    assert hold(world, task)
+    world.close()
 
 
 def test_couples_push_counter_clockwise():
@@ -101,7 +121,7 @@ def test_object_off_the_palm_is_a_failure_even_when_turned():
     goal = task.goal_yaw + math.radians(5)  # the mark just past the goal direction
     # turned to the goal and resting on the palm: success
     place(world, goal)
-    assert task.in_hand(world) and task.success(world) and task.progress(world) == 1.0
+    assert task.in_hand(world) and hold(world, task) and task.progress(world) == 1.0
     # the same turn, but pushed off the palm's free edge: it falls to the table, a failure
     place(world, goal, x=-0.085)
     world.step(400)

@@ -1,16 +1,15 @@
 """In-hand task (the paper's can spinning): spin an upright can on the upturned palm by about half a turn.
 
-The rig, the placement and the teacher are ``rotate``'s (palm up, wrist fixed, a free object at a
-random position on the palm's front half); the objects are cans (upright cylinders of different
-radius, height and colour, each with a pale mark on top: the only thing that shows a can's
-spin), and the goal is the same visible orientation, the mark pointing towards the fingers,
-from a start 150-210 degrees clockwise of it: >= half a turn counter-clockwise about the palm
-normal within 30 s, the can still upright in the hand. A can is turned only by pinching it
-between two digits and sweeping (friction does the turning), several strokes in a row, so a
-blind replay of a demo has to land each pinch on a can that sits elsewhere.
-
-Measured when the task was added (development seeds: demos 5150, eval 2000): teacher 30/30
-(all objects); with 30 demos blind replay 10/50 and state-nn 2/50 (training objects).
+The rig, the placement, the success rule and the teacher are ``rotate``'s (palm up, wrist fixed,
+a free object at a random position on the palm's front half; the mark held within 20 degrees of
+the goal for 2 s); the objects are cans (upright cylinders of different radius, height and
+colour, each with a pale mark on top: the only thing that shows a can's spin), and the goal is
+the same visible orientation, the mark pointing towards the fingers, from a start 150-210
+degrees clockwise of it, within 30 s, the can still upright in the hand. A can is turned only
+by pinching it between two digits and sweeping (friction does the turning, and a pinched can
+rolls further than the tips move: the teacher sizes its last stroke by how far the previous
+one turned it), several strokes in a row, so a blind replay of a demo has to land each pinch
+on a can that sits elsewhere.
 """
 
 from __future__ import annotations
@@ -38,7 +37,7 @@ CATALOGUE = (
 class CanSpinTask(RotateTask):
     name = "can-spin"
     description = ("spin the can on the upturned palm counter-clockwise until its mark points "
-                   "towards the fingers (a 150-210 degree turn) within 30 s, without dropping "
-                   "or tipping it")
+                   "towards the fingers (a 150-210 degree turn; within 20 degrees, kept there "
+                   "for 2 s) within 30 s, without dropping or tipping it")
     catalogue = CATALOGUE
     turn_range = (math.radians(150), math.radians(210))

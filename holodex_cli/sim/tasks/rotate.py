@@ -3,21 +3,24 @@
 The hand lies palm up (``scene.PALM_UP``), the wrist fixed. A free object (a bar, a can, a
 cross, a block, a tee; each with a pale mark on top so that its yaw shows in the images)
 rests on the palm at a random position (a 3.6 x 2 cm patch of the palm's front half), its mark
-turned 60-120 degrees clockwise of the goal direction (+y, towards the fingers). Success: it
-has turned counter-clockwise about the palm normal (seen from above) until the mark reaches the
-goal direction, within 30 s, and is still in the hand (at palm height and upright). An object
-that falls off the hand is a failure (``failed``), and the teacher stops. The teacher
-(``rotate_teacher``) twists the object between two fingertips.
+turned 60-120 degrees clockwise of the goal direction (+y, towards the fingers). Success: the
+mark points within 20 degrees of the goal direction, the object still in the hand (at palm
+height and upright), and it stays so for 2 s, within 30 s. An object that falls off the hand is
+a failure (``failed``), and the teacher stops. The teacher (``rotate_teacher``) twists the
+object between two fingertips, sizes its last stroke to end at the goal, lets go and waits.
 
-Why the goal is an orientation and not "90 degrees from wherever it started" (as until this
-release): from one image a memoryless policy cannot tell how far the object has turned since a
-start it never saw, and a demo's last frames (object at rest, hand open) look like another
-demo's first. Traced on the development seeds, VINN re-picked those end frames and stalled
-short of the turn (the 90-degree-symmetric cross at 77-78 degrees, every time). With a goal
+Why the goal is an orientation and not "90 degrees from wherever it started": from one image a
+memoryless policy cannot tell how far the object has turned since a start it never saw, and a
+demo's last frames (object at rest, hand open) look like another demo's first. Traced on the
+development seeds, VINN re-picked those end frames and stalled short of the turn. With a goal
 the cameras show, a finished object never looks like one that is about to start.
 
-Measured with this goal (development seeds: demos 5150, eval 2000): teacher 30/30 (all
-objects); with 30 demos blind replay 9/50 and state-nn 2/50 (training objects).
+Why it must be held there (this release; until then, turning as far as the goal was enough):
+a policy that cannot see the object, and so never knows when it is done, could succeed by
+turning for ever. With the yardstick's seeds (demos 5150, eval 7000, training objects) the
+joint-state nearest neighbour with the image policy's rule turned the object far enough in 30
+of 50 episodes. Turning through the goal's 40-degree window takes well under the 2 s hold,
+and between two strokes the object rests for about 1.6 s (the teacher's pause at speed 1).
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ PALM_X = (-0.0565, 0.0565)  # the palm's extent in world x and y
 PALM_Y = (-0.095, 0.0)
 DROP_MARGIN = 0.012  # an object whose centre sinks this far below its resting height fell off
 MAX_TILT_RAD = math.radians(25)  # "planar": the object must stay upright to count
+GOAL_TOL_RAD = math.radians(20)  # the mark within this of the goal direction counts as there
+HOLD_S = 2.0  # ... and it must stay there, in hand, this long: longer than a stroke's pause
 START_X = (-0.018, 0.018)  # object centre at the start (world, m): the front half of the palm,
 START_Y = (-0.048, -0.028)  # behind the curled fingers' knuckles, where the fingertips reach
 OBJECT_DENSITY = 600.0
@@ -196,14 +201,16 @@ def _geoms(obj: ObjectSpec) -> str:
 class RotateTask(Task):
     name = "rotate"
     description = ("rotate the object on the upturned palm counter-clockwise until its mark "
-                   "points towards the fingers (a 60-120 degree turn) within 30 s, without "
-                   "dropping it")
+                   "points towards the fingers (a 60-120 degree turn; within 20 degrees, kept "
+                   "there for 2 s) within 30 s, without dropping it")
     time_limit_s = 30.0
     catalogue = CATALOGUE
     rig = PALM_UP
     # the goal: the mark pointing along +y (towards the fingers), from a start this far clockwise
     goal_yaw = math.pi / 2
     turn_range = (math.radians(60), math.radians(120))
+    goal_tol = GOAL_TOL_RAD
+    hold_s = HOLD_S
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
         z = PALM_TOP + half_height(obj)
@@ -229,6 +236,7 @@ class RotateTask(Task):
         world.rot_start_yaw = float(yaw)
         world.rot_needed = float(np.mod(self.goal_yaw - yaw, 2 * math.pi))  # the turn to the goal
         world.rot_turned, world.rot_last_yaw = 0.0, float(yaw)
+        world.rot_goal_since = None  # when the object last came to the goal (success: held)
         world.rot_rest_z = PALM_TOP + half_height(world.object)
         mujoco.mj_forward(m, d)
 
@@ -268,16 +276,36 @@ class RotateTask(Task):
     def failed(self, world) -> bool:
         return self.dropped(world)
 
+    def goal_error(self, world) -> float:
+        """How far (rad) the mark is from the goal direction, signed: > 0 still to turn
+        counter-clockwise, < 0 turned past it."""
+        return math.remainder(self.goal_yaw - self.object_yaw(world), 2 * math.pi)
+
+    def at_goal(self, world) -> bool:
+        """In hand with the mark within ``goal_tol`` of the goal direction (not yet held)."""
+        return abs(self.goal_error(world)) <= self.goal_tol and self.in_hand(world)
+
     def success(self, world) -> bool:
-        return self.in_hand(world) and self.rotation(world) >= world.rot_needed
+        """At the goal and kept there for ``hold_s``: turning through the goal is not enough,
+        so a policy that cannot see when it is done (and keeps turning) fails."""
+        self.rotation(world)  # keep the unwrapped turn up to date (progress, object_pose)
+        if not self.at_goal(world):
+            world.rot_goal_since = None
+            return False
+        if world.rot_goal_since is None:
+            world.rot_goal_since = world.time
+        return world.time - world.rot_goal_since >= self.hold_s - 1e-9
 
     def failure(self, world) -> str:
         """"dropped" (fell off the palm), "tipped over" (on the palm but past the tilt limit,
-        so it cannot count until it stands again) or "timed out" (upright, not turned far
-        enough): the three ways a palm-up episode fails read apart."""
+        so it cannot count until it stands again), "turned past" (upright, turned beyond the
+        goal's tolerance) or "timed out" (upright, short of the goal or not held there): the
+        ways a palm-up episode fails read apart."""
         if self.dropped(world):
             return "dropped"
-        return "tipped over" if self.tilt(world) >= MAX_TILT_RAD else "timed out"
+        if self.tilt(world) >= MAX_TILT_RAD:
+            return "tipped over"
+        return "turned past" if self.rotation(world) > world.rot_needed + self.goal_tol else "timed out"
 
     def progress(self, world) -> float:
         if not self.in_hand(world):

@@ -7,9 +7,11 @@ turns it). The tips come down beside the object, press in, move along arcs about
 (the object turns with them, and is carried back towards HOME by up to 8 mm), let go outwards
 and lift. Every stroke is planned from the object's true pose (privileged), checked by
 fingertip IK against a precomputed reach map, and the few best are tried out on a scratch copy
-of the physics; the one that turns the object furthest while it stays upright in the hand is
-played. Where no two-digit grip is in reach one digit pushes alone; a grip that slipped is not
-used again until a stroke works. Unused digits rest open.
+of the physics; the one that turns the object furthest without passing the goal, while it stays
+upright in the hand, is played. Near the goal the strokes are shortened by how far the last one
+turned the object per radian of sweep, so that the last ends inside the goal's window; there the
+hand opens and waits until the goal has been held. Where no two-digit grip is in reach one digit
+pushes alone; a grip that slipped is not used again until a stroke works. Unused digits rest open.
 """
 
 from __future__ import annotations
@@ -91,6 +93,10 @@ class RotateTeacher(TaskTeacher):
         self.blocked: set[tuple[str, ...]] = set()  # pairs whose last pinch slipped
         self.last_rotation = 0.0
         self.last_sweep = 0.0
+        self.remaining = math.pi  # the turn left to the goal (rad), updated before each plan
+        # how far the object turned per radian of fingertip sweep in the last stroke that
+        # worked (a pinched can rolls further than the tips move; a couple turns less)
+        self.gain_ratio = 1.0
 
     # -- planning ------------------------------------------------------------------------
     def _margin(self, digit: str, p) -> int:
@@ -187,9 +193,12 @@ class RotateTeacher(TaskTeacher):
         if len(plans) <= 1:
             return plans[0] if plans else None
         # try each on a scratch copy of the physics (the teacher's privileged model of the
-        # world) and keep the one that turns the object furthest, still upright in the hand
-        gains = [self._rollout(q_from, wp) for _, wp, _ in plans]
-        return plans[int(np.argmax(gains))]
+        # world) and keep the one that turns the object furthest without passing the goal,
+        # still upright in the hand
+        gains = np.array([self._rollout(q_from, wp) for _, wp, _ in plans])
+        # the closest to the goal: as far as possible while short of it, never past it
+        score = np.where(gains <= self.remaining, gains, 2 * self.remaining - gains)
+        return plans[int(np.argmax(score))]
 
     def _rollout(self, q_from: np.ndarray, waypoints) -> float:
         m, d = self.world.model, self.scratch
@@ -212,9 +221,17 @@ class RotateTeacher(TaskTeacher):
         held = d.xpos[body, 2] > self.world.rot_rest_z - 0.004 and r[2, 2] > math.cos(0.3)
         return gain if held else gain - 10.0
 
+    def _fractions(self, fractions) -> list[float]:
+        """The stroke fractions to try, longest first, without those that would sweep past
+        the goal (the shortest is always kept): the last stroke ends at the goal."""
+        gain = math.radians(self.params.stroke_deg) * self.gain_ratio  # expected turn per stroke
+        keep = [f for f in fractions if gain * f <= self.remaining + 0.5 * self.task.goal_tol]
+        return keep or [min(fractions)]
+
     def _plan_grip(self, q_from, centre, yaw, shift, grips, limit: int) -> list:
         out = []
-        for need, fraction in [(2, f) for f in (1.0, 0.7, 0.45, 0.3)] + [(1, 0.45), (1, 0.3)]:
+        steps = self._fractions((1.0, 0.7, 0.45, 0.3))
+        for need, fraction in [(2, f) for f in steps] + [(1, f) for f in steps if f <= 0.45]:
             sweep = math.radians(self.params.stroke_deg) * fraction
             tried = 0
             for score, g, i in self._candidates(centre, yaw, sweep, shift, grips):
@@ -253,7 +270,7 @@ class RotateTeacher(TaskTeacher):
         """One digit pushing one couple contact along its arc: turns the object (and moves it
         a little) where no two-digit grip is in reach."""
         shift = np.zeros(2)
-        for fraction in (0.7, 0.45, 0.3):
+        for fraction in self._fractions((0.7, 0.45, 0.3)):
             sweep = math.radians(self.params.stroke_deg) * fraction
             found = []
             for g, grip in enumerate(self.grip_sets[0][:len(self.couple_list)]):
@@ -290,20 +307,26 @@ class RotateTeacher(TaskTeacher):
         if self.task.failed(self.world):  # dropped: nothing left to do
             self.finished = True
             return
-        if self.task.success(self.world):
-            if self.lift_pose is not None:
-                m.move(REST_POSE, 0.6, hesitate=False)  # open the hand
-                self.lift_pose = None
+        if self.task.success(self.world):  # at the goal, held there: done
             m.pause(self.rng.uniform(0.4, 0.8))
             self.finished = True
             return
+        if self.task.at_goal(self.world):  # there: let go and wait out the hold
+            if self.lift_pose is not None:
+                m.move(REST_POSE, 0.6, hesitate=False)  # open the hand
+                self.lift_pose = None
+            m.pause(0.2)
+            return
         turned = self.task.rotation(self.world)
+        # what is left to turn counter-clockwise (past the goal: a whole turn more)
+        self.remaining = float(np.mod(self.task.goal_error(self.world), 2 * math.pi))
         if self.active:
             gained = turned - self.last_rotation
             if gained < 0.3 * self.last_sweep:  # that grip slipped: try other digits next
                 self.blocked.add(self.active)
             else:
                 self.blocked = set()
+                self.gain_ratio = float(np.clip(gained / self.last_sweep, 0.5, 3.0))
         self.last_rotation = turned
         plan = self._plan_stroke(m.end_pose)
         if plan is None and self.blocked:
