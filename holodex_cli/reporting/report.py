@@ -150,7 +150,8 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         if "failures" in tables:
             sections.append(Section("How episodes failed", tables=[tables["failures"]], text=[
                 "Why each closed-loop episode that did not succeed ended: an object dropped off "
-                "the hand, tipped over on it, or the time limit reached with the task unfinished."]))
+                "the hand, tipped over on it, turned past the goal, or the time limit reached "
+                "with the task unfinished (short of the goal, or not held there)."]))
         sections.append(Section("Offline action error", tables=[tables["mse"]], figures=figs(
             ("error_vs_demos", "Held-out action MSE vs number of demos, per algorithm "
                                "(mean ± std over seeds)"))))

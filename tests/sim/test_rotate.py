@@ -197,3 +197,39 @@ def test_teacher_succeeds_and_random_does_not():
     random = evaluate("random", "rotate", episodes=50, seed=0, objects="all",
                       stop=verdict_decided(0.0, 0.05))
     assert passes(random.successes, random.episodes, 0.0, 0.05), random.successes
+
+
+def test_near_the_goal_the_teacher_shortens_its_strokes_by_how_far_the_last_one_turned():
+    task, start = _episode(episode=5)
+    world = start.world
+    teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
+    stroke = math.radians(teacher.params.stroke_deg)
+    full = (1.0, 0.7, 0.45, 0.3)
+    teacher.remaining = math.radians(150)  # far from the goal: every stroke length
+    assert teacher._fractions(full) == list(full)
+    teacher.remaining = 0.5 * stroke  # half a stroke left: only strokes ending near the goal
+    allowed = teacher._fractions(full)
+    assert allowed and all(stroke * f <= teacher.remaining + 0.5 * task.goal_tol for f in allowed)
+    assert 1.0 not in allowed
+    teacher.gain_ratio = 3.0  # a can that rolls three times as far as the tips sweep
+    assert max(teacher._fractions(full)) < max(allowed)
+    teacher.remaining = 0.0  # nothing left: still the shortest stroke, never none
+    assert teacher._fractions(full) == [0.3]
+    world.close()
+
+
+def test_the_teacher_lets_go_at_the_goal_and_waits_out_the_hold():
+    task, start = _episode(episode=6)
+    world = start.world
+    teacher = task.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
+    place(world, task.goal_yaw)  # as if its last stroke had just ended there
+    success_at = None
+    while world.time < task.hold_s + 2.0 and not teacher.finished:
+        world.set_target(teacher.command(world.time))
+        world.step(10)
+        if success_at is None and task.success(world):
+            success_at = world.time
+    assert teacher.strokes == 0  # at the goal: no stroke, only the wait
+    assert success_at is not None and success_at >= task.hold_s - 0.05
+    assert teacher.finished
+    world.close()
