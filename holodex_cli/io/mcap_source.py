@@ -158,28 +158,36 @@ class McapRecording(Recording):
         if not wanted:
             return
         ordinals: dict[str, int] = {}
-        self.stats.messages = 0
         read = 0
-        with open(self.path, "rb", buffering=1 << 20) as f:
-            if self._indexed:
-                it = self._iter_chunks(f, wanted)
-            else:
-                it = self._iter_stream(f, wanted)
-            try:
-                for _, channel, message in it:
-                    topic = channel.topic
-                    n = ordinals.get(topic, 0)
-                    ordinals[topic] = n + 1
-                    read += 1
-                    self.stats.messages = read
-                    if not self._indexed and read % 64 == 0:
-                        self.stats.bytes_read = f.tell()  # (a syscall: not per message)
-                    yield RawMessage(topic, message.log_time, n, message.data)
-            except (GeneratorExit, KeyboardInterrupt):
-                raise
-            except Exception as e:
-                self._truncated(Truncation(f.tell(), self._size, read, _describe(e)))
-        self.stats.bytes_read = self._size if self.truncation is None else self.stats.bytes_read
+        reader = self.stats.start()  # this read's position (others may run beside it)
+        position = 0
+
+        def at(offset: int) -> None:
+            nonlocal position
+            position = offset
+            self.stats.at(reader, offset)
+
+        try:
+            with open(self.path, "rb", buffering=1 << 20) as f:
+                it = self._iter_chunks(f, wanted, at) if self._indexed else self._iter_stream(f, wanted)
+                try:
+                    for _, channel, message in it:
+                        topic = channel.topic
+                        n = ordinals.get(topic, 0)
+                        ordinals[topic] = n + 1
+                        read += 1
+                        self.stats.messages += 1
+                        if not self._indexed and read % 64 == 0:
+                            at(f.tell())  # (a syscall: not per message)
+                        yield RawMessage(topic, message.log_time, n, message.data)
+                except (GeneratorExit, KeyboardInterrupt):
+                    raise
+                except Exception as e:
+                    self._truncated(Truncation(f.tell(), self._size, read, _describe(e)))
+                else:
+                    position = self._size
+        finally:
+            self.stats.end(reader, position)
 
     def _iter_stream(self, f: Any, topics: set[str]) -> Iterator[tuple[None, Channel, Any]]:
         """Messages of ``topics`` read sequentially (no chunk index), one chunk at a time, up to
@@ -199,11 +207,12 @@ class McapRecording(Recording):
             elif isinstance(record, DataEnd):
                 return
 
-    def _iter_chunks(self, f: Any, topics: set[str]) -> Iterator[tuple[None, Channel, Any]]:
+    def _iter_chunks(self, f: Any, topics: set[str], at: Callable[[int], None]
+                     ) -> Iterator[tuple[None, Channel, Any]]:
         """Messages of ``topics`` chunk by chunk in file order, one chunk in memory at a time.
 
         (``SeekingReader.iter_messages(log_time_order=False)`` queues every chunk before it yields
-        the first message, i.e. holds the whole file.)
+        the first message, i.e. holds the whole file.) ``at`` is told each chunk's end offset.
         """
         wanted = {cid: ch for cid, ch in self._channels.items() if ch.topic in topics}
         for index in self._chunk_indexes:
@@ -212,7 +221,7 @@ class McapRecording(Recording):
                 continue  # the message indexes say this chunk has none of these topics
             f.seek(index.chunk_start_offset + 1 + 8)  # opcode and record length
             chunk = Chunk.read(ReadDataStream(f))
-            self.stats.bytes_read = index.chunk_start_offset + index.chunk_length
+            at(index.chunk_start_offset + index.chunk_length)
             for channel_id, log_time, data in _chunk_messages(chunk):
                 channel = wanted.get(channel_id)
                 if channel is not None:

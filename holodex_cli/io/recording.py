@@ -10,7 +10,9 @@ rest. Messages are NOT sorted by time: callers sort per topic (see ``holodex_cli
 from __future__ import annotations
 
 import abc
+import itertools
 import logging
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Collection, Iterator
@@ -59,10 +61,40 @@ class UndecodableTopic(Exception):
     """A topic whose schema or messages the available decoders cannot handle."""
 
 
-@dataclass
 class ReadStats:
-    bytes_read: int = 0
-    messages: int = 0
+    """How far reading a recording has got (progress bars), and the messages read.
+
+    Several reads of one recording may run at once (video streams decoded apart, each in its
+    own thread): each reports its own position between ``start`` and ``end``, and
+    ``bytes_read`` is the position every running read has passed (the slowest one's), so it
+    moves forward only, instead of jumping between the readers.
+    """
+
+    def __init__(self) -> None:
+        self.bytes_read = 0
+        self.messages = 0
+        self._at: dict[int, int] = {}
+        self._lock = threading.Lock()
+        self._reads = itertools.count()
+
+    def start(self) -> int:
+        """A new read, at the start of the file; its id for ``at`` and ``end``."""
+        with self._lock:
+            read = next(self._reads)
+            self._at[read] = 0
+            self.bytes_read = 0
+            return read
+
+    def at(self, read: int, position: int) -> None:
+        with self._lock:
+            self._at[read] = position
+            self.bytes_read = min(self._at.values())
+
+    def end(self, read: int, position: int) -> None:
+        """``read`` stopped at ``position`` (the file's size when it read to the end)."""
+        with self._lock:
+            self._at.pop(read, None)
+            self.bytes_read = min(self._at.values()) if self._at else position
 
 
 class Recording(abc.ABC):
@@ -238,22 +270,29 @@ class ConcatRecording(Recording):
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         offsets: dict[str, int] = {}
-        base_bytes = 0
-        for p in self.parts:
-            p.salvage = self.salvage
-            counts: dict[str, int] = {}
-            part_topics = [t for t in topics if t in p.topics()]
-            for m in p.messages(part_topics):
-                counts[m.topic] = m.ordinal + 1
-                self.stats.bytes_read = base_bytes + p.stats.bytes_read
-                self.stats.messages += 1
-                yield RawMessage(m.topic, m.log_time, m.ordinal + offsets.get(m.topic, 0), m.data)
-            for t, n in counts.items():
-                offsets[t] = offsets.get(t, 0) + n
-            base_bytes += p.size_bytes
-            if p.truncation is not None:  # a damaged part ends the readable prefix
-                self.truncation = p.truncation
-                return
+        base_bytes = position = 0
+        read = self.stats.start()
+        try:
+            for p in self.parts:
+                p.salvage = self.salvage
+                counts: dict[str, int] = {}
+                part_topics = [t for t in topics if t in p.topics()]
+                for m in p.messages(part_topics):
+                    counts[m.topic] = m.ordinal + 1
+                    position = base_bytes + p.stats.bytes_read
+                    self.stats.at(read, position)
+                    self.stats.messages += 1
+                    yield RawMessage(m.topic, m.log_time, m.ordinal + offsets.get(m.topic, 0), m.data)
+                for t, n in counts.items():
+                    offsets[t] = offsets.get(t, 0) + n
+                if p.truncation is not None:  # a damaged part ends the readable prefix
+                    self.truncation = p.truncation
+                    position = base_bytes + p.stats.bytes_read
+                    return
+                base_bytes = position = base_bytes + p.size_bytes
+                self.stats.at(read, position)
+        finally:
+            self.stats.end(read, position)
 
     def _make_decoder(self, topic: str) -> Callable[[bytes], Any]:
         for p in self.parts:

@@ -113,3 +113,34 @@ def test_undecodable_channels_are_reported_not_fatal(tmp_path):
         with pytest.raises(UndecodableTopic):
             rec.decoder("/weird")
         assert rec.decode(rec.first_messages(["/ok"])["/ok"]).data == "hi"
+
+
+def test_reads_side_by_side_report_the_slowest_position_and_never_go_back(tmp_path):
+    path = write_recording(tmp_path / "two.mcap", SPEC, chunk_size=512)
+    with McapRecording(path) as rec:
+        fast, slow = rec.messages(list(rec.topics())), rec.messages(["/cam_2/image_raw"])
+        next(slow), next(fast)  # both started (each from the start of the file)
+        seen = [rec.stats.bytes_read]
+        for _ in fast:  # one reader runs to the end while the other waits at its first message
+            seen.append(rec.stats.bytes_read)
+        assert seen == sorted(seen) and rec.stats.bytes_read < rec.size_bytes  # held by `slow`
+        for _ in slow:
+            seen.append(rec.stats.bytes_read)
+        assert seen == sorted(seen) and rec.stats.bytes_read == rec.size_bytes
+        assert rec.stats.messages == (sum(i.count for i in rec.topics().values())
+                                      + rec.topics()["/cam_2/image_raw"].count)
+
+
+def test_read_stats_follow_the_slowest_running_read():
+    from holodex_cli.io.recording import ReadStats
+
+    stats = ReadStats()
+    a, b = stats.start(), stats.start()
+    stats.at(a, 100)
+    assert stats.bytes_read == 0  # b has not moved
+    stats.at(b, 40)
+    assert stats.bytes_read == 40
+    stats.end(b, 40)  # b stopped early (closed): a alone counts now
+    assert stats.bytes_read == 100
+    stats.end(a, 250)
+    assert stats.bytes_read == 250
