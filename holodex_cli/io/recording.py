@@ -279,8 +279,9 @@ class ConcatRecording(Recording):
                 part_topics = [t for t in topics if t in p.topics()]
                 for m in p.messages(part_topics):
                     counts[m.topic] = m.ordinal + 1
-                    position = base_bytes + p.stats.bytes_read
-                    self.stats.at(read, position)
+                    if base_bytes + p.stats.bytes_read != position:  # (it moves per chunk)
+                        position = base_bytes + p.stats.bytes_read
+                        self.stats.at(read, position)
                     self.stats.messages += 1
                     yield RawMessage(m.topic, m.log_time, m.ordinal + offsets.get(m.topic, 0), m.data)
                 for t, n in counts.items():

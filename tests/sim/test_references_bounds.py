@@ -70,12 +70,12 @@ def _check(task, name, demos):
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
 # bound fails here until the mark is removed. Spin: a blind sweep through where handles usually
-# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip 1),
-# since reaching 90 degrees is enough. Holding a goal would stop that, as on rotate and can-spin
-# (whose state-nn failures, 30/50 and 18/50 here, this release's held goal fixed); spin has no
-# goal yet that the cameras show and that a blind push cannot reach: fixed in the room, a demo's
-# last push ends there whatever the start (replay 29/50), and on a dial under the handle the
-# default encoder does not read it (VINN 17/50; README "Results").
+# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip
+# 1), since reaching 90 degrees is enough. Holding a goal would stop that, as it did on rotate and
+# can-spin (state-nn 30/50 and 18/50 here in the stepped rig, inside the bound with the held
+# goal). Spin has no goal yet that the cameras show and that a blind push cannot reach: fixed in
+# the room, a demo's last push ends there whatever the start (replay 29/50), and on a dial under
+# the handle the default encoder does not read it (VINN 17/50 and 22/50; README "Results").
 KNOWN_FAILURES = {
     ("spin", "replay"): "spin: a blind replay of a demo turns the handle too often (19/50; bound 35%)",
     ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle too often (>= 22/50; bound 35%)",

@@ -17,10 +17,12 @@ the cameras show, a finished object never looks like one that is about to start.
 
 Why it must be held there (this release; until then, turning as far as the goal was enough):
 a policy that cannot see the object, and so never knows when it is done, could succeed by
-turning for ever. With the yardstick's seeds (demos 5150, eval 7000, training objects) the
-joint-state nearest neighbour with the image policy's rule turned the object far enough in 30
-of 50 episodes. Turning through the goal's 40-degree window takes well under the 2 s hold,
-and between two strokes the object rests for about 1.6 s (the teacher's pause at speed 1).
+turning for ever. On the report seeds (demos 777, eval 9000, training objects; README
+"Results") the joint-state nearest neighbour with the image policy's rule turned the object far
+enough in 30 of 50 episodes. Turning through the goal's 40-degree window takes well under the
+2 s hold (a whole 34-46 degree stroke's arc takes about 1 s at speed 1), and between two strokes
+the object rests for about 1.65 s (the release, lift, hover and approach waypoints at speed 1).
+The hold is timed between calls of ``success``: the scoring loop and the recorder ask every 20 ms.
 """
 
 from __future__ import annotations
