@@ -10,6 +10,7 @@ to the generic decoder; tests check them against mcap_ros2's decoder.
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,8 +36,59 @@ def header_stamp(data: bytes | memoryview) -> int | None:
     return sec * 1_000_000_000 + nsec
 
 
+@dataclass(frozen=True)
+class JointLayout:
+    """Where the stamp and positions lie in every JointState payload that shares one frame_id,
+    one name list and one position count with the message it was read from: a run of such
+    messages (a joint-state topic, 300 a second) decodes with a few numpy calls."""
+
+    order: str  # "<" or ">"
+    head: bytes  # payload bytes 0-1 (the encapsulation kind)
+    prefix: bytes  # payload bytes from 12 (after the stamp) up to the first position
+    offset: int  # of the first position (= 12 + len(prefix))
+    count: int  # positions
+    names: tuple[str, ...]
+
+    def matches(self, data: bytes | memoryview) -> bool:
+        end = self.offset
+        return (len(data) >= end + 8 * self.count and data[12:end] == self.prefix
+                and data[:2] == self.head)
+
+
+def joint_layout(data: bytes | memoryview) -> JointLayout | None:
+    """The layout of this JointState payload (None where ``joint_state`` would return None)."""
+    parsed = _joint_fields(data)
+    if parsed is None:
+        return None
+    order, _stamp, names, offset, count = parsed
+    return JointLayout(order, bytes(data[:2]), bytes(data[12:offset]), offset, count, tuple(names))
+
+
+def joint_rows(layout: JointLayout, stamps: bytes | bytearray, positions: bytes | bytearray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) stamps (ns) and (n, count) float64 positions from the concatenated stamp bytes
+    (payload bytes 4-11 of each message) and position bytes of ``layout``'s messages."""
+    st = np.frombuffer(stamps, dtype=[("sec", layout.order + "i4"), ("nsec", layout.order + "u4")])
+    ns = st["sec"].astype(np.int64) * 1_000_000_000 + st["nsec"].astype(np.int64)
+    pos = np.frombuffer(positions, dtype=layout.order + "f8").astype(np.float64)
+    return ns, pos.reshape(len(ns), layout.count)
+
+
 def joint_state(data: bytes | memoryview) -> JointMessage | None:
     """stamp, names and positions of a sensor_msgs/msg/JointState (velocity/effort ignored)."""
+    parsed = _joint_fields(data)
+    if parsed is None:
+        return None
+    order, stamp, names, offset, count = parsed
+    try:
+        position = np.frombuffer(data, dtype=order + "f8", count=count, offset=offset).astype(np.float64)
+    except ValueError:
+        return None
+    return JointMessage(stamp_ns=stamp, names=list(names), position=position)
+
+
+def _joint_fields(data: bytes | memoryview) -> tuple[str, int, list[str], int, int] | None:
+    """(byte order, stamp ns, names, offset of the first position, position count)."""
     order = _plain_cdr(data)
     if order is None:
         return None
@@ -79,7 +131,6 @@ def joint_state(data: bytes | memoryview) -> JointMessage | None:
             pos += (-(pos - 4)) % 8
         if pos + 8 * npos > len(data):
             return None
-        position = np.frombuffer(data, dtype=order + "f8", count=npos, offset=pos).astype(np.float64)
     except (struct.error, UnicodeDecodeError, ValueError):
         return None
-    return JointMessage(stamp_ns=sec * 1_000_000_000 + nsec, names=list(names), position=position)
+    return order, sec * 1_000_000_000 + nsec, names, pos, npos

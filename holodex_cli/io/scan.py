@@ -1,7 +1,8 @@
 """Pass 1 of ingest: read the selected streams' timing and the joint states, but no pixels.
 
 Image messages are decoded only far enough to read their stamp (their pixel bytes are dropped
-at once), so memory holds a few integers per frame however long the recording is.
+at once), so memory holds a few integers per frame however long the recording is. Joint states
+(hundreds a second, the pass's bulk) are decoded in runs of alike messages (``_JointRun``).
 """
 
 from __future__ import annotations
@@ -81,6 +82,62 @@ class _JointCollector:
         self.rows.extend(position.tolist())
         return True
 
+    def add_rows(self, names: tuple[str, ...], positions: np.ndarray, ordinals: np.ndarray) -> np.ndarray:
+        """``add`` for many messages of one name list that ``add`` already took once: (n,) kept."""
+        perm = self._reorder[names]
+        if perm is not None:
+            positions = positions[:, perm]
+        finite = np.isfinite(positions).all(axis=1)
+        if not finite.all():
+            bad = int(np.argmin(finite))
+            if self.fail_on_nan:
+                raise InputError(f"{self.topic}: message {int(ordinals[bad])} has non-finite joint "
+                                 f"positions {positions[bad].tolist()}; without `fail_on_nan` such "
+                                 f"messages are dropped", path=self.path)
+            self.nonfinite += int((~finite).sum())
+            positions = positions[finite]
+        self.rows.frombytes(np.ascontiguousarray(positions, np.float64).tobytes())
+        return finite
+
+
+class _JointRun:
+    """JointState messages laid out like the last one decoded in full (``cdr_fast.JointLayout``),
+    held as their raw stamp and position bytes and decoded together: per message a slice
+    comparison and two copies instead of a parse (the timing pass's main cost)."""
+
+    FLUSH = 8192  # messages held at most
+
+    def __init__(self, layout: cdr_fast.JointLayout):
+        self.layout = layout
+        self.stamps, self.positions = bytearray(), bytearray()
+        self.ordinals, self.logs = array("q"), array("q")
+        self._end = layout.offset + 8 * layout.count
+
+    def take(self, data: bytes | memoryview, ordinal: int, log_time: int) -> bool:
+        if not self.layout.matches(data):
+            return False
+        self.stamps += data[4:12]
+        self.positions += data[self.layout.offset:self._end]
+        self.ordinals.append(ordinal)
+        self.logs.append(log_time)
+        return True
+
+    def __len__(self) -> int:
+        return len(self.ordinals)
+
+    def flush(self, collector: _JointCollector, stamps: array, logs: array, ordinals: array) -> None:
+        """Decode the held messages into ``collector`` and the topic's stamp arrays."""
+        if not self.ordinals:
+            return
+        ns, positions = cdr_fast.joint_rows(self.layout, self.stamps, self.positions)
+        ords, lts = _np(self.ordinals), _np(self.logs)
+        kept = collector.add_rows(self.layout.names, positions, ords)
+        stamps.frombytes(ns[kept].tobytes())
+        logs.frombytes(lts[kept].tobytes())
+        ordinals.frombytes(ords[kept].tobytes())
+        self.stamps, self.positions = bytearray(), bytearray()
+        self.ordinals, self.logs = array("q"), array("q")
+
 
 def _is_ros2(rec: Recording, topic: str, type_name: str) -> bool:
     info = rec.topics()[topic]
@@ -145,8 +202,25 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
     logs = {t: array("q") for t in topics}
     ordinals = {t: array("q") for t in topics}
     counts = dict.fromkeys(topics, 0)
+    batchable = {t for t in joints if _is_ros2(rec, t, "sensor_msgs/JointState")}
+    runs: dict[str, _JointRun] = {}
+
+    def flush(t: str) -> None:
+        run = runs.pop(t, None)
+        if run is not None:
+            run.flush(joints[t], stamps[t], logs[t], ordinals[t])
+
     for i, m in enumerate(rec.messages(topics)):
         counts[m.topic] += 1
+        if on_progress is not None and i % 512 == 0:
+            on_progress(rec.stats.bytes_read)
+        run = runs.get(m.topic)
+        if run is not None:
+            if run.take(m.data, m.ordinal, m.log_time):
+                if len(run) >= _JointRun.FLUSH:
+                    run.flush(joints[m.topic], stamps[m.topic], logs[m.topic], ordinals[m.topic])
+                continue
+            flush(m.topic)  # another layout: what is held goes first, in order
         try:
             if m.topic in stamp_of:
                 stamp = stamp_of[m.topic](m.data)
@@ -163,8 +237,12 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
         stamps[m.topic].append(stamp or 0)
         logs[m.topic].append(m.log_time)
         ordinals[m.topic].append(m.ordinal)
-        if on_progress is not None and i % 512 == 0:
-            on_progress(rec.stats.bytes_read)
+        if m.topic in batchable and msg.stamp_ns is not None:  # the next ones like it go in a run
+            layout = cdr_fast.joint_layout(m.data)
+            if layout is not None and layout.names == tuple(msg.names):
+                runs[m.topic] = _JointRun(layout)
+    for t in list(runs):
+        flush(t)
     if on_progress is not None:
         on_progress(rec.stats.bytes_read)
     out: dict[str, Stream] = {}
