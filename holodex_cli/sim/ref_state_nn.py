@@ -41,9 +41,10 @@ class StateNNPolicy:
         self.camera_shapes: dict[str, tuple[int, int]] = {}
         self.joint_names = list(ds.joint_names)
         self.rate_hz = float(ds.hz)
+        # the joint state is the embedding: no state term on top of it
         self.options = VinnOptions(k=1, weighting="nearest", mode="current",
                                    k_ahead=ds.skip if k_ahead is None else int(k_ahead),
-                                   buffer=int(buffer)).validate()
+                                   buffer=int(buffer), state_weight=0.0).validate()
         self.states = np.ascontiguousarray(ds.states, dtype=np.float32)
         self.next_row = np.asarray(ds.next_indices(self.options.k_ahead), dtype=np.int64)
         self.episode = np.asarray(ds.episode_index, dtype=np.int64)

@@ -38,7 +38,11 @@ class VinnOptions:
     # beat 20 with frame-skip 2 summed over rotate, can-spin and spin (development seeds; README
     # "Results"), most on the palm-up tasks
     buffer: int = 40
-    state_weight: float = 0.0  # λ of the state term (T-Dex); 0 = images only
+    # λ of the state term (T-Dex): the ranking distance is |e - e_i| + λ |s - s_i|; 0 = images
+    # only. 3 is an option, not the default: with the held goal, over three encoder training seeds
+    # on the development seeds (README "Results"), +15 / +24 of 300 on rotate (training / unseen)
+    # but -9 / +12 on can-spin, trading can-spin's training objects away
+    state_weight: float = 0.0
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
     # L2 in state units (rad for joints). Frames whose own demo never gets this far from the
     # current state again are passed over (the still tail after a demo finished: picked, they

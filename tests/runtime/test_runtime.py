@@ -50,14 +50,15 @@ def test_nearest_self_retrieval_gives_exactly_the_demo_step(built):
 
 def test_explain_weights_and_modes(built):
     ds, path = built
-    p = Policy.load(path, weighting="uniform")
+    # images only (no state term): the relative mode below must not depend on the state
+    p = Policy.load(path, weighting="uniform", state_weight=0.0)
     a = p.act(frame(ds, 4), ds.states[4])
     why = p.explain()
     assert [d["rank"] for d in why] == [0, 1, 2] and sum(d["weight"] for d in why) == pytest.approx(1.0)
     assert all(why[i]["distance"] <= why[i + 1]["distance"] for i in range(2))
     future = np.mean([ds.states[d["dataset_row"] - d["frame"] + min(d["frame"] + 2, 9)] for d in why], axis=0)
     np.testing.assert_allclose(a, future - ds.states[4], rtol=1e-6, atol=1e-6)
-    rel = Policy.load(path, weighting="uniform", mode="relative")
+    rel = Policy.load(path, weighting="uniform", mode="relative", state_weight=0.0)
     r = rel.act(frame(ds, 4), ds.states[4] + 100.0)  # relative mode ignores the current state
     past = np.mean([ds.states[d["dataset_row"]] for d in why], axis=0)
     np.testing.assert_allclose(r, future - past, rtol=1e-6, atol=1e-6)

@@ -18,6 +18,7 @@ Q = np.zeros(2, np.float32)
 
 def search(**options):
     options.setdefault("min_step", 0.0)  # the movable-frame filter has its own tests (test_min_step)
+    options.setdefault("state_weight", 0.0)  # images only unless a test asks for the state term
     return NeighbourSearch(make_faiss_index(EMB, "flat"), STATES, VinnOptions(**options).validate(),
                            episode=EPISODE, next_row=next_rows(EPISODE, 1))
 
@@ -92,8 +93,9 @@ def test_state_term_reranks_by_combined_distance():
 
 
 def test_fetch_counts():
-    assert VinnOptions(k=5, buffer=0, min_step=0.0).fetch_count() == 5
-    assert VinnOptions(k=1, buffer=10, min_step=0.0).fetch_count() == 11
+    assert VinnOptions(k=5, buffer=0, min_step=0.0, state_weight=0.0).fetch_count() == 5
+    assert VinnOptions(k=1, buffer=10, min_step=0.0, state_weight=0.0).fetch_count() == 11
+    assert VinnOptions(k=1, buffer=10, min_step=0.0, state_weight=3.0).fetch_count() == 64
     assert VinnOptions(k=5, buffer=10, state_weight=1.0).fetch_count() == 64
     assert VinnOptions(k=5, buffer=0, state_weight=1.0, candidates=500).fetch_count() == 500
     # the movable-frame filter drops candidates too, so it fetches as widely as the state term
@@ -121,7 +123,8 @@ def test_follow_moves_along_the_chosen_demo_between_queries():
     emb = np.array([[0, 0], [5, 0], [6, 0], [1, 0], [7, 0], [8, 0]], dtype=np.float32)
     states = np.arange(6, dtype=np.float32)[:, None]
     episode = np.array([0, 0, 0, 1, 1, 1])
-    opts = VinnOptions(k=1, weighting="nearest", buffer=0, follow=2, min_step=0.0).validate()
+    opts = VinnOptions(k=1, weighting="nearest", buffer=0, follow=2, min_step=0.0,
+                       state_weight=0.0).validate()
     s = NeighbourSearch(make_faiss_index(emb, "flat"), states, opts, episode=episode)
     picks = [int(s.search(Q, np.zeros(1)).ids[0]) for _ in range(5)]
     # query -> row 0; follow two ticks (rows 1, 2); query again -> row 0; follow -> row 1
