@@ -55,13 +55,17 @@ class JointLayout:
                 and data[:2] == self.head)
 
 
-def joint_layout(data: bytes | memoryview) -> JointLayout | None:
-    """The layout of this JointState payload (None where ``joint_state`` would return None)."""
+def joint_state_and_layout(data: bytes | memoryview) -> tuple[JointMessage, JointLayout] | None:
+    """``joint_state`` and the payload's layout from one parse (None where ``joint_state``
+    would return None)."""
     parsed = _joint_fields(data)
     if parsed is None:
         return None
-    order, _stamp, names, offset, count = parsed
-    return JointLayout(order, bytes(data[:2]), bytes(data[12:offset]), offset, count, tuple(names))
+    order, stamp, names, offset, count = parsed
+    msg = _joint_message(data, order, stamp, names, offset, count)
+    if msg is None:
+        return None
+    return msg, JointLayout(order, bytes(data[:2]), bytes(data[12:offset]), offset, count, tuple(names))
 
 
 def joint_rows(layout: JointLayout, stamps: bytes | bytearray, positions: bytes | bytearray
@@ -77,9 +81,11 @@ def joint_rows(layout: JointLayout, stamps: bytes | bytearray, positions: bytes 
 def joint_state(data: bytes | memoryview) -> JointMessage | None:
     """stamp, names and positions of a sensor_msgs/msg/JointState (velocity/effort ignored)."""
     parsed = _joint_fields(data)
-    if parsed is None:
-        return None
-    order, stamp, names, offset, count = parsed
+    return None if parsed is None else _joint_message(data, *parsed)
+
+
+def _joint_message(data: bytes | memoryview, order: str, stamp: int, names: list[str], offset: int,
+                   count: int) -> JointMessage | None:
     try:
         position = np.frombuffer(data, dtype=order + "f8", count=count, offset=offset).astype(np.float64)
     except ValueError:

@@ -225,7 +225,9 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
             if m.topic in stamp_of:
                 stamp = stamp_of[m.topic](m.data)
             else:
-                msg = decoders[m.topic](m.data)
+                # a JointState's layout comes with its first parse: the next ones like it go in a run
+                fast = cdr_fast.joint_state_and_layout(m.data) if m.topic in batchable else None
+                msg, layout = fast if fast is not None else (decoders[m.topic](m.data), None)
                 if not joints[m.topic].add(msg, m.ordinal):
                     continue
                 stamp = msg.stamp_ns
@@ -237,10 +239,8 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
         stamps[m.topic].append(stamp or 0)
         logs[m.topic].append(m.log_time)
         ordinals[m.topic].append(m.ordinal)
-        if m.topic in batchable and msg.stamp_ns is not None:  # the next ones like it go in a run
-            layout = cdr_fast.joint_layout(m.data)
-            if layout is not None and layout.names == tuple(msg.names):
-                runs[m.topic] = _JointRun(layout)
+        if m.topic in joints and layout is not None:
+            runs[m.topic] = _JointRun(layout)
     for t in list(runs):
         flush(t)
     if on_progress is not None:

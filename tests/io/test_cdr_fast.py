@@ -59,3 +59,21 @@ def test_header_stamp_and_non_cdr_bytes():
     assert cdr_fast.header_stamp(b"\x00\x07" + data[2:]) is None  # not plain CDR
     assert cdr_fast.joint_state(b"\x01\x00" + b"\0" * 30) is None
     assert cdr_fast.joint_state(data[:14]) is None  # truncated
+
+
+def test_joint_layout_matches_its_kind_only():
+    a, b, c = cdr_encode("sensor_msgs/msg/JointState", [
+        {"header": header(1, "hand"), "name": ["a", "b"], "position": [1.0, 2.0], "velocity": [], "effort": []},
+        {"header": header(2, "hand"), "name": ["a", "b"], "position": [3.0, 4.0], "velocity": [0.0], "effort": []},
+        {"header": header(3, "hand"), "name": ["b", "a"], "position": [5.0, 6.0], "velocity": [], "effort": []},
+    ])
+    msg, layout = cdr_fast.joint_state_and_layout(a)
+    ref = cdr_fast.joint_state(a)
+    assert (msg.stamp_ns, msg.names, msg.position.tolist()) == (ref.stamp_ns, ref.names, ref.position.tolist())
+    assert layout.names == ("a", "b") and layout.count == 2
+    assert layout.matches(a) and layout.matches(b)  # other stamp, positions and velocity: same layout
+    assert not layout.matches(c) and not layout.matches(a[:layout.offset + 8])  # other names; cut short
+    ns, pos = cdr_fast.joint_rows(layout, a[4:12] + b[4:12],
+                                  a[layout.offset:layout.offset + 16] + b[layout.offset:layout.offset + 16])
+    assert ns.tolist() == [1, 2] and pos.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    assert cdr_fast.joint_state_and_layout(b"\x01\x00" + b"\0" * 30) is None

@@ -2,9 +2,9 @@
 
 The object (a single handle: a lever, a tee or a knob; the shape code also builds multi-spoke
 bars, crosses and valves) turns freely on a vertical spindle below the fingers, with a little
-friction: it turns while a finger pushes it and coasts on a while after a fast push (measured: up
-to 2.4 times as far as the fingertip moved). Its spindle position and the handle's angle (over the
-whole turn) are random per episode. Success: the object has turned >= 90 degrees
+friction: it turns while a finger pushes it and coasts on after a fast push (in a throwaway
+held-goal variant, README "Results", a stroke sized to turn it 41-44 degrees turned it up to 97).
+Its spindle position and the handle's angle (over the whole turn) are random per episode. Success: the object has turned >= 90 degrees
 counter-clockwise (seen from above) from its starting angle. Measured yardstick (README
 "Results"): teacher 50/50, random 0-1/50, but blind references above the 35% bound (state-nn
 22-41/50 by seed): a fingertip sweeping at spoke height catches a handle wherever it points, and
