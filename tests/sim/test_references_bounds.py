@@ -69,20 +69,10 @@ def _check(task, name, demos):
 
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
-# bound fails here until the mark is removed. Spin: a blind sweep through where handles usually
-# are turns a third or more of them (replay 19/50, state-nn 22/50 on these seeds with frame-skip
-# 1), since reaching 90 degrees is enough. Holding a goal would stop that, as it did on rotate and
-# can-spin (state-nn 30/50 and 18/50 here in the stepped rig, inside the bound with the held
-# goal). Spin has no goal yet that the cameras show and that a blind push cannot reach: fixed in
-# the room, a demo's last push ends there whatever the start (replay 29/50), and on a dial under
-# the handle the default encoder does not read it (VINN 17/50 and 22/50; README "Results"). A
-# post beside the spindle to hold the handle at let state-nn succeed 24/50 (development seeds),
-# and no time limit keeps the teacher >= 90% with state-nn <= 35%: a sweep at spoke height
-# catches a handle wherever it points, and the joint state then follows it.
-KNOWN_FAILURES = {
-    ("spin", "replay"): "spin: a blind replay of a demo turns the handle too often (19/50; bound 35%)",
-    ("spin", "state-nn"): "spin: joint-state nearest neighbour turns the handle too often (>= 22/50; bound 35%)",
-}
+# bound fails here until the mark is removed. None at present: spin's blind references met
+# their bounds once spin asked for a held turn to a post either way (README "Results"; they
+# succeeded 19-41/50 when turning 90 degrees counter-clockwise was enough).
+KNOWN_FAILURES: dict[tuple[str, str], str] = {}
 
 
 def _cases():

@@ -47,6 +47,16 @@ def test_spin_pose_error_is_position_and_angle_modulo_symmetry():
     assert e["cost"] == pytest.approx(25.0)
 
 
+def test_spin_pose_error_adds_how_differently_far_the_posts_are():
+    a = {"x": 0, "y": 0, "angle": 0.0, "goal": math.radians(100)}
+    same_way = {"x": 0, "y": 0, "angle": math.radians(30), "goal": math.radians(110)}  # 80 to go
+    other_way = {"x": 0, "y": 0, "angle": 0.0, "goal": math.radians(-100)}
+    e = SpinTask.pose_error(a, same_way)
+    assert e["goal_deg"] == pytest.approx(20.0) and e["cost"] == pytest.approx(30.0 + 20.0)
+    assert SpinTask.pose_error(a, other_way)["goal_deg"] == pytest.approx(200.0)
+    assert "goal_deg" not in SpinTask.pose_error(a, {"x": 0, "y": 0, "angle": 0.0})  # an old track
+
+
 def test_probe_reports_the_retrieved_frames_error_next_to_the_best_frames():
     probe = RetrievalProbe(SpinTask(), _dataset())
     live = {"x": 0.0, "y": 0.05, "angle": math.radians(95)}
@@ -87,8 +97,10 @@ def test_recorded_spin_demo_carries_its_object_track(tmp_path):
     meta = ds.episodes[0].metadata["holodex.sim"]
     start = json.loads(meta["object_pose"])
     assert poses[0]["angle"] == pytest.approx(start["angle"], abs=1e-3)  # before any push
-    turned = poses[-1]["angle"] - start["angle"]
-    assert manifest["episodes"][0]["success"] and turned >= math.pi / 2 - 1e-3
+    # the demo ends with its handle held at the post, which the track carries too
+    assert manifest["episodes"][0]["success"]
+    assert poses[-1]["goal"] == pytest.approx(start["goal"], abs=1e-3)
+    assert abs(poses[-1]["goal"] - poses[-1]["angle"]) <= math.radians(20) + 1e-3
     # the task a policy is scored on defaults to the one its demos were recorded on
     from holodex_cli.sim.evaluate import recorded_task
 

@@ -1,8 +1,8 @@
-"""VINN with the default rule turns the spin task's handle in closed loop, where random actions
-cannot: on the bundled 30 demos, a random-init encoder (no training, to keep this quick) and
-the export defaults (nearest frame, recency buffer) must succeed on at least 6 of 10 episodes.
-Random actions succeed on at most 5% of episodes (the task's yardstick test), so 6/10 by chance
-has probability below 1e-5.
+"""VINN with the default rule turns the spin task's handle to its post in closed loop, where
+random actions cannot: on the bundled 30 demos, a random-init encoder (no training, to keep this
+quick) and the export defaults (nearest frame, recency buffer) must succeed on at least 8 of 30
+episodes (it did on 12 when this was written). Random actions succeed on at most 5% of episodes
+(the task's yardstick test), so 8/30 by chance has probability below 1e-3.
 """
 
 import shutil
@@ -41,9 +41,9 @@ def test_default_vinn_beats_random_actions_in_closed_loop(tmp_path):
                                weighting=d.weighting, temperature=d.temperature, mode=d.mode,
                                buffer=d.buffer, source={"dataset": {"path": str(tmp_path / "ds")}})
     policy = Policy.load(tmp_path / "policy")
-    vinn = evaluate(policy, "spin", episodes=10, seed=424242)
-    rand = evaluate("random", "spin", episodes=10, seed=424242)
-    assert vinn.successes >= 6, vinn.outcomes
+    vinn = evaluate(policy, "spin", episodes=30, seed=424242)
+    rand = evaluate("random", "spin", episodes=30, seed=424242)
+    assert vinn.successes >= 8, vinn.outcomes
     assert rand.successes <= 1
     # retrievals are measured, and the acted-on frames are far closer than a random demo's
     assert vinn.retrieval is not None and vinn.retrieval["policy"]["first_tick"]["angle_deg"] < 45

@@ -1,14 +1,22 @@
-"""Contact-rich task: spin an object on a spindle by 90 degrees counter-clockwise within 30 s.
+"""Contact-rich task: turn a handle on a spindle to its post, either way, and hold it there.
 
 The object (a single handle: a lever, a tee or a knob; the shape code also builds multi-spoke
-bars, crosses and valves) turns freely on a vertical spindle below the fingers, with a little
-friction: it turns while a finger pushes it and coasts on after a fast push (in a throwaway
-held-goal variant, README "Results", a stroke sized to turn it 41-44 degrees turned it up to 97).
-Its spindle position and the handle's angle (over the whole turn) are random per episode. Success: the object has turned >= 90 degrees
-counter-clockwise (seen from above) from its starting angle. Measured yardstick (README
-"Results"): teacher 50/50, random 0-1/50, but blind references above the 35% bound (state-nn
-22-41/50 by seed): a fingertip sweeping at spoke height catches a handle wherever it points, and
-the joint state then follows the contact, so where to push is not what a blind policy lacks.
+bars, crosses and valves) turns on a vertical spindle below the fingers, with enough friction
+and damping that it stops close to where the finger leaves it. A post (a narrow panel facing
+the spindle, below the spokes) stands beside it, 60-150 degrees from the handle's start,
+counter-clockwise or clockwise (random per episode); the post and the spindle's stem are white
+when the turn is counter-clockwise and black when it is clockwise: the cameras show which way
+to turn and how far, the joint state does not (the stem's colour is there for the encoder:
+the post alone is small in a 64-pixel frame; README "Results"). Success: the handle within 20
+degrees of the post for 2 s, within 30 s. The episode fails once the handle has turned 90
+degrees the wrong way. The spindle's position and the handle's angle (over the whole turn) are
+random per episode too.
+
+Why this rule (README "Results"): with the earlier rule (turn 90 degrees counter-clockwise,
+reaching it was enough) a fingertip sweeping at spoke height caught the handle wherever it
+pointed, every push turned it the right way, and the blind references succeeded (development
+seeds: state-nn 41/50, replay 20/50). Here a blind policy turns the wrong way half the time
+and does not know where to stop.
 """
 
 from __future__ import annotations
@@ -33,7 +41,14 @@ SPINDLE_CENTER = (0.0, 0.0525)
 # Half-ranges (m) of the spindle's random placement. Wide enough that a blind replay of a demo
 # (or the nearest joint state) pushes at the wrong place: the policy has to look.
 SPINDLE_RANGE = (0.015, 0.01)
-GOAL_RAD = math.pi / 2
+GOAL_RANGE_DEG = (60.0, 150.0)  # the post's angle from the handle's start, either way
+GOAL_TOL_RAD = math.radians(20.0)  # success: the handle this close to the post ...
+HOLD_S = 2.0  # ... for this long
+WRONG_WAY_RAD = math.radians(90.0)  # turned this far the other way: the episode fails
+SPIN_FRICTION = 0.03  # hinge damping and friction loss (at 0.01 a push sized 41-44 deg turned it up to 97)
+POST_GAP = 0.010  # the post stands this far beyond the handle's end (m), below the spokes
+POST_HALF = (0.0025, 0.009)  # the post's half-thickness (radial) and half-width (m): a panel
+POST_RGBA = {1.0: (0.97, 0.97, 0.97, 1.0), -1.0: (0.08, 0.08, 0.08, 1.0)}  # post and stem, by the turn's sign
 
 # The three cameras look down on the spindle from between the table and the fingers (front-left,
 # right, front), where the handle's angle (what a policy must see) is large in view and the
@@ -65,7 +80,7 @@ CATALOGUE = (
 
 class SpinTask(Task):
     name = "spin"
-    description = "spin the object on its spindle 90 degrees counter-clockwise within 30 s"
+    description = "turn the handle to its post (either way) and hold it there within 30 s"
     time_limit_s = 30.0
     catalogue = CATALOGUE
     rig = RIG
@@ -94,22 +109,30 @@ class SpinTask(Task):
                      f'pos="{length * 0.75:.4f} 0 {hh:.4f}" contype="0" conaffinity="0" '
                      'rgba="0.95 0.95 0.95 1"/>')
         post = SPINDLE_HEIGHT - 0.015
+        goal_h = SPINDLE_HEIGHT - 0.012  # the goal post's top stays below the spokes
         x, y = SPINDLE_CENTER
         body = (
             f'<body name="spin_base" pos="{x} {y} 0">'
             f'<geom name="spin_post" class="world" type="cylinder" size="0.006 {post / 2:.4f}" '
             f'pos="0 0 {post / 2:.4f}" rgba="0.45 0.45 0.48 1"/>'
+            f'<body name="spin_goal" pos="{length + POST_GAP:.4f} 0 0">'
+            f'<geom name="goal_post" type="box" size="{POST_HALF[0]} {POST_HALF[1]} {goal_h / 2:.4f}" '
+            f'pos="0 0 {goal_h / 2:.4f}" '
+            'contype="0" conaffinity="0" rgba="0.97 0.97 0.97 1"/></body>'
             f'<body name="spinner" pos="0 0 {SPINDLE_HEIGHT}">'
-            '<joint name="spin_hinge" type="hinge" axis="0 0 1" damping="0.01" '
-            'frictionloss="0.01" armature="0.0002"/>'
+            f'<joint name="spin_hinge" type="hinge" axis="0 0 1" damping="{SPIN_FRICTION}" '
+            f'frictionloss="{SPIN_FRICTION}" armature="0.0002"/>'
             + "".join(geoms) + "</body></body>")
         return body, ""
 
     def sample_object_pose(self, world, obj: ObjectSpec, rng: np.random.Generator) -> dict[str, Any]:
         x, y = SPINDLE_CENTER
-        return {"x": x + float(rng.uniform(-SPINDLE_RANGE[0], SPINDLE_RANGE[0])),
+        pose = {"x": x + float(rng.uniform(-SPINDLE_RANGE[0], SPINDLE_RANGE[0])),
                 "y": y + float(rng.uniform(-SPINDLE_RANGE[1], SPINDLE_RANGE[1])),
                 "angle": float(rng.uniform(0, 2 * math.pi))}
+        way = 1.0 if rng.uniform() < 0.5 else -1.0
+        pose["goal"] = pose["angle"] + way * math.radians(float(rng.uniform(*GOAL_RANGE_DEG)))
+        return pose
 
     def reset(self, world, setup: EpisodeSetup) -> None:
         world.reset(setup.hand_q)
@@ -121,23 +144,56 @@ class SpinTask(Task):
         d.qpos[world.spin_qadr] = setup.object_pose["angle"]
         world.spin_start = float(setup.object_pose["angle"])
         world.spin_center = np.array([setup.object_pose["x"], setup.object_pose["y"]])
+        goal = float(setup.object_pose["goal"])
+        world.spin_goal = goal
+        world.spin_way = 1.0 if goal > world.spin_start else -1.0
+        world.spin_goal_since = None
+        post = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "spin_goal")
+        r = world.object.size[0] + POST_GAP
+        m.body_pos[post, :2] = (r * math.cos(goal), r * math.sin(goal))
+        m.body_quat[post] = (math.cos(goal / 2), 0.0, 0.0, math.sin(goal / 2))  # facing the spindle
+        m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "goal_post")] = POST_RGBA[world.spin_way]
+        m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "spin_post")] = POST_RGBA[world.spin_way]
         mujoco.mj_forward(m, d)
 
     def rotation(self, world) -> float:
         """Counter-clockwise rotation since the start (rad)."""
         return float(world.data.qpos[world.spin_qadr]) - world.spin_start
 
+    def goal_error(self, world) -> float:
+        """How far (rad) the handle still has to turn to the post: > 0 counter-clockwise."""
+        return world.spin_goal - float(world.data.qpos[world.spin_qadr])
+
     def success(self, world) -> bool:
-        return self.rotation(world) >= GOAL_RAD
+        """At the post and kept there for ``HOLD_S``: turning through it is not enough. The
+        hold is timed between calls (the scoring loop and the recorder ask every 20 ms)."""
+        if abs(self.goal_error(world)) > GOAL_TOL_RAD:
+            world.spin_goal_since = None
+            return False
+        if world.spin_goal_since is None:
+            world.spin_goal_since = world.time
+        return world.time - world.spin_goal_since >= HOLD_S - 1e-9
+
+    def failed(self, world) -> bool:
+        """Turned ``WRONG_WAY_RAD`` away from the post."""
+        return world.spin_way * self.rotation(world) < -WRONG_WAY_RAD
+
+    def failure(self, world) -> str:
+        """"wrong way", "turned past" (beyond the post's tolerance) or "timed out"."""
+        if self.failed(world):
+            return "wrong way"
+        return "turned past" if world.spin_way * self.goal_error(world) < -GOAL_TOL_RAD else "timed out"
 
     def object_pose(self, world) -> dict[str, float]:
-        """Privileged: spindle position (m) and the handle's angle (rad, unwrapped)."""
+        """Privileged: spindle position (m), the handle's angle and the post's (rad, unwrapped)."""
         return {"x": float(world.spin_center[0]), "y": float(world.spin_center[1]),
-                "angle": float(world.data.qpos[world.spin_qadr])}
+                "angle": float(world.data.qpos[world.spin_qadr]), "goal": float(world.spin_goal)}
 
     @staticmethod
     def pose_error(a, b, obj_a=None, obj_b=None) -> dict[str, Any]:
-        """Spindle offset (mm) and handle angle difference (deg, modulo the object's symmetry).
+        """Spindle offset (mm), handle angle difference (deg, modulo the object's symmetry) and,
+        where both poses have a post, how differently far each post is from its handle (deg,
+        signed turns compared: a post the other way round is 120 degrees off or more).
 
         ``b`` may hold arrays (one entry per demo frame) with ``obj_b`` a list of objects.
         """
@@ -150,10 +206,18 @@ class SpinTask(Task):
         d = np.mod(np.subtract(a["angle"], b["angle"]), period)
         deg = np.degrees(np.minimum(d, period - d))
         mm = 1000.0 * np.hypot(np.subtract(a["x"], b["x"]), np.subtract(a["y"], b["y"]))
-        return {"position_mm": mm, "angle_deg": deg, "cost": mm + deg}
+        out = {"position_mm": mm, "angle_deg": deg, "cost": mm + deg}
+        if "goal" in a and "goal" in b:
+            to_go = np.degrees(np.abs(np.subtract(np.subtract(a["goal"], a["angle"]),
+                                                  np.subtract(b["goal"], b["angle"]))))
+            out["goal_deg"] = to_go
+            out["cost"] = out["cost"] + to_go
+        return out
 
     def progress(self, world) -> float:
-        return float(np.clip(self.rotation(world) / GOAL_RAD, 0.0, 1.0))
+        """The fraction of the turn to the post made so far (the right way)."""
+        need = abs(world.spin_goal - world.spin_start)
+        return float(np.clip(world.spin_way * self.rotation(world) / need, 0.0, 1.0))
 
     def teacher(self, world, params: TeacherParams, rng: np.random.Generator) -> TaskTeacher:
         return SpinTeacher(self, world, params, rng)
@@ -172,11 +236,15 @@ def _raised(q: np.ndarray, finger: str, amount: float = 0.45) -> np.ndarray:
 
 
 class SpinTeacher(TaskTeacher):
-    """Pushes a spoke sideways with one fingertip along an arc, lifts, and repeats."""
+    """Pushes the handle towards the post with one fingertip along an arc, lifts, and repeats;
+    each push sized to 80% of the turn left (at most the demonstrator's ``stroke_deg``), and
+    still once the handle is near the post."""
 
     CLEARANCE = 0.006  # gap between fingertip and spoke before the push (m)
     REACH_TOL = 0.004  # an IK solution this far from its point counts as out of reach (m)
     FINGERS = ("middle", "index", "ring")
+    STILL_RAD = 0.6 * GOAL_TOL_RAD  # this close to the post: hold still until success
+    STROKE_SHARE = 0.8  # a push aims at this share of the turn left
 
     def __init__(self, task: SpinTask, world, params: TeacherParams, rng: np.random.Generator):
         super().__init__(world, params, rng)
@@ -195,19 +263,22 @@ class SpinTeacher(TaskTeacher):
         return np.array([c[0] + self.radius * math.cos(theta),
                          c[1] + self.radius * math.sin(theta), z])
 
-    def _plan_stroke(self, q_from: np.ndarray):
-        """Best (finger, joint waypoints) for one push, or None when nothing is reachable."""
+    def _plan_stroke(self, q_from: np.ndarray, way: float = 1.0, stroke_deg: float | None = None):
+        """Best (finger, joint waypoints) for one push ``way`` (+1 counter-clockwise, -1
+        clockwise) by ``stroke_deg`` (default: the demonstrator's), or None when nothing is
+        reachable."""
         phi = float(self.world.data.qpos[self.world.spin_qadr])
         touch = math.asin(min(0.95, (self.hw + TIP_RADIUS) / self.radius))
         start = math.asin(min(0.97, (self.hw + TIP_RADIUS + self.CLEARANCE) / self.radius))
         z_push = SPINDLE_HEIGHT + 0.001
         z_hover = SPINDLE_HEIGHT + self.hh + TIP_RADIUS + 0.005
+        stroke = self.params.stroke_deg if stroke_deg is None else stroke_deg
         for fraction in (1.0, 0.6, 0.35):  # shorter pushes where a full one is out of reach
-            sweep = math.radians(self.params.stroke_deg) * fraction + (start - touch)
+            sweep = math.radians(stroke) * fraction + (start - touch)
             best = None
             for k in range(self.n_spokes):
-                t0 = phi + 2 * math.pi * k / self.n_spokes - start
-                arc = [t0 + sweep * s for s in np.linspace(0.0, 1.0, 5)]
+                t0 = phi + 2 * math.pi * k / self.n_spokes - way * start
+                arc = [t0 + way * sweep * s for s in np.linspace(0.0, 1.0, 5)]
                 points = ([self._point(t0, z_hover), self._point(t0, z_push)]
                           + [self._point(a, z_push) for a in arc[1:]]
                           + [self._point(arc[-1], z_hover)])
@@ -243,7 +314,12 @@ class SpinTeacher(TaskTeacher):
             m.pause(self.rng.uniform(0.4, 0.8))
             self.finished = True
             return
-        plan = self._plan_stroke(m.end_pose)
+        left = self.task.goal_error(self.world)
+        if abs(left) <= self.STILL_RAD:  # at the post: hold it there
+            m.pause(0.5)
+            return
+        stroke = min(self.params.stroke_deg, self.STROKE_SHARE * math.degrees(abs(left)))
+        plan = self._plan_stroke(m.end_pose, 1.0 if left > 0 else -1.0, stroke)
         if plan is None:  # nothing reachable from here: wait (the episode will time out)
             self.failed_plans += 1
             m.pause(0.5)
