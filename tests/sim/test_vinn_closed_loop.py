@@ -1,7 +1,7 @@
 """VINN with the default rule turns the spin task's handle to its post in closed loop, where
 random actions cannot: on the bundled 30 demos, a random-init encoder (no training, to keep this
 quick) and the export defaults (nearest frame, recency buffer) must succeed on at least 8 of 30
-episodes (it did on 12 when this was written). Random actions succeed on at most 5% of episodes
+episodes (it did on 14 when this was written). Random actions succeed on at most 5% of episodes
 (the task's yardstick test), so 8/30 by chance has probability below 1e-3.
 """
 
