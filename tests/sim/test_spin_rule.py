@@ -1,5 +1,5 @@
-"""Spin's rule: turn the handle to its post (either way, the post's colour saying which) and hold
-it there; turning far the wrong way fails the episode."""
+"""Spin's rule: turn the handle to its post (either way, the colour of the post and of the
+spindle's stem saying which) and hold it there; turning far the wrong way fails the episode."""
 
 import math
 from dataclasses import replace
@@ -63,8 +63,9 @@ def test_post_stands_at_the_goal_coloured_by_the_way_to_turn(offset):
     expected = (pose["x"] + r * math.cos(pose["goal"]), pose["y"] + r * math.sin(pose["goal"]))
     np.testing.assert_allclose(post[:2], expected, atol=1e-6)
     assert post[2] < 0.072  # below the spokes: the handle turns over it
-    rgba = m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "goal_post")]
-    np.testing.assert_allclose(rgba, POST_RGBA[1.0 if offset > 0 else -1.0])
+    for geom in ("goal_post", "spin_post"):  # the post and the stem say which way
+        rgba = m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, geom)]
+        np.testing.assert_allclose(rgba, POST_RGBA[1.0 if offset > 0 else -1.0])
     assert TASK.object_pose(world)["goal"] == pytest.approx(pose["goal"])
     world.close()
 
@@ -112,3 +113,24 @@ def test_teacher_turns_either_way_to_the_post_and_holds_it():
         seen.add(p["goal"] > p["angle"])
         world.close()
     assert seen == {True, False}
+
+
+def _teacher_run(seed: int, episode: int, seconds: float = 4.0):
+    start = start_episode(TASK, list(TASK.catalogue), seed, episode, 32)
+    world = start.world
+    teacher = TASK.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
+    commands = []
+    while world.time < seconds:
+        commands.append(world.set_target(teacher.command(world.time)))
+        world.step(10)
+    angle = float(world.data.qpos[world.spin_qadr])
+    world.close()
+    return start.setup.object_pose, np.array(commands), angle
+
+
+def test_episodes_are_reproducible():
+    a, b = _teacher_run(77, 1), _teacher_run(77, 1)
+    assert a[0] == b[0] and a[2] == b[2]
+    np.testing.assert_array_equal(a[1], b[1])
+    assert a[2] != a[0]["angle"]  # the teacher turned it within the 4 s
+    assert _teacher_run(78, 1)[0] != a[0]
