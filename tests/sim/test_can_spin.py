@@ -8,7 +8,8 @@ from holodex_cli.sim import scene
 from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.can_spin import CATALOGUE, CanSpinTask
-from tests.sim.palm_up import assert_reproducible, hold, place, teacher_run
+from tests.sim.episode_runs import assert_reproducible, hold, teacher_run
+from tests.sim.palm_up import place
 
 
 def _episode(seed=3, episode=0, size=32):

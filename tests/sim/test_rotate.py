@@ -12,7 +12,8 @@ from holodex_cli.sim.tasks import get_task, task_names
 from holodex_cli.sim.tasks.rotate import CATALOGUE, PALM_TOP, RotateTask, couples
 from holodex_cli.sim.teacher import sample_params
 from holodex_cli.sim.world import JOINT_NAMES
-from tests.sim.palm_up import assert_reproducible, hold, place, teacher_run
+from tests.sim.episode_runs import assert_reproducible, hold, teacher_run
+from tests.sim.palm_up import place
 
 mujoco = gl.import_mujoco()
 

@@ -12,6 +12,7 @@ from holodex_cli.sim.episodes import start_episode
 from holodex_cli.sim.tasks.spin import (GOAL_RANGE_DEG, GOAL_TOL_RAD, HOLD_S, POST_GAP, POST_RGBA,
                                         WRONG_WAY_RAD, SpinTask)
 from holodex_cli.sim.teacher import sample_params
+from tests.sim.episode_runs import assert_reproducible, hold, teacher_run
 
 mujoco = gl.import_mujoco()
 TASK = SpinTask()
@@ -30,15 +31,6 @@ def _turn_to(world, angle: float) -> None:
     world.data.qpos[world.spin_qadr] = angle
     world.data.qvel[:] = 0
     mujoco.mj_forward(world.model, world.data)
-
-
-def _held(world, seconds: float) -> bool:
-    """Step ``seconds`` with the handle where it is, asking ``success`` every 20 ms."""
-    for _ in range(int(round(seconds / 0.02))):
-        world.step(10)
-        if TASK.success(world):
-            return True
-    return False
 
 
 def test_starts_put_the_post_either_way_within_the_range():
@@ -74,12 +66,12 @@ def test_success_needs_the_handle_held_at_the_post():
     world, pose = _world(100.0)
     assert not TASK.success(world) and TASK.progress(world) == 0.0
     _turn_to(world, pose["goal"] - 0.5 * GOAL_TOL_RAD)
-    assert not _held(world, HOLD_S - 0.2)  # at the post, not yet long enough
+    assert not hold(world, TASK, HOLD_S - 0.2)  # at the post, not yet long enough
     _turn_to(world, pose["goal"] + 2 * GOAL_TOL_RAD)  # through it: the hold starts again
     assert not TASK.success(world)
     assert TASK.failure(world) == "turned past"
     _turn_to(world, pose["goal"] + 0.5 * GOAL_TOL_RAD)
-    assert _held(world, HOLD_S + 0.1)
+    assert hold(world, TASK)
     world.close()
 
 
@@ -115,22 +107,13 @@ def test_teacher_turns_either_way_to_the_post_and_holds_it():
     assert seen == {True, False}
 
 
-def _teacher_run(seed: int, episode: int, seconds: float = 4.0):
-    start = start_episode(TASK, list(TASK.catalogue), seed, episode, 32)
-    world = start.world
-    teacher = TASK.teacher(world, sample_params(start.teacher_rng), start.teacher_rng)
-    commands = []
-    while world.time < seconds:
-        commands.append(world.set_target(teacher.command(world.time)))
-        world.step(10)
-    angle = float(world.data.qpos[world.spin_qadr])
-    world.close()
-    return start.setup.object_pose, np.array(commands), angle
-
-
 def test_episodes_are_reproducible():
-    a, b = _teacher_run(77, 1), _teacher_run(77, 1)
-    assert a[0] == b[0] and a[2] == b[2]
-    np.testing.assert_array_equal(a[1], b[1])
-    assert a[2] != a[0]["angle"]  # the teacher turned it within the 4 s
-    assert _teacher_run(78, 1)[0] != a[0]
+    def run(seed, episode):
+        return teacher_run(TASK, TASK.catalogue, seed, episode, 4.0)
+
+    assert_reproducible(run, 77, 1)
+    pose, _, qpos = run(77, 1)
+    world, _ = _world(100.0)  # every spin world has the same joints
+    hinge = world.spin_qadr
+    world.close()
+    assert abs(qpos[hinge] - pose["angle"]) > math.radians(5)  # the teacher turned it within 4 s

@@ -27,6 +27,7 @@ class Task:
     time_limit_s: float = 10.0
     catalogue: tuple[ObjectSpec, ...] = ()
     rig: RigLayout = PALM_DOWN  # hand placement and camera poses of this task's scene
+    hold_s: float = 0.0  # a goal that must be held: this long (see ``held``)
 
     def mjcf(self, obj: ObjectSpec) -> tuple[str, str]:
         """(bodies, assets) MJCF fragments for ``obj``."""
@@ -47,6 +48,17 @@ class Task:
 
     def success(self, world) -> bool:
         raise NotImplementedError
+
+    def held(self, world, at_goal: bool) -> bool:
+        """Whether the goal has been held for ``hold_s``, given whether it holds now. The hold
+        is timed between calls (the scoring loop and the recorder ask every 20 ms) in
+        ``world.goal_since``, which ``reset`` sets to None."""
+        if not at_goal:
+            world.goal_since = None
+            return False
+        if getattr(world, "goal_since", None) is None:
+            world.goal_since = world.time
+        return world.time - world.goal_since >= self.hold_s - 1e-9
 
     def failed(self, world) -> bool:
         """True once the episode can no longer succeed (e.g. the object was dropped)."""

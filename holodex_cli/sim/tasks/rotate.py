@@ -238,7 +238,7 @@ class RotateTask(Task):
         world.rot_start_yaw = float(yaw)
         world.rot_needed = float(np.mod(self.goal_yaw - yaw, 2 * math.pi))  # the turn to the goal
         world.rot_turned, world.rot_last_yaw = 0.0, float(yaw)
-        world.rot_goal_since = None  # when the object last came to the goal (success: held)
+        world.goal_since = None  # when the object last came to the goal (success: held)
         world.rot_rest_z = PALM_TOP + half_height(world.object)
         mujoco.mj_forward(m, d)
 
@@ -291,12 +291,7 @@ class RotateTask(Task):
         """At the goal and kept there for ``hold_s``: turning through the goal is not enough,
         so a policy that cannot see when it is done (and keeps turning) fails."""
         self.rotation(world)  # keep the unwrapped turn up to date (progress, object_pose)
-        if not self.at_goal(world):
-            world.rot_goal_since = None
-            return False
-        if world.rot_goal_since is None:
-            world.rot_goal_since = world.time
-        return world.time - world.rot_goal_since >= self.hold_s - 1e-9
+        return self.held(world, self.at_goal(world))
 
     def failure(self, world) -> str:
         """"dropped" (fell off the palm), "tipped over" (on the palm but past the tilt limit,

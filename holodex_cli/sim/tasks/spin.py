@@ -15,8 +15,8 @@ random per episode too.
 Why this rule (README "Results"): with the earlier rule (turn 90 degrees counter-clockwise,
 reaching it was enough) a fingertip sweeping at spoke height caught the handle wherever it
 pointed, every push turned it the right way, and the blind references succeeded (development
-seeds: state-nn 41/50, replay 20/50). Here a blind policy turns the wrong way half the time
-and does not know where to stop.
+seeds: state-nn 41/50, replay 20/50). Here a blind policy cannot tell which way to turn nor
+where to stop (report seeds: state-nn 4 and 11 of 50, replay 3 and 1, training / unseen).
 """
 
 from __future__ import annotations
@@ -82,6 +82,7 @@ class SpinTask(Task):
     name = "spin"
     description = "turn the handle to its post (either way) and hold it there within 30 s"
     time_limit_s = 30.0
+    hold_s = HOLD_S
     catalogue = CATALOGUE
     rig = RIG
 
@@ -147,7 +148,7 @@ class SpinTask(Task):
         goal = float(setup.object_pose["goal"])
         world.spin_goal = goal
         world.spin_way = 1.0 if goal > world.spin_start else -1.0
-        world.spin_goal_since = None
+        world.goal_since = None
         post = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "spin_goal")
         r = world.object.size[0] + POST_GAP
         m.body_pos[post, :2] = (r * math.cos(goal), r * math.sin(goal))
@@ -165,14 +166,8 @@ class SpinTask(Task):
         return world.spin_goal - float(world.data.qpos[world.spin_qadr])
 
     def success(self, world) -> bool:
-        """At the post and kept there for ``HOLD_S``: turning through it is not enough. The
-        hold is timed between calls (the scoring loop and the recorder ask every 20 ms)."""
-        if abs(self.goal_error(world)) > GOAL_TOL_RAD:
-            world.spin_goal_since = None
-            return False
-        if world.spin_goal_since is None:
-            world.spin_goal_since = world.time
-        return world.time - world.spin_goal_since >= HOLD_S - 1e-9
+        """At the post and kept there for ``hold_s``: turning through it is not enough."""
+        return self.held(world, abs(self.goal_error(world)) <= GOAL_TOL_RAD)
 
     def failed(self, world) -> bool:
         """Turned ``WRONG_WAY_RAD`` away from the post."""
@@ -263,18 +258,16 @@ class SpinTeacher(TaskTeacher):
         return np.array([c[0] + self.radius * math.cos(theta),
                          c[1] + self.radius * math.sin(theta), z])
 
-    def _plan_stroke(self, q_from: np.ndarray, way: float = 1.0, stroke_deg: float | None = None):
+    def _plan_stroke(self, q_from: np.ndarray, way: float, stroke_deg: float):
         """Best (finger, joint waypoints) for one push ``way`` (+1 counter-clockwise, -1
-        clockwise) by ``stroke_deg`` (default: the demonstrator's), or None when nothing is
-        reachable."""
+        clockwise) by ``stroke_deg``, or None when nothing is reachable."""
         phi = float(self.world.data.qpos[self.world.spin_qadr])
         touch = math.asin(min(0.95, (self.hw + TIP_RADIUS) / self.radius))
         start = math.asin(min(0.97, (self.hw + TIP_RADIUS + self.CLEARANCE) / self.radius))
         z_push = SPINDLE_HEIGHT + 0.001
         z_hover = SPINDLE_HEIGHT + self.hh + TIP_RADIUS + 0.005
-        stroke = self.params.stroke_deg if stroke_deg is None else stroke_deg
         for fraction in (1.0, 0.6, 0.35):  # shorter pushes where a full one is out of reach
-            sweep = math.radians(stroke) * fraction + (start - touch)
+            sweep = math.radians(stroke_deg) * fraction + (start - touch)
             best = None
             for k in range(self.n_spokes):
                 t0 = phi + 2 * math.pi * k / self.n_spokes - way * start
