@@ -6,6 +6,8 @@ the object's privileged pose (``holodex_cli.sim.privileged``: mm and degrees of 
 state. Beside the encoders, the same figures for references that need no encoder: the nearest by
 joint state alone, the best frame whose joint state is within 0.2 rad of the query's (what a
 retrieval that matched the hand could reach at best), the best frame overall, and a random one.
+For a task with a goal in the pose (spin's post), each row adds how differently far the post is
+from the handle ("to go") and how often the picked frame's demo turns the other way.
 A closed-loop run takes minutes per cell; this takes seconds per encoder, to sort out encoders
 and embedding variants before scoring them with ``bench/vinn_closed_loop.py``.
 
@@ -27,10 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 STATE_RADIUS = 0.2  # rad: "a frame with the same hand" for the hand-constrained best frame
 
 
-def _summary(picks: list[tuple[float, float, float]]) -> str:
+def _summary(picks: list[tuple[float, ...]]) -> str:
     a = np.asarray(picks, dtype=np.float64)
     med, mean = np.median(a, axis=0), np.mean(a, axis=0)
-    return (f"median {med[0]:5.2f} mm {med[1]:6.2f} deg, state {med[2]:.3f} rad | "
+    goal = ""
+    if a.shape[1] > 3:  # a task with a goal (spin's post): how far the turn left differs, and the way
+        goal = f", to go {med[3]:5.1f} deg (mean {mean[3]:5.1f}), other way {100 * mean[4]:4.1f}%"
+    return (f"median {med[0]:5.2f} mm {med[1]:6.2f} deg, state {med[2]:.3f} rad{goal} | "
             f"mean {mean[0]:5.2f} mm {mean[1]:6.2f} deg  ({len(a)} queries)")
 
 
@@ -62,13 +67,21 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed)
     queries = rng.choice(len(rows), size=min(args.queries, len(rows)), replace=False)
 
-    def errors(q: int, others: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    way = None  # the way each frame's demo turns (the sign of its post from its start angle)
+    if "goal" in table:
+        first = {e: int(np.flatnonzero(episode == e)[0]) for e in set(episode.tolist())}
+        way = np.sign(table["goal"] - table["angle"][[first[e] for e in episode.tolist()]])
+
+    def errors(q: int, others: np.ndarray) -> tuple[np.ndarray, ...]:
         e = privileged.pose_error(task, poses[rows[q]], {k: v[others] for k, v in table.items()},
                                   objects[rows[q]], [objects[rows[j]] for j in others])
         mm = np.broadcast_to(np.asarray(e.get("position_mm", 0.0), dtype=np.float64), others.shape)
         deg = np.broadcast_to(np.asarray(e.get("yaw_deg", e.get("angle_deg", 0.0)), dtype=np.float64),
                               others.shape)
-        return mm, deg, np.asarray(e["cost"], dtype=np.float64)
+        extra = ()
+        if "goal_deg" in e:  # the turn left, and whether the pick turns the other way
+            extra = (np.asarray(e["goal_deg"], dtype=np.float64), (way[others] != way[q]).astype(np.float64))
+        return (mm, deg, np.asarray(e["cost"], dtype=np.float64), *extra)
 
     refs: dict[str, list] = {"joint state only": [], f"best frame, state within {STATE_RADIUS} rad": [],
                              "best frame": [], "random frame": []}
@@ -79,11 +92,11 @@ def main(argv=None) -> int:
     picks: dict[str, list] = {name: [] for name in embeddings}
     for q in queries:
         others = np.flatnonzero(episode != episode[q])
-        mm, deg, cost = errors(q, others)
+        mm, deg, cost, *goal = errors(q, others)
         gap = np.linalg.norm(states[others] - states[q], axis=1)
 
         def add(into: list, i: int) -> None:
-            into.append((mm[i], deg[i], gap[i]))
+            into.append((mm[i], deg[i], gap[i], *(g[i] for g in goal)))
 
         for name, emb in embeddings.items():
             add(picks[name], int(np.argmin(((emb[others] - emb[q]) ** 2).sum(axis=1))))

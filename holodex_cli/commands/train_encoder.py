@@ -80,7 +80,7 @@ def register(app: typer.Typer) -> None:
         optimizer: str = typer.Option("adam", "--optimizer", help="adam, sgd or lars."),
         weight_decay: Optional[float] = typer.Option(None, "--weight-decay", help="Weight decay (default: adam 0, sgd 1e-4, lars 1.5e-6)."),
         schedule: str = typer.Option("cosine", "--schedule", help="LR schedule after warm-up: cosine or constant."),
-        augment: str = typer.Option("holodex", "--augment", help="holodex (default: colour jitter, grayscale and blur, no crop), vinn (adds a random resized crop), or vinn-shuffle (vinn plus colour channels permuted with p 0.5)."),
+        augment: str = typer.Option("holodex", "--augment", help="holodex (default: colour jitter, grayscale and blur, no crop), vinn (adds a random resized crop: better where the object moves about and its direction decides the action, e.g. spin), or vinn-shuffle (vinn plus colour channels permuted with p 0.5)."),
         device: str = typer.Option("auto", "--device", help="auto, cpu, cuda or mps."),
         precision: str = typer.Option("auto", "--precision", help="auto, fp32, bf16 or fp16 (fp16: GPU only)."),
         channels_last: bool = typer.Option(True, "--channels-last/--no-channels-last", help="channels_last memory format."),

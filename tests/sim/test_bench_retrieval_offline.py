@@ -26,7 +26,30 @@ def test_rows_for_each_encoder_and_the_references(touch_recording, tmp_path, cap
                           "best frame", "random frame"} or set(lines) == {
         "random:small:32", "joint state only", "best frame", "random frame"}
     assert "(12 queries)" in lines["random:small:32"] and "2 demos" in out
+    assert "to go" not in out  # touch has no post
     # the best frame is never worse than the encoder's pick (same queries, same candidates)
     best_mm = float(lines["best frame"].split("median")[1].split("mm")[0])
     enc_mm = float(lines["random:small:32"].split("median")[1].split("mm")[0])
     assert best_mm <= enc_mm + 1e-9
+
+
+def test_a_task_with_a_post_adds_the_turn_left_and_the_way(tmp_path, capsys):
+    """spin's pose carries its post: each row adds how differently far the post is and how often
+    the pick's demo turns the other way."""
+    from holodex_cli.sim.recorder import RecordConfig, record
+
+    rec = tmp_path / "spin"
+    record(RecordConfig(task="spin", episodes=2, seed=3, image_size=32, cameras=("cam_2",), depth_cameras=()), rec)
+    ingest([rec], tmp_path / "ds", IngestConfig())
+    assert _bench().main([str(tmp_path / "ds"), "--task", "spin", "--encoder", "random:small:32",
+                          "--queries", "20"]) == 0
+    lines = {line.split("  median")[0].strip(): line for line in capsys.readouterr().out.splitlines()[1:]}
+
+    def figure(name, label, unit):
+        return float(lines[name].split(label)[1].split(unit)[0])
+
+    for line in lines.values():
+        assert "to go" in line and "other way" in line
+    assert figure("best frame", "to go", "deg") <= figure("random:small:32", "to go", "deg") + 1e-9
+    for name in lines:
+        assert 0.0 <= figure(name, "other way", "%") <= 100.0
