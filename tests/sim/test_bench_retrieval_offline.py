@@ -5,6 +5,7 @@ from pathlib import Path
 
 from holodex_cli.io.ingest import IngestConfig, ingest
 
+SPIN_SEED = 4
 BENCH = Path(__file__).resolve().parents[2] / "bench" / "retrieval_offline.py"
 
 
@@ -35,12 +36,20 @@ def test_rows_for_each_encoder_and_the_references(touch_recording, tmp_path, cap
 
 def test_a_task_with_a_post_adds_the_turn_left_and_the_way(tmp_path, capsys):
     """spin's pose carries its post: each row adds how differently far the post is and how often
-    the pick's demo turns the other way."""
+    the pick's demo turns the other way. With two demos every pick comes from the other one, so
+    "other way" is 100% in every row when they turn opposite ways."""
+    from holodex_cli.io.dataset import Dataset
+    from holodex_cli.sim import privileged
     from holodex_cli.sim.recorder import RecordConfig, record
 
     rec = tmp_path / "spin"
-    record(RecordConfig(task="spin", episodes=2, seed=3, image_size=32, cameras=("cam_2",), depth_cameras=()), rec)
+    record(RecordConfig(task="spin", episodes=2, seed=SPIN_SEED, image_size=32, cameras=("cam_2",),
+                        depth_cameras=()), rec)
     ingest([rec], tmp_path / "ds", IngestConfig())
+    ds = Dataset.open(tmp_path / "ds")
+    poses, episode = privileged.dataset_poses(ds), list(ds.episode_index)
+    starts = [next(p for p, e in zip(poses, episode) if e == k) for k in (0, 1)]
+    ways = {p["goal"] > p["angle"] for p in starts}
     assert _bench().main([str(tmp_path / "ds"), "--task", "spin", "--encoder", "random:small:32",
                           "--queries", "20"]) == 0
     lines = {line.split("  median")[0].strip(): line for line in capsys.readouterr().out.splitlines()[1:]}
@@ -48,8 +57,7 @@ def test_a_task_with_a_post_adds_the_turn_left_and_the_way(tmp_path, capsys):
     def figure(name, label, unit):
         return float(lines[name].split(label)[1].split(unit)[0])
 
-    for line in lines.values():
-        assert "to go" in line and "other way" in line
     assert figure("best frame", "to go", "deg") <= figure("random:small:32", "to go", "deg") + 1e-9
+    assert len(ways) == 2  # SPIN_SEED's two demos turn opposite ways
     for name in lines:
-        assert 0.0 <= figure(name, "other way", "%") <= 100.0
+        assert figure(name, "other way", "%") == 100.0, lines[name]

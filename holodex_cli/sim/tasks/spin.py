@@ -119,7 +119,7 @@ class SpinTask(Task):
             f'<body name="spin_goal" pos="{length + POST_GAP:.4f} 0 0">'
             f'<geom name="goal_post" type="box" size="{POST_HALF[0]} {POST_HALF[1]} {goal_h / 2:.4f}" '
             f'pos="0 0 {goal_h / 2:.4f}" '
-            'contype="0" conaffinity="0" rgba="0.97 0.97 0.97 1"/></body>'
+            f'contype="0" conaffinity="0" rgba="{" ".join(map(str, POST_RGBA[1.0]))}"/></body>'
             f'<body name="spinner" pos="0 0 {SPINDLE_HEIGHT}">'
             f'<joint name="spin_hinge" type="hinge" axis="0 0 1" damping="{SPIN_FRICTION}" '
             f'frictionloss="{SPIN_FRICTION}" armature="0.0002"/>'
@@ -153,8 +153,8 @@ class SpinTask(Task):
         r = world.object.size[0] + POST_GAP
         m.body_pos[post, :2] = (r * math.cos(goal), r * math.sin(goal))
         m.body_quat[post] = (math.cos(goal / 2), 0.0, 0.0, math.sin(goal / 2))  # facing the spindle
-        m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "goal_post")] = POST_RGBA[world.spin_way]
-        m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "spin_post")] = POST_RGBA[world.spin_way]
+        for geom in ("goal_post", "spin_post"):  # the post and the stem: which way to turn
+            m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, geom)] = POST_RGBA[world.spin_way]
         mujoco.mj_forward(m, d)
 
     def rotation(self, world) -> float:
