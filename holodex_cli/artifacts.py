@@ -18,6 +18,8 @@ import logging
 import os
 import re
 import shutil
+import signal
+import threading
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -203,6 +205,30 @@ def remove_stale_partials(out: str | os.PathLike) -> list[Path]:
     return removed
 
 
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM for a short step that must not stop half-way (an old artefact moved
+    aside and being removed); the first that came is delivered to the handler it was meant for
+    once the step is over. Outside the main thread (no handlers can be set there) it holds nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous: dict[int, Any] = {}
+    try:
+        for s in HELD_SIGNALS:
+            previous[s] = signal.signal(s, lambda signum, frame: came.append(signum))
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        if came:
+            signal.raise_signal(came[0])
+
+
 @contextlib.contextmanager
 def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
                      inputs: Iterable[Any] = (), folders: Iterable[Any] = ()) -> Iterator[Path]:
@@ -233,17 +259,18 @@ def atomic_directory(out: str | os.PathLike, overwrite: bool = False,
                                              "process wrote it); it was not replaced: check it, "
                                              "then rerun")
             if before is not None:
-                trash = temp_sibling(out.parent, tag, ".old")
-                try:
-                    os.mkdir(trash, 0o700)
-                    os.replace(out, trash / "old")
-                    os.replace(tmp, out)
-                except BaseException:  # e.g. a signal between the two renames: put the old back
-                    if not os.path.lexists(out) and (trash / "old").exists():
-                        os.replace(trash / "old", out)
-                    raise
-                finally:
-                    shutil.rmtree(trash, ignore_errors=True)
+                with signals_held():  # the swap and the old one's removal finish, then the signal
+                    trash = temp_sibling(out.parent, tag, ".old")
+                    try:
+                        os.mkdir(trash, 0o700)
+                        os.replace(out, trash / "old")
+                        os.replace(tmp, out)
+                    except BaseException:  # the second rename failed: put the old one back
+                        if not os.path.lexists(out) and (trash / "old").exists():
+                            os.replace(trash / "old", out)
+                        raise
+                    finally:
+                        shutil.rmtree(trash, ignore_errors=True)
             else:
                 try:
                     os.rename(tmp, out)  # never replaces a non-empty directory

@@ -42,6 +42,9 @@ class QuickstartConfig:
     encoder_steps: int = 300
     encoder_batch_size: int = 32
     head_dim: int | None = 512  # SSL projector/predictor width (None: the paper's 4096+)
+    # the encoder's augmentation preset: train-encoder's default is "holodex" (no crop); the
+    # bundled demos are spin, where the crop lifts VINN (bench/quickstart_augment.py, README)
+    augment: str = "vinn"
     policies: list[str] = field(default_factory=lambda: ["vinn", "bc-rep", "bc"])
     demos: list[int | str] = field(default_factory=lambda: ["all"])
     k: list[int] = field(default_factory=lambda: [1, 3, 5, 10])
@@ -112,7 +115,7 @@ def _sweep_config(cfg: QuickstartConfig, cameras: list[str]) -> Any:
                        image_size=cfg.image_size, encoder_steps=cfg.encoder_steps,
                        encoder_batch_size=cfg.encoder_batch_size, bc_steps=cfg.bc_steps,
                        sim_episodes=cfg.sim_episodes, cameras=list(cameras),
-                       device=cfg.device)
+                       encoder_options={"augment": cfg.augment}, device=cfg.device)
 
 
 def _headline(cells: list[dict[str, Any]], algo: str, largest: int) -> dict[str, Any]:

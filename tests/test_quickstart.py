@@ -39,6 +39,7 @@ def test_quickstart_runs_the_whole_pipeline(recordings, tmp_path):
     enc = json.loads((out / "sweep" / "encoders" / "byol-s0" / "manifest.json").read_text())
     idx = json.loads((out / "index" / "manifest.json").read_text())
     assert held and not held & set(enc["config"]["episodes"]) and not held & set(idx["config"]["episodes"])
+    assert enc["config"]["augment"] == "vinn"  # the quickstart's crop (bundled demos: spin)
     assert s["policy_check"]["nearest"]["episode"] not in held
     assert s["counters"]["encoder_trainings"] == 1
     assert "no sim task" in s["sim"]["note"]
@@ -63,5 +64,7 @@ def test_bad_settings_fail_before_anything_is_written(recordings, tmp_path):
         run_quickstart(tmp_path / "qs", QuickstartConfig(data=str(recordings), sim_episodes=-1))
     with pytest.raises(UsageError, match="unknown algorithm"):
         QuickstartConfig(algo="dino").validate()
+    with pytest.raises(UsageError, match="unknown augmentation preset 'zoom'; choose one of holodex, vinn"):
+        run_quickstart(tmp_path / "qs", QuickstartConfig(data=str(recordings), augment="zoom"))
     assert not (tmp_path / "qs").exists()
     assert QuickstartConfig().validate().algo == "byol"

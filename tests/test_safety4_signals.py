@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -240,6 +241,45 @@ def test_a_signal_between_the_renames_of_a_replace_puts_the_old_artefact_back(tm
     monkeypatch.setattr(os, "replace", real)
     assert [p.name for p in tmp_path.iterdir()] == ["out"] and (out / "old.txt").read_text() == "old"
     assert [p.name for p in out.iterdir()] == ["old.txt"]
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_a_signal_while_the_old_artefact_is_removed_waits_until_it_is_gone(tmp_path, monkeypatch):
+    """A real SIGTERM while the replaced artefact is being removed: the new one is in place, no
+    ``.old`` is left beside it, and the signal reaches its handler afterwards (stop 29's CI caught
+    ingest leaving ``.out.PID.XXXX.old`` after a SIGTERM at +0.3 s)."""
+    import holodex_cli.artifacts as artifacts
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    real_rmtree = shutil.rmtree
+    removing = []
+
+    def rmtree(path, *args, **kwargs):
+        if str(path).endswith(".old"):
+            removing.append(path)
+            os.kill(os.getpid(), signal.SIGTERM)  # its handler would run before the next line
+        return real_rmtree(path, *args, **kwargs)
+
+    def on_term(signum, frame):
+        raise _Stop(signum)
+
+    monkeypatch.setattr(artifacts.shutil, "rmtree", rmtree)
+    before = signal.signal(signal.SIGTERM, on_term)
+    try:
+        with pytest.raises(_Stop):
+            with artifacts.atomic_directory(out, overwrite=True) as tmp:
+                (tmp / "new.txt").write_text("new")
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    assert removing, "the old artefact was never removed"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert [p.name for p in out.iterdir()] == ["new.txt"]
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_a_signal_just_after_a_temporary_entry_is_created_leaves_nothing(tmp_path, monkeypatch):

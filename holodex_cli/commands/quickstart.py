@@ -20,6 +20,7 @@ def register(app: typer.Typer) -> None:
         algo: str = typer.Option("byol", "--algo", help=f"Self-supervised method: {', '.join(method_names())}."),
         backbone: Optional[str] = typer.Option(None, "--backbone", help="small-spatial (default), small or resnet18/34/50."),
         steps: Optional[int] = typer.Option(None, "--steps", help="Encoder training steps (default 300)."),
+        augment: Optional[str] = typer.Option(None, "--augment", help="Encoder augmentation: vinn (default here: the bundled demos are spin, where the crop helps), holodex (train-encoder's default: no crop) or vinn-shuffle."),
         sim_episodes: Optional[int] = typer.Option(None, "--sim-episodes", help="Closed-loop episodes per policy and object set (default 20; 0: none)."),
         seed: int = typer.Option(0, "--seed", help="Seed for the split, the training and the sim."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out directory."),
@@ -30,7 +31,8 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.commands import _ui
         from holodex_cli.quickstart import QuickstartConfig, run_quickstart
 
-        given = {"backbone": backbone, "encoder_steps": steps, "sim_episodes": sim_episodes}
+        given = {"backbone": backbone, "encoder_steps": steps, "augment": augment,
+                 "sim_episodes": sim_episodes}
         cfg = QuickstartConfig(data=str(data) if data else None, algo=parse_algos(algo)[0],
                                seed=seed, **{k: v for k, v in given.items() if v is not None})
         s = run_quickstart(out, cfg, overwrite=overwrite, progress=_ui.rich_progress)

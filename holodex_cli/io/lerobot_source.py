@@ -202,7 +202,7 @@ class LeRobotRecording(Recording):
                 else:
                     data = _ORDINAL.pack(k)
                 yield RawMessage(t, t_ns, k, data)
-            self.stats.messages += len(topics)
+            self.stats.count(len(topics))
             self.stats.bytes_read = self._size * (k + 1) // self.n
 
     def _make_decoder(self, topic: str) -> Callable[[bytes], Any]:

@@ -176,7 +176,7 @@ class McapRecording(Recording):
                         n = ordinals.get(topic, 0)
                         ordinals[topic] = n + 1
                         read += 1
-                        self.stats.messages += 1
+                        self.stats.count()
                         if not self._indexed and read % 64 == 0:
                             at(f.tell())  # (a syscall: not per message)
                         yield RawMessage(topic, message.log_time, n, message.data)

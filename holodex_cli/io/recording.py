@@ -90,6 +90,11 @@ class ReadStats:
             self._at[read] = position
             self.bytes_read = min(self._at.values())
 
+    def count(self, n: int = 1) -> None:
+        """``n`` more messages read (by any of the reads running at once)."""
+        with self._lock:
+            self.messages += n
+
     def end(self, read: int, position: int) -> None:
         """``read`` stopped at ``position`` (the file's size when it read to the end)."""
         with self._lock:
@@ -282,7 +287,7 @@ class ConcatRecording(Recording):
                     if base_bytes + p.stats.bytes_read != position:  # (it moves per chunk)
                         position = base_bytes + p.stats.bytes_read
                         self.stats.at(read, position)
-                    self.stats.messages += 1
+                    self.stats.count()
                     yield RawMessage(m.topic, m.log_time, m.ordinal + offsets.get(m.topic, 0), m.data)
                 for t, n in counts.items():
                     offsets[t] = offsets.get(t, 0) + n

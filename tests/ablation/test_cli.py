@@ -41,6 +41,7 @@ def test_ablate_shards_merge_and_report_as_json(sweep_dataset, tmp_path, capsys)
     (["--algos", "byol,dino"], "unknown algorithm(s) dino", 3),
     (["--demos", "1,50"], "--demos 50 asks for more demos than exist", 3),
     (["--shard", "3/2"], "--shard 3/2: need 0 <= i < n", 3),
+    (["--augment", "zoom"], "unknown augmentation preset 'zoom'; choose one of holodex, vinn", 3),
 ])
 def test_bad_options_give_one_line_and_an_exit_code(sweep_dataset, tmp_path, capsys, argv,
                                                     message, exit_code):
@@ -49,6 +50,18 @@ def test_bad_options_give_one_line_and_an_exit_code(sweep_dataset, tmp_path, cap
     assert code == exit_code and out == ""
     assert message in err and "Traceback" not in err
     assert len(err.strip().splitlines()) <= 2  # one message (rich may wrap it once)
+
+
+def test_augment_reaches_every_encoder_of_the_sweep(sweep_dataset, tmp_path, capsys):
+    tiny = [a for a in TINY]
+    tiny[tiny.index("--policies") + 1], tiny[tiny.index("--demos") + 1] = "vinn", "all"
+    code, _, err = run(["ablate", str(sweep_dataset), "--out", str(tmp_path / "sw"), *tiny,
+                        "--augment", "vinn"], capsys)
+    assert code == 0, err
+    sweep = json.loads((tmp_path / "sw" / "manifest.json").read_text())
+    assert sweep["config"]["encoder_options"] == {"augment": "vinn"}
+    encoders = list((tmp_path / "sw" / "encoders").glob("*/manifest.json"))
+    assert encoders and {json.loads(m.read_text())["config"]["augment"] for m in encoders} == {"vinn"}
 
 
 def test_report_of_a_missing_sweep(tmp_path, capsys):

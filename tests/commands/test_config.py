@@ -232,14 +232,31 @@ def test_a_saved_sweep_config_reads_back_as_ablate_options(tmp_path):
     cfg = SweepConfig(algos=["byol", "vicreg"], policies=["vinn", "bc"], demos=[1, "all"], seeds=2,
                       k=[1, 5], cameras=["cam_1"], encoder_steps=None, encoder_epochs=2.0,
                       method_options=head_options(["byol", "vicreg"], 64), sim_task="spin",
-                      sim_unseen=False, bc_use_state=True)
+                      sim_unseen=False, bc_use_state=True, encoder_options={"augment": "vinn"})
     v = _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1,
                                              "config": dataclasses.asdict(cfg)})
+    assert v["augment"] == "vinn"
     assert parse_algos(v["algos"]) == cfg.algos and parse_policies(v["policies"]) == cfg.policies
     assert parse_demos(v["demos"]) == cfg.demos and parse_ks(v["k"]) == cfg.k
     assert (v["head_dim"], v["epochs"], v["no_unseen"], v["bc_state"], v["camera"], v["sim_task"]) == \
         (64, 2, True, True, ["cam_1"], "spin")
     assert "steps" not in v  # None in the saved config: the option's default (--epochs wins)
+
+
+def test_a_sweep_whose_encoder_options_no_option_sets_is_refused(tmp_path):
+    import dataclasses
+
+    from holodex_cli.ablation.config import SweepConfig
+    from holodex_cli.errors import UsageError
+
+    for options, given in (({}, None), ({"augment": "holodex"}, "holodex")):
+        cfg = dataclasses.asdict(SweepConfig(encoder_options=options))
+        v = _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1, "config": cfg})
+        assert v.get("augment") == given
+    cfg = dataclasses.asdict(SweepConfig(encoder_options={"augment": "vinn", "lr": 0.1}))
+    with pytest.raises(UsageError, match="encoder_options = .* cannot be given as --augment "
+                                         r"\(encoder_options lr do not come from an option\)"):
+        _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1, "config": cfg})
 
 
 def test_a_saved_encoder_config_reads_back_as_train_encoder_options(tmp_path):

@@ -144,3 +144,6 @@ def test_read_stats_follow_the_slowest_running_read():
     assert stats.bytes_read == 100
     stats.end(a, 250)
     assert stats.bytes_read == 250
+    stats.count(3)
+    stats.count()
+    assert stats.messages == 4
