@@ -29,12 +29,11 @@ def train(dataset: Path, augment: str, seed: int, out: Path) -> None:
     """One encoder of the quickstart's recipe with ``augment``, on every episode of ``dataset``."""
     from holodex_cli.ablation.adapters import train_encoder
     from holodex_cli.io.dataset import Dataset
-    from holodex_cli.quickstart import QuickstartConfig, _sweep_config
+    from holodex_cli.quickstart import QuickstartConfig
 
     ds = Dataset.open(dataset)
     cameras = list(ds.cameras)
-    cfg = _sweep_config(QuickstartConfig(augment=augment), cameras)
-    cfg.validate()
+    cfg = QuickstartConfig(augment=augment).sweep_config(cameras).validate()
     train_encoder(dataset, cfg.algos[0], seed, [e.index for e in ds.episodes], cameras, cfg, out)
 
 

@@ -2,7 +2,7 @@
 
 Writes go to a temporary sibling directory (``.NAME.PID.XXXX.partial``) that is renamed into
 place only when complete, so a killed command leaves either the old artefact or none
-(``atomic_directory``). ``output_lock`` holds ``.NAME.lock`` for a whole command so that a second
+(``atomic_directory``; SIGINT/SIGTERM wait while an old artefact is swapped out and removed). ``output_lock`` holds ``.NAME.lock`` for a whole command so that a second
 run to the same ``--out`` fails fast, and removes partials that dead runs left behind. An
 ``--out`` that is, contains or lies inside one of the command's inputs is refused before
 anything is written (``refuse_output_over_inputs``, exit 3).

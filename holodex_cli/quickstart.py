@@ -53,9 +53,22 @@ class QuickstartConfig:
     seed: int = 0
     device: str = "cpu"
 
+    def sweep_config(self, cameras: list[str]) -> Any:
+        """The ablation sweep that trains and scores the quickstart's encoder and policies."""
+        from holodex_cli.ablation import SweepConfig
+        from holodex_cli.ablation.config import head_options
+
+        return SweepConfig(algos=[self.algo],
+                           method_options=head_options([self.algo], self.head_dim) if self.head_dim else {},
+                           policies=list(self.policies), demos=list(self.demos), seeds=1, seed=self.seed,
+                           k=list(self.k), backbone=self.backbone, image_size=self.image_size,
+                           encoder_steps=self.encoder_steps, encoder_batch_size=self.encoder_batch_size,
+                           bc_steps=self.bc_steps, sim_episodes=self.sim_episodes, cameras=list(cameras),
+                           encoder_options={"augment": self.augment}, device=self.device)
+
     def validate(self) -> "QuickstartConfig":
         """Its settings become a sweep's: that config's checks, before any work is done."""
-        _sweep_config(self, [self.camera] if self.camera else []).validate()
+        self.sweep_config([self.camera] if self.camera else []).validate()
         return self
 
 
@@ -103,19 +116,6 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
             raise OutputExistsError(out)
         shutil.rmtree(out)
     out.mkdir(parents=True)
-
-
-def _sweep_config(cfg: QuickstartConfig, cameras: list[str]) -> Any:
-    from holodex_cli.ablation import SweepConfig
-    from holodex_cli.ablation.config import head_options
-
-    return SweepConfig(algos=[cfg.algo],
-                       method_options=head_options([cfg.algo], cfg.head_dim) if cfg.head_dim else {}, policies=list(cfg.policies), demos=list(cfg.demos),
-                       seeds=1, seed=cfg.seed, k=list(cfg.k), backbone=cfg.backbone,
-                       image_size=cfg.image_size, encoder_steps=cfg.encoder_steps,
-                       encoder_batch_size=cfg.encoder_batch_size, bc_steps=cfg.bc_steps,
-                       sim_episodes=cfg.sim_episodes, cameras=list(cameras),
-                       encoder_options={"augment": cfg.augment}, device=cfg.device)
 
 
 def _headline(cells: list[dict[str, Any]], algo: str, largest: int) -> dict[str, Any]:
@@ -172,7 +172,7 @@ def run_quickstart(out: str | Path, config: QuickstartConfig | None = None, *,
     cameras = [cfg.camera] if cfg.camera else list(dataset.cameras)
     lap("ingest")
 
-    sweep = run_sweep(out / "dataset", out / "sweep", _sweep_config(cfg, cameras), progress=progress)
+    sweep = run_sweep(out / "dataset", out / "sweep", cfg.sweep_config(cameras), progress=progress)
     lap("train_and_evaluate")
 
     results = load_sweep([out / "sweep"])

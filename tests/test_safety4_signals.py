@@ -274,12 +274,12 @@ def test_a_signal_while_the_old_artefact_is_removed_waits_until_it_is_gone(tmp_p
         with pytest.raises(_Stop):
             with artifacts.atomic_directory(out, overwrite=True) as tmp:
                 (tmp / "new.txt").write_text("new")
+        assert signal.getsignal(signal.SIGTERM) is on_term  # the hold gave the handler back
     finally:
         signal.signal(signal.SIGTERM, before)
     assert removing, "the old artefact was never removed"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     assert [p.name for p in out.iterdir()] == ["new.txt"]
-    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_a_signal_just_after_a_temporary_entry_is_created_leaves_nothing(tmp_path, monkeypatch):

@@ -124,13 +124,10 @@ class SweepConfig:
         if self.sim_control not in SIM_CONTROLS:
             raise UsageError(f"`sim_control` must be one of {', '.join(SIM_CONTROLS)}, got "
                              f"{self.sim_control!r}")
-        augment = self.encoder_options.get("augment")
-        if augment is not None:  # checked before any encoder trains (the presets need torch)
-            from holodex_cli.models.augment import PRESETS
+        if "augment" in self.encoder_options:  # before any encoder trains (the presets need torch)
+            from holodex_cli.models.augment import preset
 
-            if augment not in PRESETS:
-                raise UsageError(f"unknown augmentation preset {augment!r}; choose one of "
-                                 f"{', '.join(PRESETS)}")
+            preset(self.encoder_options["augment"])
         try:  # the VINN rule scored in the sim: the rule's own checks
             VinnOptions(weighting=self.weighting, temperature=self.temperature,
                         buffer=self.buffer, min_step=self.min_step, target=self.target).validate()

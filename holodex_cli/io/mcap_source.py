@@ -158,13 +158,15 @@ class McapRecording(Recording):
         if not wanted:
             return
         ordinals: dict[str, int] = {}
-        read = 0
+        read = counted = 0  # messages read; of them, added to the stats (once per chunk: a lock)
         reader = self.stats.start()  # this read's position (others may run beside it)
         position = 0
 
         def at(offset: int) -> None:
-            nonlocal position
+            nonlocal position, counted
             position = offset
+            self.stats.count(read - counted)
+            counted = read
             self.stats.at(reader, offset)
 
         try:
@@ -176,7 +178,6 @@ class McapRecording(Recording):
                         n = ordinals.get(topic, 0)
                         ordinals[topic] = n + 1
                         read += 1
-                        self.stats.count()
                         if not self._indexed and read % 64 == 0:
                             at(f.tell())  # (a syscall: not per message)
                         yield RawMessage(topic, message.log_time, n, message.data)
@@ -187,6 +188,7 @@ class McapRecording(Recording):
                 else:
                     position = self._size
         finally:
+            self.stats.count(read - counted)
             self.stats.end(reader, position)
 
     def _iter_stream(self, f: Any, topics: set[str]) -> Iterator[tuple[None, Channel, Any]]:

@@ -276,6 +276,7 @@ class ConcatRecording(Recording):
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         offsets: dict[str, int] = {}
         base_bytes = position = 0
+        done = counted = 0  # messages read; of them, added to the stats (when the position moves)
         read = self.stats.start()
         try:
             for p in self.parts:
@@ -284,10 +285,12 @@ class ConcatRecording(Recording):
                 part_topics = [t for t in topics if t in p.topics()]
                 for m in p.messages(part_topics):
                     counts[m.topic] = m.ordinal + 1
+                    done += 1
                     if base_bytes + p.stats.bytes_read != position:  # (it moves per chunk)
                         position = base_bytes + p.stats.bytes_read
+                        self.stats.count(done - counted)
+                        counted = done
                         self.stats.at(read, position)
-                    self.stats.count()
                     yield RawMessage(m.topic, m.log_time, m.ordinal + offsets.get(m.topic, 0), m.data)
                 for t, n in counts.items():
                     offsets[t] = offsets.get(t, 0) + n
@@ -298,6 +301,7 @@ class ConcatRecording(Recording):
                 base_bytes = position = base_bytes + p.size_bytes
                 self.stats.at(read, position)
         finally:
+            self.stats.count(done - counted)
             self.stats.end(read, position)
 
     def _make_decoder(self, topic: str) -> Callable[[bytes], Any]:

@@ -64,6 +64,13 @@ PRESETS: dict[str, AugmentConfig] = {
 }
 
 
+def preset(name: str) -> AugmentConfig:
+    """The preset called ``name``; UsageError naming the choices otherwise."""
+    if name not in PRESETS:
+        raise UsageError(f"unknown augmentation preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
 def blur_kernel_size(image_size: int) -> int:
     k = max(3, int(round(image_size * 0.1)))
     return k if k % 2 == 1 else k + 1
@@ -107,10 +114,7 @@ class BatchAugment:
     def __init__(self, config: AugmentConfig | str, mean: Sequence[float], std: Sequence[float],
                  image_size: int):
         if isinstance(config, str):
-            if config not in PRESETS:
-                raise UsageError(f"unknown augmentation preset {config!r}; choose one of "
-                                 f"{', '.join(PRESETS)}")
-            config = PRESETS[config]
+            config = preset(config)
         self.config = config
         self.mean = [float(m) for m in mean]
         self.std = [float(s) for s in std]

@@ -15,6 +15,7 @@ import torch
 
 from holodex_cli.io.dataset import parse_index_list  # noqa: F401 (re-export)
 from holodex_cli.errors import UsageError
+from holodex_cli.models.augment import preset
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +97,7 @@ class TrainConfig:
             raise UsageError(f"`image_size` must be >= 16, got {self.image_size}")
         if self.lr is not None and not self.lr > 0:
             raise UsageError(f"`lr` must be > 0, got {self.lr}")
+        preset(self.augment)
         return self
 
 

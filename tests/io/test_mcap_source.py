@@ -147,3 +147,22 @@ def test_read_stats_follow_the_slowest_running_read():
     stats.count(3)
     stats.count()
     assert stats.messages == 4
+
+
+def test_the_message_count_is_exact_for_a_split_recording_and_a_read_stopped_early(tmp_path):
+    """Reads add their messages to the stats once per chunk (a lock), and the rest when they end."""
+    from holodex_cli.io.recording import ConcatRecording
+
+    paths = [write_recording(tmp_path / f"part_{i}.mcap", SPEC, chunk_size=512) for i in range(2)]
+    parts = [McapRecording(p) for p in paths]
+    rec = ConcatRecording(tmp_path, parts, "mcap")
+    total = sum(i.count for i in rec.topics().values())
+    assert sum(1 for _ in rec.messages(list(rec.topics()))) == total > 20
+    assert rec.stats.messages == total and [p.stats.messages for p in parts] == [total // 2] * 2
+    it = rec.messages(list(rec.topics()))
+    for _ in range(7):
+        next(it)
+    it.close()  # stopped early: the 7 it read count, nothing more
+    assert rec.stats.messages == total + 7
+    for p in parts:
+        p.close()
