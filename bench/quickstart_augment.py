@@ -7,7 +7,7 @@ exactly as the quickstart's sweep does (``QuickstartConfig``: backbone, image si
 size, head width; on every episode of DATASET), then scores all the encoders of a preset
 together with ``bench/vinn_closed_loop.py`` (one line per encoder and eval seed, then the sum).
 
-Use development demos and seeds, never the report ones (README "Results"): e.g. demos recorded
+Use development demos and seeds, never the report ones (docs/results.md): e.g. demos recorded
 like ``data_samples/regenerate.sh`` but with ``--seed 5150``, eval seeds 2000 and 3000.
 
     python bench/quickstart_augment.py DATASET --task spin --workdir W \

@@ -15,7 +15,7 @@ demo's (privileged) object pose is from the episode's (``holodex_cli.sim.retriev
 trained encoder must beat). ``--rule`` takes VINN options as ``name=value`` pairs. With several
 encoders (e.g. the same recipe trained with different seeds) or several ``--seed``, the last
 lines sum each rule over all of them: a rule compared on one trained encoder decides little
-(README "Results": the encoder's training seed moves unseen objects as much as a lever does).
+(docs/results.md: the encoder's training seed moves unseen objects as much as a lever does).
 Development seeds are < 9000 by convention here; report seeds are 9000 and above.
 """
 

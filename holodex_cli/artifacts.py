@@ -77,6 +77,19 @@ def check_output_path(out: str | os.PathLike, option: str = "`out`") -> Path:
     return out
 
 
+def check_new_output(out: str | os.PathLike, overwrite: bool = False, inputs: Iterable[Any] = (),
+                     option: str = "`out`", folders: Iterable[Any] = ()) -> Path:
+    """Every check on ``out`` that can be made before a command's work, so that it fails in a
+    second rather than after the work: ``out`` over an input or never writable (UsageError,
+    exit 3; ``refuse_output_over_inputs``, ``check_output_path``), or already there without
+    ``overwrite`` (OutputExistsError, exit 4). ``atomic_directory`` checks again at the end."""
+    refuse_output_over_inputs(out, inputs, option=option, folders=folders)
+    out = check_output_path(out, option)
+    if os.path.lexists(out) and not overwrite:
+        raise OutputExistsError(out)
+    return out
+
+
 def _identity(out: Path) -> tuple | None:
     """What an existing artefact is (directory and manifest inode + mtime), None if absent."""
     try:

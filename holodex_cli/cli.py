@@ -21,15 +21,24 @@ try:  # typer >= 0.29 vendors click and raises its own exception classes
     from typer import Abort as _Abort
     from typer import Exit as _Exit
     from typer._click.exceptions import ClickException as _ClickException
+    from typer._click.exceptions import NoArgsIsHelpError as _NoArgsIsHelp
+    from typer._click.exceptions import UsageError as _ClickUsageError
 except ImportError:  # older typer on top of click
     from click.exceptions import Abort as _Abort
     from click.exceptions import ClickException as _ClickException
     from click.exceptions import Exit as _Exit
+    from click.exceptions import UsageError as _ClickUsageError
+
+    try:
+        from click.exceptions import NoArgsIsHelpError as _NoArgsIsHelp
+    except ImportError:  # click < 8.2 prints the help and exits 0 itself
+        class _NoArgsIsHelp(Exception):  # type: ignore[no-redef]
+            pass
 
 from holodex_cli import __version__
 from holodex_cli.commands import _ui
 from holodex_cli.commands._flags import FlagFilter
-from holodex_cli.errors import HolodexError, Interrupted, LossyResult
+from holodex_cli.errors import EXIT_USAGE, HolodexError, Interrupted, LossyResult, interrupt_handled, interrupt_notes
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
@@ -62,7 +71,7 @@ def _version_callback(value: bool) -> None:
 @app.callback()
 def _global_options(
     verbose: int = typer.Option(0, "-v", "--verbose", count=True, help="More log output (-vv for debug logs)."),
-    quiet: bool = typer.Option(False, "-q", "--quiet", help="Only errors; no progress bars."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="No progress or notes: only the result line(s) and errors."),
     debug: bool = typer.Option(False, "--debug", help="Show full tracebacks on errors."),
     version: Optional[bool] = typer.Option(None, "--version", callback=_version_callback,
                                            is_eager=True, help="Print the version and exit."),
@@ -157,6 +166,8 @@ _unraisable_before = [sys.__unraisablehook__]  # the hook _redeliver replaced, f
 @contextlib.contextmanager
 def _signal_handlers() -> Iterator[None]:
     _received.clear()
+    interrupt_notes()  # (notes of an earlier main() in this process are not this run's)
+    interrupt_handled(False)
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -174,17 +185,32 @@ def _signal_handlers() -> Iterator[None]:
 
 
 def _interrupted(signum: int | None = None) -> None:
+    """One line: the signal, and what the command kept (its ``errors.on_interrupt`` notes: a
+    checkpoint, finished stages, and how to continue) or that nothing was kept."""
     signum = signum or (_received[0] if _received else signal.SIGINT)
-    _fail(f"interrupted ({_SIGNAL_NAMES.get(signum, signum)}); no partial output was kept",
-          128 + int(signum))
+    kept = "; ".join(interrupt_notes()) or "no partial output was kept"
+    _fail(f"interrupted ({_SIGNAL_NAMES.get(signum, signum)}); {kept}", 128 + int(signum))
+
+
+def _click_exit_code(e: Exception) -> int:
+    """click's own errors under this tool's exit codes: an unknown option, a value that does not
+    parse, a missing argument are bad options (EXIT_USAGE, 3, as ``errors.UsageError``; click says
+    2); a bare ``holodex`` or ``holodex sim`` shows the help, as ``--help`` does (0)."""
+    if isinstance(e, _NoArgsIsHelp):
+        return 0
+    if isinstance(e, _ClickUsageError):
+        return EXIT_USAGE
+    return int(getattr(e, "exit_code", 1))
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI and exit with its code: 0 on success, the error's code on an expected
     failure, 130 on SIGINT and 143 on SIGTERM (with one line on stderr)."""
+    # the command line as given, for an interrupt's "continue with: holodex ..." (commands/_ui.py)
+    _ui._state["argv"] = list(sys.argv[1:] if argv is None else argv)
     with _signal_handlers():
         try:
-            rv = app(args=argv, standalone_mode=False)
+            rv = app(args=argv, prog_name="holodex", standalone_mode=False)
         except LossyResult as e:
             _ui.err_console.print(f"[bold yellow]warning:[/] {e}", highlight=False, soft_wrap=True)
             sys.exit(e.exit_code)
@@ -200,10 +226,12 @@ def main(argv: list[str] | None = None) -> None:
             _fail("aborted", 130)
         except _ClickException as e:
             e.show()
-            sys.exit(e.exit_code)
+            sys.exit(_click_exit_code(e))
         except KeyboardInterrupt as e:
             _interrupted(getattr(e, "signum", None))
-        if _received or rv == 130:  # typer turns KeyboardInterrupt into a returned 130
+        # typer turns KeyboardInterrupt into a returned 130; a signal some command swallowed
+        # is still an interrupt, unless it was that command's normal stop (serve)
+        if (_received and not interrupt_handled(None)) or rv == 130:
             _interrupted()
         if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
             sys.exit(rv)  # a command's ``raise typer.Exit(code)``, returned by typer

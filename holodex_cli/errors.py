@@ -8,6 +8,10 @@ layer shows it as that command's flag (``--batch-size``; ``commands/_flags.py``)
 
 from __future__ import annotations
 
+import contextlib
+import logging
+from typing import Callable, Iterator, Optional
+
 # Exit codes. 0 is success; 1 is reserved for unexpected crashes (a bug).
 EXIT_INPUT = 2  # bad input file/directory: unreadable, corrupt, wrong format version
 EXIT_USAGE = 3  # bad options: unknown topic, camera, algorithm, impossible request
@@ -58,12 +62,55 @@ class OutputBusyError(OutputExistsError):
 
 
 class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived; unwinds like Ctrl-C so partial outputs are removed."""
+    """SIGINT or SIGTERM arrived; unwinds like Ctrl-C so partial outputs are removed (what a
+    command keeps on purpose, a checkpoint or finished work to resume, it says: ``on_interrupt``)."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
         self.exit_code = 128 + int(signum)
+
+
+_kept: list[str] = []  # what the interrupted command kept, innermost block first (for the CLI)
+
+
+@contextlib.contextmanager
+def on_interrupt(kept: Callable[[], Optional[str]]) -> Iterator[None]:
+    """Around work that keeps something when interrupted (checkpoints, finished stages): on
+    KeyboardInterrupt (SIGINT, SIGTERM) record ``kept()``, what is left on disk and how to go on,
+    for the CLI's one line; ``kept()`` returns None where nothing was kept after all."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        try:
+            note = kept()
+        except Exception as e:  # noqa: BLE001 - the interrupt must still unwind
+            logging.getLogger(__name__).debug("could not tell what was kept", exc_info=True)
+            note = f"output may be left behind (could not tell what: {e})"
+        if note:
+            _kept.append(note)
+        raise
+
+
+_handled: list[bool] = []  # a command took the signal as its normal stop (``interrupt_handled``)
+
+
+def interrupt_handled(value: Optional[bool] = True) -> bool:
+    """A command for which a signal is the normal way to stop (``serve``) calls this once it has
+    stopped; the CLI then exits as the command returns, with no "interrupted" line. The CLI
+    reads (``value`` None) and resets (False) it."""
+    if value is not None:
+        _handled[:] = [True] if value else []
+    return bool(_handled)
+
+
+def interrupt_notes(clear: bool = True) -> list[str]:
+    """What interrupted blocks kept (``on_interrupt``), innermost first; emptied unless ``clear``
+    is False."""
+    notes = list(_kept)
+    if clear:
+        _kept.clear()
+    return notes
 
 
 class FormatVersionError(InputError):

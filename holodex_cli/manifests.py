@@ -25,6 +25,7 @@ from typing import Any, Iterator
 
 from holodex_cli import __version__
 from holodex_cli.errors import FormatVersionError, InputError, IntegrityError
+from holodex_cli.words import article
 
 MANIFEST = "manifest.json"
 MANIFEST_SEAL = "manifest.sha256"  # sha256 of manifest.json (sha256sum format), where written
@@ -165,7 +166,7 @@ def read_manifest(directory: str | os.PathLike, kind: str,
     directory = Path(directory)
     manifest = load_manifest(directory, kind)
     if manifest.get("kind") != kind:
-        raise InputError(f"is a holodex {manifest.get('kind')!r}, expected a {kind}", path=directory)
+        raise InputError(f"is a holodex {manifest.get('kind')!r}, expected {article(kind)}", path=directory)
     version = manifest.get("format_version")
     if version not in supported_versions:
         raise FormatVersionError(

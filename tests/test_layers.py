@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "holodex_cli"
 LAYERS = {
     # base: artefacts, errors and small helpers
     "holodex_cli": 0,  # the package's __init__ (__version__)
-    "errors": 0, "manifests": 0, "artefact_kinds": 0, "artifacts": 0, "imageops": 0, "stats": 0, "progress": 0,
+    "errors": 0, "manifests": 0, "artefact_kinds": 0, "artifacts": 0, "imageops": 0, "stats": 0, "progress": 0, "words": 0,
     "threads": 0, "policy": 0, "registry": 0, "camera_preprocess": 0,
     # core pieces: dataset store, models, the numpy/faiss-only VINN core, the bundle
     # (format + both writers)

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 from pathlib import Path
 
@@ -46,10 +47,101 @@ def test_quickstart_runs_the_whole_pipeline(recordings, tmp_path):
     assert set(s["timings_s"]) == {"ingest", "train_and_evaluate", "index_and_export", "report"}
 
 
-def test_quickstart_refuses_an_existing_output(recordings, tmp_path):
+def test_quickstart_refuses_an_existing_output_that_is_no_quickstart(recordings, tmp_path):
     (tmp_path / "qs").mkdir()
-    with pytest.raises(OutputExistsError, match="`overwrite`"):
+    (tmp_path / "qs" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputExistsError, match=r"qs: already exists and holds no quickstart to "
+                                                r"continue \(no quickstart.json\); pass `overwrite`"):
         run_quickstart(tmp_path / "qs", tiny(recordings))
+    assert [p.name for p in (tmp_path / "qs").iterdir()] == ["notes.txt"]
+
+
+def _interrupt_at(monkeypatch, module: str, name: str) -> None:
+    import importlib
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(importlib.import_module(module), name, interrupted)
+
+
+def _never(monkeypatch, module: str, name: str) -> None:
+    import importlib
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError(f"{name} ran again on a resumed quickstart")
+
+    monkeypatch.setattr(importlib.import_module(module), name, must_not_run)
+
+
+def test_an_interrupted_quickstart_continues_where_it_stopped(recordings, tmp_path, monkeypatch):
+    """Issue 29: an interrupt kept the dataset and the sweep, and a rerun was refused (exit 4).
+    Now the finished stages are kept and said; a rerun with the same settings does only the rest."""
+    from holodex_cli.quickstart import finished_stages, saved_config
+
+    out = tmp_path / "qs"
+    cfg = tiny(recordings)
+    with monkeypatch.context() as m:
+        _interrupt_at(m, "holodex_cli.knn.build", "build_index")  # after the sweep
+        with pytest.raises(KeyboardInterrupt):
+            run_quickstart(out, cfg)
+    stages = finished_stages(out)
+    cells = len(list((out / "sweep" / "cells").glob("*.json")))
+    assert cells > 0
+    assert stages == {"done": ["the dataset", "the encoder", f"{cells} sweep cells"],
+                      "left": ["the index", "the policy bundle", "the report"], "cells": cells}
+    assert saved_config(out) == dataclasses.replace(cfg, data=str(recordings.resolve()))
+
+    with monkeypatch.context() as m:  # the finished stages are not done again
+        _never(m, "holodex_cli.io.ingest", "ingest")
+        _never(m, "holodex_cli.ablation.adapters", "train_encoder")
+        s = run_quickstart(out, cfg)
+    assert s["resumed"] == ["the dataset", "the encoder", f"{cells} sweep cells"]
+    assert s["skipped"] == ["dataset"] and s["counters"]["encoder_trainings"] == 0
+    assert s["counters"].get("cells_computed", 0) == 0
+    assert (out / "report" / "report.html").is_file() and finished_stages(out)["left"] == []
+
+    with monkeypatch.context() as m:  # a finished one: every stage kept, the summary again
+        for module, name in (("holodex_cli.io.ingest", "ingest"),
+                             ("holodex_cli.ablation.adapters", "train_encoder"),
+                             ("holodex_cli.knn.build", "build_index"),
+                             ("holodex_cli.knn.export", "export_policy"),
+                             ("holodex_cli.reporting.report", "build_report")):
+            _never(m, module, name)
+        again = run_quickstart(out, cfg)
+    assert again["skipped"] == ["dataset", "index", "policy", "report"]
+    assert again["headline"] == s["headline"]
+
+
+def test_other_settings_are_refused_with_one_line(recordings, tmp_path, monkeypatch):
+    from holodex_cli.errors import UsageError
+    from holodex_cli.quickstart import saved_config
+
+    out = tmp_path / "qs"
+    with monkeypatch.context() as m:
+        _interrupt_at(m, "holodex_cli.ablation", "run_sweep")
+        with pytest.raises(KeyboardInterrupt):
+            run_quickstart(out, tiny(recordings))
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    with pytest.raises(UsageError, match=r"qs: this quickstart was started with other settings "
+                                         r"\(`encoder_steps` 3 -> 5, `seed` 0 -> 1\); give the same "
+                                         r"ones to continue it \(`resume` takes the saved ones\), "
+                                         r"`overwrite` to start again, or choose another `out`$"):
+        run_quickstart(out, tiny(recordings, encoder_steps=5, seed=1))
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing touched
+    with monkeypatch.context() as m:  # `overwrite` starts again, with the new settings
+        _interrupt_at(m, "holodex_cli.ablation", "run_sweep")
+        with pytest.raises(KeyboardInterrupt):
+            run_quickstart(out, tiny(recordings, encoder_steps=5), overwrite=True)
+    assert saved_config(out).encoder_steps == 5
+
+
+def test_an_interrupt_before_the_dataset_was_written_leaves_no_output(recordings, tmp_path,
+                                                                     monkeypatch):
+    _interrupt_at(monkeypatch, "holodex_cli.io.ingest", "ingest")
+    with pytest.raises(KeyboardInterrupt):
+        run_quickstart(tmp_path / "qs", tiny(recordings))
+    assert list(tmp_path.iterdir()) == []  # no OUT, no lock beside it
 
 
 def test_missing_data_is_a_clear_error(tmp_path):

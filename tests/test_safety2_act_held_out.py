@@ -70,7 +70,12 @@ def test_act_prints_and_returns_the_held_out_error(built, capsys):
     assert e.value.code == 0 and "self-retrieval passed" in out
     line = " ".join(out.split())
     assert "held-out action error on 10 frames of episode(s) 1 (MSE z-scored per joint" in line
-    assert "with the report's protocol s[t*+k]-s[t*]" in line and "mean-action predictor" in line
+    h = replay(path, ds.path).held_out
+    assert (f"next step, the report's figure: {h['mse_report_protocol']:.3f} (a random demo frame "
+            f"{h['random_pick_mse']:.3f}, the mean action {h['mean_action_mse']:.3f})") in line
+    one = h["one_second"]
+    assert one["frames_ahead"] == 5 and f"over 1 s (5 frames): {one['nearest']:.3f}" in line
+    assert "as replayed (mode current, towards states)" in line
     with pytest.raises(SystemExit) as e:
         main(["act", str(path), str(ds.path), "--json"])
     doc = json.loads(capsys.readouterr().out)

@@ -38,7 +38,7 @@ def test_an_episode_with_17_joints_among_16_is_skipped_and_reported(tmp_path, ca
     reason = ("topic /joint_states has 17 joints, the dataset has 16 (not in the dataset: joint_16); "
               "all episodes (and the command topic) need the same joints")
     code, out, err = run(capsys, "ingest", a, b, c, "--out", tmp_path / "ds")
-    assert code == 0 and out.startswith("ingested 2 episode(s)")
+    assert code == 0 and out.startswith("ingested 2 episodes")
     assert f"skipped {b}: {reason}" in " ".join(err.split())
     ds = Dataset.open(tmp_path / "ds")
     assert [e.name for e in ds.episodes] == ["a", "c"] and ds.joint_names == JOINTS_16
@@ -83,37 +83,32 @@ def resized_midway(monkeypatch):
     return active
 
 
-def test_an_image_that_changes_size_mid_recording_skips_the_episode_unless_resized(tmp_path, capsys,
-                                                                                  resized_midway):
+def test_an_image_that_changes_size_mid_recording_drops_those_frames_unless_resized(tmp_path, capsys,
+                                                                                    resized_midway):
+    """Frames of another size than the camera's are dropped and counted like corrupt ones (issue
+    29: they used to abort the whole recording); the rest of the episode is kept."""
     a = write_recording(tmp_path / "a.mcap", Spec(duration=1.0))
     with resized_midway():
         b = write_recording(tmp_path / "b.mcap", Spec(duration=1.0))
-    reason = ("/cam_1/color/image_raw/compressed: image size changed from 32x24 to 40x30 within the "
-              "recording; pass `size` S to store every frame at S x S")
     ingest([a], tmp_path / "ref", IngestConfig())
     ref = Dataset.open(tmp_path / "ref")
-    for order in ([a, b], [b, a]):  # also when the unusable episode had started the dataset
-        out = tmp_path / f"ds_{order[0].stem}"
-        s = ingest(order, out, IngestConfig())
-        assert s["num_episodes"] == 1 and s["skipped_episodes"] == [{"source": str(b), "reason": reason}]
-        ds = Dataset.open(out)
-        assert [e.name for e in ds.episodes] == ["a"] and ds.episodes[0].start == 0
-        assert ds.num_frames == ref.num_frames == 6
-        np.testing.assert_array_equal(ds.images("cam_1"), ref.images("cam_1"))
-        np.testing.assert_array_equal(ds.states, ref.states)
-        np.testing.assert_array_equal(ds.timestamps, ref.timestamps)
-        assert manifest(out)["skipped_episodes"] == [{"source": str(b), "reason": reason}]
-        assert not [p.name for p in out.rglob("*") if "spill" in p.name or "partial" in p.name]
+    s = ingest([a, b], tmp_path / "ds", IngestConfig())
+    assert s["num_episodes"] == 2 and s["skipped_episodes"] == []
+    assert s["dropped_ticks"].get("odd-sized image:cam_1", 0) > 0, s["dropped_ticks"]
+    ds = Dataset.open(tmp_path / "ds")
+    assert [e.name for e in ds.episodes] == ["a", "b"]
+    first = ds.episodes[0]
+    np.testing.assert_array_equal(ds.images("cam_1")[:first.length], ref.images("cam_1"))
+    assert 0 < ds.episodes[1].length < first.length  # b keeps its frames before the change
+    assert not [p.name for p in (tmp_path / "ds").rglob("*") if "spill" in p.name or "partial" in p.name]
     # with --size a size change is no fault: every frame is resized anyway
     s = ingest([a, b], tmp_path / "sized", IngestConfig(size=16))
     assert s["num_episodes"] == 2 and s["skipped_episodes"] == []
     ds = Dataset.open(tmp_path / "sized")
     assert ds.images("cam_1").shape == (12, 16, 16, 3)
-    # every episode unusable: today's clear error (exit 3), no dataset
-    code, out, err = run(capsys, "ingest", b, "--out", tmp_path / "none")
-    assert code == EXIT_INPUT and "no episode produced frames" in err
-    assert "image size changed from 32x24 to 40x30 within the recording" in " ".join(err.split())
-    assert not (tmp_path / "none").exists()
+    # said once, with the way out
+    code, out, err = run(capsys, "ingest", b, "--out", tmp_path / "alone")
+    assert code == 0 and "40x30 where the camera's are 32x24" in " ".join(err.split())
 
 
 def test_a_crop_that_still_fits_the_new_size_is_no_fault(tmp_path, resized_midway):

@@ -39,7 +39,7 @@ def test_later_recordings_without_a_camera_or_the_joint_states_are_skipped_and_n
                    "(11 msgs), /cam_2/color/image_raw/compressed (11 msgs)"),
     }
     code, out, err = run(capsys, "ingest", a, no_cam, no_state, c, "--out", tmp_path / "ds")
-    assert code == 0 and out.startswith("ingested 2 episode(s)")
+    assert code == 0 and out.startswith("ingested 2 episodes")
     for path, reason in reasons.items():
         assert f"skipped {path}: {reason}" in err
     ds = Dataset.open(tmp_path / "ds")

@@ -20,7 +20,7 @@ def run(capsys, *argv):
 def test_every_stage_prints_its_summary_on_stdout(tmp_path, capsys):
     rec = write_recording(tmp_path / "ep_0.mcap", Spec(cams=[Cam(rate=10)], duration=2.0))
     code, out, err = run(capsys, "ingest", rec, "--out", tmp_path / "ds")
-    assert code == 0 and out.startswith("ingested 1 episode(s), ") and str(tmp_path / "ds") in out
+    assert code == 0 and out.startswith("ingested 1 episode, ") and str(tmp_path / "ds") in out
     code, out, err = run(capsys, "train-encoder", tmp_path / "ds", "--out", tmp_path / "enc",
                          "--backbone", "small", "--image-size", "32", "--steps", "2",
                          "--batch-size", "4", "--val-episodes", "none", "--checkpoint-every", "0")
@@ -31,9 +31,9 @@ def test_every_stage_prints_its_summary_on_stdout(tmp_path, capsys):
     assert code == 0 and out.startswith(f"wrote {tmp_path / 'idx'}: ")
     code, out, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol")
     assert code == 0 and out.startswith(f"wrote {tmp_path / 'pol'}: vinn policy")
-    # -q: nothing but errors; --json: exactly one JSON document on stdout
+    # -q: no progress or notes, the result line still; --json: exactly one JSON document on stdout
     code, out, err = run(capsys, "-q", "export", tmp_path / "idx", "--out", tmp_path / "pol", "--overwrite")
-    assert code == 0 and out == "" and err == ""
+    assert code == 0 and out.startswith(f"wrote {tmp_path / 'pol'}: vinn policy") and err == ""
     code, out, err = run(capsys, "export", tmp_path / "idx", "--out", tmp_path / "pol", "--overwrite", "--json")
     assert code == 0 and json.loads(out)["type"] == "vinn"
 

@@ -17,7 +17,6 @@ import numpy as np
 import torch
 
 from holodex_cli.errors import UsageError
-from holodex_cli.models.backbones import build_backbone
 from holodex_cli.models.encoder_store import (EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -93,13 +92,25 @@ def encoder_curve(path: Path) -> Any:
 
 def random_encoder(arch: str, image_size: int, cameras: list[str], dataset: Any, seed: int,
                    mean: list[float], std: list[float]) -> tuple[torch.nn.Module, EncoderSpec]:
-    """A randomly initialised backbone (the reference every trained encoder must beat)."""
-    torch.manual_seed(seed)
-    backbone = build_backbone(arch).eval()
+    """A randomly initialised backbone (the reference every trained encoder must beat): the
+    initialisation ``train-encoder --algo random --seed`` saves (the same function)."""
+    from holodex_cli.models.ssl.random_init import random_init_backbone
+
+    backbone = random_init_backbone(arch, seed).eval()
     spec = EncoderSpec(arch=arch, image_size=image_size, feature_dim=int(backbone.feature_dim),
-                       cameras=list(cameras), mean=list(mean), std=list(std), algo="none",
+                       cameras=list(cameras), mean=list(mean), std=list(std), algo="random",
                        camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)))
     return backbone, spec
+
+
+def save_random_encoder(out: Path, backbone: torch.nn.Module, spec: EncoderSpec, seed: int,
+                        dataset_path: Path, episodes: Sequence[int]) -> None:
+    """The reference group's random-init encoder as an encoder directory (``algos`` random)."""
+    from holodex_cli.models.ssl.random_init import save_untrained
+
+    save_untrained(out, backbone, spec, seed=seed, dataset=dataset_path, episodes=list(episodes),
+                   normalisation="channel_stats over a sample of the training episodes' frames "
+                                 "(the sweep's reference group)")
 
 
 def embed_rows(backbone: torch.nn.Module, spec: EncoderSpec, dataset: Any, cameras: list[str],

@@ -15,10 +15,13 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from holodex_cli.errors import UsageError
-from holodex_cli.models.ssl import method_class, method_names
+from holodex_cli.models.ssl import METHODS, encoder_algos, method_class, method_names
 from holodex_cli.vinn_core.options import ACTION_MODES, VinnOptions
 
 SSL_ALGOS = tuple(method_names())  # the SSL registry's methods, in its order
+# what `algos` accepts: the SSL methods and "random" (the untrained encoder; the reference group
+# scores it for every seed whatever `algos` says, and naming it also saves that encoder)
+ENCODER_ALGOS = tuple(encoder_algos())
 POLICIES = ("vinn", "bc", "bc-rep")
 GRID_FIELDS = ("algos", "policies", "demos", "seeds")
 # Execution details that do not change a cell's numbers (not part of the fingerprint).
@@ -154,7 +157,7 @@ def _parse_choices(text: str | Sequence[str], allowed: Sequence[str], option: st
 
 
 def parse_algos(text: str | Sequence[str]) -> list[str]:
-    return _parse_choices(text, SSL_ALGOS, "`algos`", "algorithm(s)")
+    return _parse_choices(text, ENCODER_ALGOS, "`algos`", "algorithm(s)")
 
 
 def parse_policies(text: str | Sequence[str]) -> list[str]:
@@ -205,4 +208,5 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
 def head_options(algos: Sequence[str], dim: int) -> dict[str, dict[str, Any]]:
     """Projector/predictor widths of every method set to ``dim`` (cheap heads for quick sweeps;
     the paper defaults are 4096-8192 wide)."""
-    return {algo: {k: int(dim) for k in method_class(algo).head_width_options()} for algo in algos}
+    return {algo: {k: int(dim) for k in method_class(algo).head_width_options()} for algo in algos
+            if algo in METHODS}  # the untrained encoder has no heads

@@ -14,7 +14,7 @@ from holodex_cli.vinn_core import metrics
 from holodex_cli.ablation.config import SweepConfig
 from holodex_cli.ablation.protocol import Split, action_targets
 from holodex_cli.ablation.store import SweepStore
-from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.progress import KindClock, ProgressFactory, null_progress
 
 
 @dataclass
@@ -39,6 +39,7 @@ class SweepContext:
     seeds: dict[int, SeedData]
     sim_task: str | None
     progress: ProgressFactory = null_progress
+    clock: KindClock = field(default_factory=lambda: KindClock({}))  # the sweep's ETA
     states: np.ndarray = field(default=None)  # type: ignore[assignment]
     next_index: np.ndarray = field(default=None)  # type: ignore[assignment]
     counters: dict[str, int] = field(default_factory=lambda: defaultdict(int))

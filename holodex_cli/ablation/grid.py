@@ -59,6 +59,8 @@ def build_groups(config: SweepConfig, sizes: list[tuple[int, str]]) -> list[Grou
     for seed in seed_values(config):
         if want_vinn or want_rep:
             for algo in config.algos:
+                if algo == RANDOM_ENCODER:  # the reference group below scores it (one path)
+                    continue
                 g = Group("encoder", seed, algo)
                 for d, label in sizes:
                     if want_vinn:

@@ -18,17 +18,42 @@ import numpy as np
 
 from holodex_cli.ablation import adapters
 from holodex_cli.vinn_core import metrics
-from holodex_cli.ablation.config import MEAN_POLICY, SIM_REFERENCES
+from holodex_cli.ablation.config import MEAN_POLICY, RANDOM_ENCODER, SIM_REFERENCES
 from holodex_cli.ablation.context import SweepContext
 from holodex_cli.ablation.grid import Cell, Group
 from holodex_cli.ablation.protocol import action_targets, derived_seed
 from holodex_cli.artifacts import MANIFEST, atomic_directory
 from holodex_cli.models.bc import BCConfig, RowView, bc_data, predict_bc, train_bc
 from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
-from holodex_cli.progress import ProgressTask
+from holodex_cli.progress import ProgressTask, renamed, set_eta
 
 log = logging.getLogger(__name__)
 STRIP_NEIGHBOURS = 5  # neighbours shown per held-out frame in the report's strips
+# the sweep's ETA: a group's setup (its encoder's training and embedding pass) is timed apart
+# from its cells, which do not repeat it (progress.KindClock)
+ENCODER_SETUP, RANDOM_SETUP = "encoder setup", "random-encoder setup"
+SETUP_KINDS = (ENCODER_SETUP, RANDOM_SETUP)
+
+
+def clock_plan(groups_pending: list[tuple[Group, list[Cell]]]) -> dict[str, int]:
+    """{kind: how many} of the timed units ahead: one setup per group that has work (its
+    encoder, or the random encoder where VINN cells need its embeddings), one per cell."""
+    plan: dict[str, int] = {}
+    for group, pending in groups_pending:
+        if not pending:
+            continue
+        setup = {"encoder": ENCODER_SETUP, "reference": RANDOM_SETUP}.get(group.kind)
+        if setup == RANDOM_SETUP and not any(_needs_embeddings(c) for c in pending):
+            setup = None
+        if setup is not None:
+            plan[setup] = plan.get(setup, 0) + 1
+        for cell in pending:
+            plan[cell.policy] = plan.get(cell.policy, 0) + 1
+    return plan
+
+
+def _needs_embeddings(cell: Cell) -> bool:
+    return cell.policy != MEAN_POLICY and cell.policy not in SIM_REFERENCES
 
 
 def run_group(ctx: SweepContext, group: Group, pending: list[Cell], task: ProgressTask) -> None:
@@ -46,6 +71,7 @@ def run_group(ctx: SweepContext, group: Group, pending: list[Cell], task: Progre
 def _encoder_group(ctx: SweepContext, group: Group, pending: list[Cell], task: ProgressTask) -> None:
     name = f"{group.algo}-s{group.seed}"
     enc_dir = ctx.store.encoder_dir(name)
+    passes = ctx.counters["encoder_trainings"] + ctx.counters["embedding_passes"]
     if not (enc_dir / MANIFEST).is_file():
         log.info("training %s encoder for seed %d", group.algo, group.seed)
         with ctx.timed("encoder_training"):
@@ -61,6 +87,10 @@ def _encoder_group(ctx: SweepContext, group: Group, pending: list[Cell], task: P
     backbone, spec, manifest = adapters.load_trained_encoder(enc_dir)
     emb = _embeddings(ctx, name, backbone, spec, "embedding_passes",
                       key=str(manifest.get("weights_sha256")))
+    if ctx.counters["encoder_trainings"] + ctx.counters["embedding_passes"] > passes:
+        ctx.clock.lap(ENCODER_SETUP)
+    else:  # trained and embedded by an earlier run: no setup to time
+        ctx.clock.skip(ENCODER_SETUP)
     for cell in pending:
         if cell.policy == "vinn":
             record = _vinn_cell(ctx, cell, emb, backbone, spec)
@@ -76,18 +106,30 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
     # normalisation from training frames only, as a trained encoder's would be
     mean, std = channel_stats({c: RowView(ctx.dataset.images(c), sd.train_rows) for c in ctx.cameras},
                               sample=STATS_SAMPLE, seed=group.seed)
+    init_seed = derived_seed(group.seed, "random-encoder")
     backbone, spec = adapters.random_encoder(cfg.backbone, cfg.image_size, ctx.cameras, ctx.dataset,
-                                             derived_seed(group.seed, "random-encoder"), mean, std)
+                                             init_seed, mean, std)
+    enc_dir = ctx.store.encoder_dir(name)
+    if RANDOM_ENCODER in cfg.algos and not (enc_dir / MANIFEST).is_file():
+        # `algos` names it: save the very encoder these cells use (index / export it like any)
+        adapters.save_random_encoder(enc_dir, backbone, spec, init_seed, ctx.dataset_path,
+                                     sorted(sd.split.train))
     emb = None
+    if any(_needs_embeddings(c) for c in pending):
+        passes = ctx.counters["reference_embedding_passes"]
+        emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes",
+                          key=f"random-init {spec.arch} {spec.image_size} seed {group.seed}",
+                          description=f"embedding frames (random encoder, seed {group.seed})")
+        if ctx.counters["reference_embedding_passes"] > passes:
+            ctx.clock.lap(RANDOM_SETUP)
+        else:
+            ctx.clock.skip(RANDOM_SETUP)
     for cell in pending:
         if cell.policy == MEAN_POLICY:
             record = _mean_cell(ctx, cell)
         elif cell.policy in SIM_REFERENCES:
             record = _sim_reference_cell(ctx, cell)
         else:
-            if emb is None:
-                emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes",
-                                  key=f"random-init {spec.arch} {spec.image_size} seed {group.seed}")
             record = _vinn_cell(ctx, cell, emb, backbone, spec)
         _finish(ctx, record, task)
 
@@ -109,6 +151,8 @@ def _vinn_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, sp
                                   mode=cfg.offline_mode)
     k = cfg.resolved_policy_k()
     rec.update(k=k, mse=ev.mse[k], mse_by_k={str(kk): v for kk, v in ev.mse.items()},
+               one_second=metrics.one_second_error(ctx.dataset, ev.neighbours[:, 0], sd.val_rows,
+                                                   db_rows, sd.train_rows),
                eval_s=round(time.perf_counter() - t0, 4))
     if cell.seed == ctx.first_seed and cell.demos == ctx.largest_size:
         rec["neighbours"] = _save_strip(ctx, cell, ev)
@@ -132,7 +176,8 @@ def _bc_rep_cell(ctx: SweepContext, cell: Cell, emb: np.ndarray, backbone: Any, 
     data = bc_data(ctx.dataset, db_rows, ctx.cameras)
     with ctx.timed("bc_rep_training"):
         model = train_bc(data, _bc_config(ctx, cell), encoder=backbone, encoder_spec=spec,
-                         features=emb[db_rows])
+                         features=emb[db_rows], progress=ctx.progress,
+                         description=f"BC-Rep head {cell.id}")
     ctx.counters["bc_rep_head_trainings"] += 1
     with ctx.timed("offline_eval"):
         pred = predict_bc(model, None, ctx.states[sd.val_rows], features=emb[sd.val_rows])
@@ -185,6 +230,7 @@ def _sim_reference_cell(ctx: SweepContext, cell: Cell) -> dict:
     with ctx.timed("sim"):
         for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
             out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects,
+                                                 progress=_closed_loop(ctx, cell, objects),
                                                  control=cfg.sim_control)
             ctx.counters["sim_reference_evaluations"] += 1
     rec["sim"] = out
@@ -207,7 +253,15 @@ def _base(ctx: SweepContext, cell: Cell) -> tuple[dict[str, Any], np.ndarray]:
 def _finish(ctx: SweepContext, record: dict[str, Any], task: ProgressTask) -> None:
     ctx.store.write_cell(record)
     ctx.counters["cells_computed"] += 1
+    ctx.clock.lap(record["policy"])
+    set_eta(task, ctx.clock.eta())
     task.advance(1, cell=record["id"])
+
+
+def _closed_loop(ctx: SweepContext, cell: Cell, objects: str):
+    """The progress of one closed-loop evaluation, named as a stage of the sweep (a bar, or a
+    plain line every few seconds off a terminal: never a long silence)."""
+    return renamed(ctx.progress, f"closed loop {cell.id}, {objects} objects")
 
 
 def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
@@ -244,9 +298,9 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
             seed = derived_seed(cell.seed, "sim")  # the same episodes for every policy of a seed
             out: dict[str, Any] = {"task": ctx.sim_task}
             for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
-                # no bar per evaluation: the sweep's own bar shows the cells
                 out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects, control=cfg.sim_control)
+                                                     objects, progress=_closed_loop(ctx, cell, objects),
+                                                     control=cfg.sim_control)
                 ctx.counters["sim_evaluations"] += 1
         rec["sim"] = out
 
@@ -280,13 +334,15 @@ def _save_strip(ctx: SweepContext, cell: Cell, ev: metrics.VinnEval) -> str:
 
 
 def _embeddings(ctx: SweepContext, name: str, backbone: Any, spec: Any, counter: str,
-                key: str) -> np.ndarray:
+                key: str, description: str | None = None) -> np.ndarray:
     """One embedding per dataset row, from the cache when ``key`` (the encoder) matches."""
     emb = ctx.store.load_embeddings(name, ctx.dataset.num_frames, key)
     if emb is None:
         with ctx.timed("embedding"):
             emb = adapters.embed_rows(backbone, spec, ctx.dataset, ctx.cameras,
-                                      device=ctx.config.device)
+                                      device=ctx.config.device,
+                                      progress=renamed(ctx.progress,
+                                                       description or f"embedding frames ({name})"))
         ctx.store.save_embeddings(name, emb, key)
         ctx.counters[counter] += 1
     return emb

@@ -12,14 +12,14 @@ from holodex_cli.ablation import adapters
 from holodex_cli.ablation.config import SweepConfig
 from holodex_cli.ablation.context import SweepContext, make_seed_data
 from holodex_cli.ablation.grid import build_groups, seed_values, shard_groups
-from holodex_cli.ablation.groups import run_group
+from holodex_cli.ablation.groups import SETUP_KINDS, clock_plan, run_group
 from holodex_cli.ablation.protocol import (check_split_sizes, default_val_episodes, make_split,
                                            resolve_demos)
 from holodex_cli.ablation.store import SweepStore
 from holodex_cli.artifacts import provenance
 from holodex_cli.errors import UsageError
 from holodex_cli.io.dataset import Dataset
-from holodex_cli.progress import ProgressFactory, null_progress
+from holodex_cli.progress import KindClock, ProgressFactory, null_progress
 from holodex_cli.vinn_core.options import VinnOptions
 
 log = logging.getLogger(__name__)
@@ -107,6 +107,7 @@ def run_sweep(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
         log.warning("shard %d/%d has no work: the grid has only %d groups", *shard, len(groups))
     log.info("%d cells in %s, %d already done", in_shard,
              f"shard {shard[0]}/{shard[1]}" if shard else "the sweep", in_shard - todo)
+    ctx.clock = KindClock(clock_plan([(g, pending[g.id]) for g in mine]), SETUP_KINDS)
     with progress("ablate", total=todo, unit="cell") as task:
         for g in mine:
             if pending[g.id]:

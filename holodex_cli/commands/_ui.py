@@ -14,6 +14,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
 
 from holodex_cli.artifacts import to_jsonable
 from holodex_cli.commands._flags import to_flags
+from holodex_cli.progress import rate_text
 
 import os
 
@@ -49,6 +50,23 @@ class _RichTask:
     def set_total(self, total: float | None) -> None:
         self._progress.update(self._id, total=total)
 
+    def set_eta(self, seconds: float | None) -> None:
+        self._progress.update(self._id, eta=seconds)
+
+
+class _EtaColumn(TimeRemainingColumn):
+    """The caller's ETA where it gave one (``set_eta``), else rich's own estimate."""
+
+    def render(self, task: Any) -> Any:
+        eta = task.fields.get("eta")
+        if eta is None or task.finished:
+            return super().render(task)
+        from rich.text import Text
+
+        minutes, seconds = divmod(int(round(eta)), 60)
+        hours, minutes = divmod(minutes, 60)
+        return Text(f"{hours:d}:{minutes:02d}:{seconds:02d}", style="progress.remaining")
+
 
 PLAIN_EVERY_S = 5.0  # where stderr is not a terminal: a plain progress line this often
 
@@ -63,7 +81,7 @@ class _PlainTask:
 
     def __init__(self, description: str, total: float | None, unit: str):
         self.description, self.total, self.unit = description, total, unit
-        self.done, self.info = 0.0, ""
+        self.done, self.info, self.eta = 0.0, "", None
         self.start = self.last = time.monotonic()
 
     def advance(self, amount: float = 1, **fields: Any) -> None:
@@ -77,6 +95,9 @@ class _PlainTask:
     def set_total(self, total: float | None) -> None:
         self.total = total
 
+    def set_eta(self, seconds: float | None) -> None:
+        self.eta = seconds
+
     def line(self) -> None:
         now = time.monotonic()
         self.last, elapsed = now, now - self.start
@@ -84,11 +105,16 @@ class _PlainTask:
         parts = [f"{self.description}: {_amount(self.done, self.unit)}"]
         if self.total:
             parts[0] += f"/{_amount(self.total, self.unit)} ({100 * self.done / self.total:.0f}%)"
-        per = "MB/s" if self.unit == "B" else f"{self.unit}/s"
-        parts.append(f"{rate / 1e6 if self.unit == 'B' else rate:.1f} {per}")
+        if self.unit == "B":
+            parts.append(f"{rate / 1e6:.1f} MB/s")
+        elif rate > 0:
+            parts.append(rate_text(rate, self.unit))
         parts.append(f"{elapsed:.0f} s elapsed")
-        if self.total and rate > 0 and self.done < self.total:
-            parts.append(f"eta {(self.total - self.done) / rate:.0f} s")
+        if self.total and self.done < self.total:
+            eta = self.eta if self.eta is not None else (
+                (self.total - self.done) / rate if rate > 0 else None)
+            if eta is not None:
+                parts.append(f"eta {eta:.0f} s")
         err_console.print(", ".join(parts) + (f"  {self.info}" if self.info else ""),
                           markup=False, highlight=False, soft_wrap=True)
 
@@ -109,11 +135,11 @@ def rich_progress(description: str = "", total: float | None = None,
         rate = TextColumn("{task.fields[rate]}")
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn()
                if unit != "B" else TextColumn("{task.percentage:>3.0f}%"), rate,
-               TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+               TimeElapsedColumn(), TextColumn("eta"), _EtaColumn(),
                TextColumn("{task.fields[info]}")]
     disable = _state["verbosity"] < 0
     with Progress(*columns, console=err_console, disable=disable, transient=False) as progress:
-        task_id = progress.add_task(description, total=total, info="", rate="")
+        task_id = progress.add_task(description, total=total, info="", rate="", eta=None)
         task = _RichTask(progress, task_id)
         if unit != "B":
             # rich's speed estimate, formatted in the task's own unit
@@ -121,9 +147,12 @@ def rich_progress(description: str = "", total: float | None = None,
 
             def advance(amount: float = 1, **fields: Any) -> None:
                 orig_advance(amount, **fields)
-                speed = progress.tasks[task_id].speed
+                t = progress.tasks[task_id]
+                # rich's windowed speed; over the whole run where units are slower than its
+                # window (a sweep's cells), where it has none
+                speed = t.speed or (t.completed / t.elapsed if t.elapsed else None)
                 if speed:
-                    progress.update(task_id, rate=f"{speed:.1f} {unit}/s")
+                    progress.update(task_id, rate=rate_text(speed, unit))
 
             task.advance = advance  # type: ignore[method-assign]
         yield task
@@ -163,7 +192,10 @@ def info(message: str) -> None:
 
 
 def result(message: str) -> None:
-    """A command's result summary: stdout, so ``holodex CMD > r.txt`` keeps it (hidden with -q;
-    --json prints the JSON document instead). Not wrapped at the terminal width."""
-    if _state["verbosity"] >= 0:
-        out_console.print(to_flags(message), soft_wrap=True, highlight=False, markup=False)
+    """A command's result summary: stdout, so ``holodex CMD > r.txt`` keeps it (shown with -q
+    too: quiet hides progress and notes, not what the command found; --json prints the JSON
+    document instead). Not wrapped at the terminal width. Muted (``_state["mute_results"]``)
+    where a command runs another as its stage and prints its own document (``rerun --json``)."""
+    if _state.get("mute_results"):
+        return
+    out_console.print(to_flags(message), soft_wrap=True, highlight=False, markup=False)

@@ -86,7 +86,7 @@ def register(app: typer.Typer) -> None:
     def ablate(
         paths: List[Path] = typer.Argument(..., help="DATASET (from ingest); with --merge: the shard sweep directories to combine."),
         out: Path = typer.Option(..., "--out", help="Sweep directory (created, or resumed when it exists)."),
-        algos: str = typer.Option(",".join(method_names()), "--algos", help="Self-supervised encoders to compare."),
+        algos: str = typer.Option(",".join(method_names()), "--algos", help=f"Self-supervised encoders to compare ({', '.join(method_names())}); random (the untrained encoder) is scored for every seed anyway, naming it also saves it in OUT/encoders/."),
         policies: str = typer.Option("vinn,bc,bc-rep", "--policies", help="Policies: vinn, bc (end to end), bc-rep (head on the frozen encoder)."),
         demos: str = typer.Option("1,2,5,10,all", "--demos", help="Dataset sizes in demos ('all' = every training episode)."),
         seeds: int = typer.Option(3, "--seeds", help="Number of seeds (seed values --seed, --seed+1, ...): split, subsets, training."),
@@ -127,6 +127,7 @@ def register(app: typer.Typer) -> None:
         """Train one encoder per algorithm and seed, then score VINN, BC and BC-Rep for every dataset size and k; resumable and shardable."""
         from holodex_cli.commands import _ui
         from holodex_cli.errors import UsageError
+        from holodex_cli.words import count
 
         if merge:
             from holodex_cli.ablation import merge_sweeps
@@ -135,8 +136,8 @@ def register(app: typer.Typer) -> None:
             if as_json:
                 _ui.print_json(summary)
             else:
-                _ui.info(f"merged {len(paths)} sweep(s) into {out}: {summary['cells']} cells; "
-                         f"next: holodex report {out} --out REPORT")
+                _ui.result(f"merged {count(len(paths), 'sweep')} into {out}: "
+                           f"{count(summary['cells'], 'cell')}; next: holodex report {out} --out REPORT")
             return
         if len(paths) != 1:
             raise UsageError("give exactly one DATASET (or --merge with shard directories)")
@@ -169,9 +170,11 @@ def register(app: typer.Typer) -> None:
             return
         c = summary["counters"]
         where = f" (shard {summary['shard']})" if summary["shard"] else ""
-        _ui.info(f"{out}{where}: {summary['cells_computed']} cells computed, "
-                 f"{summary['cells_skipped']} already done; {c['encoder_trainings']} encoder "
-                 f"trainings, {c['embedding_passes']} embedding passes, {c['bc_trainings']} BC "
-                 f"trainings, {c['sim_evaluations']} sim evaluations in {summary['wall_s']:.0f} s")
+        _ui.result(f"{out}{where}: {count(summary['cells_computed'], 'cell')} computed, "
+                   f"{summary['cells_skipped']} already done; "
+                   f"{count(c['encoder_trainings'], 'encoder training')}, "
+                   f"{count(c['embedding_passes'], 'embedding pass')}, "
+                   f"{count(c['bc_trainings'], 'BC training')}, "
+                   f"{count(c['sim_evaluations'], 'sim evaluation')} in {summary['wall_s']:.0f} s")
         _ui.info(summary["sim"]["note"])
-        _ui.info(f"results: {summary['results']}; next: holodex report {out} --out REPORT")
+        _ui.result(f"results: {summary['results']}; next: holodex report {out} --out REPORT")

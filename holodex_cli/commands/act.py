@@ -72,11 +72,18 @@ def register(app: typer.Typer) -> None:
             if held is not None:
                 eps = held["episodes"]
                 shown = ", ".join(map(str, eps[:8])) + (", ..." if len(eps) > 8 else "")
-                _ui.result((f"held-out action error on {held['frames']} frames of episode(s) {shown} "
-                         f"(MSE z-scored per joint; lower is better): "
-                         f"{held['mse_report_protocol']:.3f} with the report's protocol s[t*+k]-s[t*], "
-                         f"{held['mse_as_replayed']:.3f} as replayed (mode {held['replayed_mode']}); "
-                         f"mean-action predictor {held['mean_action_mse']:.3f}"))
+                one = held["one_second"]
+                towards = "commanded targets" if held["replayed_target"] == "command" else "states"
+                _ui.result(f"held-out action error on {held['frames']} frames of episode(s) {shown} "
+                           f"(MSE z-scored per joint; lower is better):")
+                _ui.result(f"  next step, the report's figure: {held['mse_report_protocol']:.3f} "
+                           f"(a random demo frame {held['random_pick_mse']:.3f}, the mean action "
+                           f"{held['mean_action_mse']:.3f})")
+                _ui.result(f"  over 1 s ({one['frames_ahead']} frames): {one['nearest']:.3f} "
+                           f"(a random demo frame {one['random_pick']:.3f}, the mean action "
+                           f"{one['mean_action']:.3f})")
+                _ui.result(f"  as replayed (mode {held['replayed_mode']}, towards {towards}): "
+                           f"{held['mse_as_replayed']:.3f}")
         if summary["self_retrieval"] is not None and not summary["self_retrieval"]["passed"]:
             from holodex_cli.errors import IntegrityError
 

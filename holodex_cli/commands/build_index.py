@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.commands._episodes import parse_episodes
         from holodex_cli.knn.build import build_index as run
         from holodex_cli.knn.index_store import IndexConfig
+        from holodex_cli.words import count
 
         cfg = IndexConfig(cameras=list(camera) if camera else None, episodes=parse_episodes(episodes),
                           index_type=index, k_ahead=k_ahead, batch_size=batch_size, device=device,
@@ -55,6 +56,7 @@ def register(app: typer.Typer) -> None:
         if as_json:
             _ui.print_json(summary)
         else:
-            _ui.result(f"wrote {out}: {summary['rows']} frames of {summary['episodes']} episodes, "
+            _ui.result(f"wrote {out}: {count(summary['rows'], 'frame')} of "
+                       f"{count(summary['episodes'], 'episode')}, "
                      f"{summary['embedding_dim']}-d ({', '.join(summary['cameras'])}), "
                      f"{summary['index_type']} index, {summary['frames_per_second']} frames/s")

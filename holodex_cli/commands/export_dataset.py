@@ -41,14 +41,18 @@ def register(app: typer.Typer) -> None:
 
         if fmt not in FORMATS:
             raise UsageError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        from holodex_cli.artifacts import check_new_output
         from holodex_cli.io.lerobot_export import export_lerobot
+        from holodex_cli.words import count
 
+        check_new_output(out, overwrite, [dataset])  # before reading the dataset or lerobot
         summary = export_lerobot(dataset, out, fps=fps, video=video, action=action, skip=skip, task=task,
                                  vcodec=vcodec, overwrite=overwrite, progress=_ui.rich_progress)
         if json_out:
             _ui.print_json(summary)
             return
         _ui.result(f"wrote {summary['dataset']}: LeRobot {summary['codebase_version']} dataset, "
-                   f"{summary['episodes']} episode(s), {summary['frames']} frames at {summary['fps']} fps "
+                   f"{count(summary['episodes'], 'episode')}, {count(summary['frames'], 'frame')} "
+                   f"at {summary['fps']} fps "
                    f"(cameras: {', '.join(summary['cameras'])}; {'video' if video else 'images'}; "
                    f"action: {summary['action']})")

@@ -10,6 +10,7 @@ import typer
 
 from holodex_cli.commands import _ui
 from holodex_cli.commands._config import Saved, configurable, pairs, provenance_inputs
+from holodex_cli.words import count
 
 
 def _crops(value: dict, cfg: dict) -> list[str]:
@@ -94,6 +95,12 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.io.ingest_options import parse_cameras, parse_crops, parse_depth
         from holodex_cli.io.video_config import VideoConfig, parse_videos
 
+        from holodex_cli.artifacts import check_new_output
+
+        # before scanning the recordings; an `out` inside a folder of them may be one of them
+        # (exit 3), which only the scan can tell, so the library checks that one
+        if not any(out.resolve().is_relative_to(Path(s).resolve()) for s in sources):
+            check_new_output(out, overwrite, folders=sources)
         if camera:
             logging.getLogger(__name__).warning(CAMERA_DEPRECATED)
         cfg = IngestConfig(cameras=parse_cameras([*camera_topic, *camera]), depth=parse_depth(depth),
@@ -121,7 +128,8 @@ def _report(summary: dict, json_out: bool) -> None:
         _ui.print_json(summary)
         return
     cams = ", ".join(summary["topics"]["cameras"])
-    _ui.result(f"ingested {summary['num_episodes']} episode(s), {summary['num_frames']} frames "
+    _ui.result(f"ingested {count(summary['num_episodes'], 'episode')}, "
+               f"{count(summary['num_frames'], 'frame')} "
                f"(cameras: {cams}) -> {summary['dataset']}")
     if summary["dropped_ticks"]:
         _ui.result("dropped ticks: " + ", ".join(f"{k}: {v}" for k, v in summary["dropped_ticks"].items()))

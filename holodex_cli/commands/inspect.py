@@ -68,7 +68,7 @@ def _print_recording(r: dict[str, Any]) -> None:
     table = Table(box=None, pad_edge=False)
     for col in ("topic", "type", "enc", "count", "rate Hz", "span s", "image / joints"):
         numeric = col in ("count", "rate Hz", "span s")
-        table.add_column(col, justify="right" if numeric else "left", no_wrap=numeric, overflow="fold")
+        table.add_column(col, justify="right" if numeric else "left", no_wrap=True)
     for t in r["topics"]:
         extra = ""
         if "image" in t:
@@ -80,12 +80,29 @@ def _print_recording(r: dict[str, Any]) -> None:
             extra = "[red]undecodable[/]"
         table.add_row(t["topic"], t["type"], t["encoding"], str(t["count"]), str(t.get("rate_hz", "")),
                       str(t.get("span_s", "")), extra)
-    con.print(table)
+    _print_unwrapped(table)
     for topic, reason in r["undecodable"].items():
         con.print(f"[red]undecodable[/] {topic}: {reason}", highlight=False)
-    if r["metadata"]:
-        con.print("metadata: " + ", ".join(r["metadata"]), highlight=False)
+    from holodex_cli.io.video_config import METADATA_RECORD
+
+    metadata = [k for k in r["metadata"] if k != METADATA_RECORD]  # that one: "video ..." below
+    if metadata:
+        con.print("metadata: " + ", ".join(metadata), highlight=False)
     _print_video(r.get("video") or {})
+
+
+def _print_unwrapped(table: Any) -> None:
+    """A table whose cells are names to copy (topics, message types): each row on one line,
+    as wide as it needs, never a name cut mid-word to fit the terminal's columns."""
+    from rich.console import Console
+    from rich.measure import Measurement
+
+    con = _ui.out_console
+    need = Measurement.get(con, con.options.update_width(100_000), table).maximum
+    if need > con.width:  # (print's own width= is capped at the console's)
+        con = Console(file=con.file, width=need, force_terminal=con.is_terminal,
+                      color_system=con.color_system, no_color=con.no_color)
+    con.print(table)
 
 
 def _print_video(video: dict[str, Any], indent: str = "") -> None:

@@ -47,6 +47,7 @@ def register(app: typer.Typer) -> None:
         if as_json:
             _ui.print_json(summary)
             return
+        _ui.result(summary["verdict"])
         if _ui._state["verbosity"] >= 0:  # the tables are the result: stdout (progress: stderr)
             for t in summary["tables"]:
                 _ui.out_console.print(_rich_table(t))

@@ -31,6 +31,9 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.commands import _ui
         from holodex_cli.errors import IntegrityError, OutputExistsError
 
+        refuse_output_over_inputs(out, [artefact])  # before reading anything: exit 3, then 4
+        if out.exists() and not overwrite:
+            raise OutputExistsError(out)
         manifest, saved = _artefact(artefact)
         inputs = _inputs(artefact, manifest, saved)
         refuse_output_over_inputs(out, [artefact, *(p for _, p, _ in inputs)])
@@ -43,13 +46,14 @@ def register(app: typer.Typer) -> None:
                 *(["--overwrite"] if overwrite else [])]
         command = " ".join(["holodex", *saved.command, *argv])
         _ui.info(f"rerun: {command}")
-        verbosity = _ui._state["verbosity"]
-        if as_json:
-            _ui._state["verbosity"] = -1
+        saved_state = dict(_ui._state)
+        if as_json:  # the stage's own lines would break the one JSON document on stdout
+            _ui._state.update(verbosity=-1, mute_results=True)
         try:
             _invoke(ctx, saved.command, argv)
         finally:
-            _ui._state["verbosity"] = verbosity
+            _ui._state.clear()
+            _ui._state.update(saved_state)
         import json
 
         from holodex_cli.artifacts import MANIFEST

@@ -3,6 +3,7 @@
     holodex serve policy/                       # tcp://127.0.0.1:5555, ONNX backend if installed
     holodex serve policy/ --host 0.0.0.0 --port 6000 --backend torch
 
+Ctrl-C or SIGTERM stops it: one line ("stopped (SIGINT) after N requests"), exit 0.
 Clients: ``holodex_cli.runtime.PolicyClient`` or any ZeroMQ REQ socket speaking
 ``holodex_cli.runtime.protocol`` (README, "Serving a policy").
 """
@@ -30,7 +31,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Serve a policy's act / reset / explain to robot-side clients over ZeroMQ until Ctrl-C."""
         from holodex_cli.commands import _ui
-        from holodex_cli.errors import HolodexError, UsageError
+        from holodex_cli.errors import HolodexError, UsageError, interrupt_handled
 
         try:
             import zmq  # noqa: F401
@@ -53,4 +54,12 @@ def register(app: typer.Typer) -> None:
         _ui.info(f"serving {loaded.policy_type} policy {policy} ({loaded.runtime.backend} backend, "
                  f"{loaded.runtime.precision}) "
                  f"on {server.address}; Ctrl-C to stop")
-        server.serve_forever()
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt as e:  # Ctrl-C (or SIGTERM from a service manager): the way to stop it
+            import signal
+
+            name = signal.Signals(getattr(e, "signum", signal.SIGINT)).name
+            n = server.requests
+            _ui.info(f"stopped ({name}) after {n} request{'' if n == 1 else 's'}")
+            interrupt_handled()  # a normal stop, not an interrupted command: exit 0 (cli.main)

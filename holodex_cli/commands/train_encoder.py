@@ -62,12 +62,32 @@ def _method_options(pairs: list[str]) -> dict:
     return out
 
 
+def _kept_checkpoints(directory: Path) -> Optional[str]:
+    """An interrupted training's line: the checkpoints left in OUT.ckpt/ and the --resume command
+    that continues from the newest (None: no checkpoint was written yet, nothing is left)."""
+    import contextlib
+
+    from holodex_cli.commands._interrupts import continue_command, size_text
+    from holodex_cli.models.checkpoint import list_checkpoints
+
+    found = list_checkpoints(directory)
+    if not found:
+        with contextlib.suppress(OSError):
+            directory.rmdir()  # created for a first checkpoint that was not written
+        return None
+    step = int(found[-1].stem.split("_")[1])
+    n = f"{len(found)} checkpoint{'s' if len(found) > 1 else ''}"
+    return (f"kept {n} in {directory}/ ({size_text(found)}, the newest at step {step}: model, "
+            f"heads and optimiser state); continue from it with: {continue_command('--resume')} "
+            f"(or delete {directory}/)")
+
+
 def register(app: typer.Typer) -> None:
     @app.command("train-encoder")
     @configurable(SAVED)
     def train_encoder(
         dataset: Path = typer.Argument(..., help="Dataset directory (from ingest)."),
-        algo: str = typer.Option("byol", "--algo", help=f"{_ALGOS}."),
+        algo: str = typer.Option("byol", "--algo", help=f"{_ALGOS}; or random: the untrained encoder (seeded by --seed, same architecture and preprocessing), the floor SSL must beat, written in seconds (training options are refused)."),
         out: Path = typer.Option(..., "--out", help="Encoder directory to write."),
         camera: Optional[List[str]] = typer.Option(None, "--camera", help="Camera(s) to train on, repeatable; every camera's frames are samples (default: all)."),
         backbone: str = typer.Option("small-spatial", "--backbone", help="small-spatial (default: a small CNN pooled to a 2x2 grid, CPU-sized), small (globally pooled), resnet18, resnet34 or resnet50."),
@@ -100,6 +120,7 @@ def register(app: typer.Typer) -> None:
         import sys
 
         from holodex_cli.commands import _ui
+        from holodex_cli.errors import on_interrupt
         from holodex_cli.models.checkpoint import checkpoint_dir
         from holodex_cli.models.train_config import TrainConfig, parse_index_list
         from holodex_cli.models.trainer import train_encoder as run
@@ -115,7 +136,8 @@ def register(app: typer.Typer) -> None:
             keep_checkpoints=keep_checkpoints, resume=resume, seed=seed, num_threads=threads,
             method_options=_method_options(list(opt or [])), overwrite=overwrite)
         with _ui.guarded_output(out, [dataset, pretrained], rank_zero_only=True,
-                                extra={checkpoint_dir(out): "--out's checkpoint directory"}):
+                                extra={checkpoint_dir(out): "--out's checkpoint directory"}), \
+                on_interrupt(lambda: _kept_checkpoints(checkpoint_dir(out))):
             result = run(cfg, progress=_ui.rich_progress, command=" ".join(sys.argv))
         if result.out is None:  # a non-zero torchrun rank: rank 0 reports
             return
@@ -132,6 +154,13 @@ def register(app: typer.Typer) -> None:
                 val = (f"; held-out action MSE (z-scored, as in the report) at k={last['k']}: "
                        f"{last['mse_at_k']:.3f}; untrained encoder {last['baseline_mse_at_k']:.3f}, "
                        f"mean-action predictor {last['mean_action_mse']:.3f}")
+            if result.final_loss is None:  # --algo random: nothing was trained
+                val = (f"; held-out action MSE (z-scored, as in the report) at k={last['k']}: "
+                       f"{last['mse_at_k']:.3f}, mean-action predictor "
+                       f"{last['mean_action_mse']:.3f}") if last else ""
+                _ui.result(f"wrote {result.out}: untrained {cfg.backbone} (random init, seed "
+                           f"{cfg.seed}, no training){val}")
+                return
             _ui.result(f"wrote {result.out}: {cfg.algo} {cfg.backbone}, {result.steps} steps, "
                      f"loss {result.final_loss:.4f}, {result.images_per_s:.0f} images/s on "
                      f"{result.config.device}/{result.config.precision}{val}")

@@ -14,7 +14,13 @@ import numpy as np
 MAX_STAMP_LATENCY_NS = 1_000_000_000  # header.stamp further than this from log_time: other clock
 MAX_STAMP_AHEAD_NS = 1_000_000_000  # a stamp later than its own log time by more: not one clock
 MAX_STAMP_JUMP_BACK_NS = 1_000_000_000  # stamps going back by more (in log order): a clock reset
+MAX_STAMP_LEAD_NS = 100_000_000  # stamps ahead of log_time by more (median): stamped later than received
 MIN_STAMPED = 0.9  # auto: header.stamp only when set on at least this share of messages
+# A message whose time is behind the latest time before it (in file order) by more than this,
+# or than OUT_OF_LINE_PERIODS of the stream's median interval, is out of line: a back-dated burst
+# (the times come back to the timeline after it) or a clock reset (they do not)
+OUT_OF_LINE_NS = 100_000_000
+OUT_OF_LINE_PERIODS = 3
 
 
 @dataclass
@@ -59,6 +65,9 @@ def stamp_problem(stamps: np.ndarray, log_times: np.ndarray) -> str | None:
     if abs(median) > MAX_STAMP_LATENCY_NS:
         return (f"header.stamp is {_s(abs(median))} {'ahead of' if median > 0 else 'behind'} "
                 f"log_time (median): another clock")
+    if median > MAX_STAMP_LEAD_NS:  # acquired after it was received: the camera's clock runs ahead
+        return (f"header.stamp is {_s(median)} ahead of log_time (median): stamped later than "
+                f"received, another clock")
     ahead = offset > MAX_STAMP_AHEAD_NS
     if ahead.any():
         return (f"header.stamp runs up to {_s(offset.max())} ahead of log_time "
@@ -67,12 +76,91 @@ def stamp_problem(stamps: np.ndarray, log_times: np.ndarray) -> str | None:
     if len(st) >= 2:
         step = np.diff(st.astype(np.float64))
         worst = int(np.argmin(step))
-        if step[worst] < -MAX_STAMP_JUMP_BACK_NS:
+        limit = min(MAX_STAMP_JUMP_BACK_NS, out_of_line_tolerance(st))
+        if step[worst] < -limit:
             back = -(offset[worst + 1] - offset[worst])  # how far the clock went back
+            what = "a clock reset" if step[worst] < -MAX_STAMP_JUMP_BACK_NS else "a clock reset or back-dated messages"
             return (f"header.stamp jumps back {_s(back)} at log time "
-                    f"+{_s(float(lg[worst + 1] - lg[0]))} ({int((step < -MAX_STAMP_JUMP_BACK_NS).sum())} "
-                    f"such jump(s)): a clock reset")
+                    f"+{_s(float(lg[worst + 1] - lg[0]))} ({int((step < -limit).sum())} "
+                    f"such jump(s)): {what}")
     return None
+
+
+def out_of_line_tolerance(times: np.ndarray) -> float:
+    """How far (ns) a message's time may fall behind the latest before it without being out of line."""
+    t = np.sort(np.asarray(times, np.int64))
+    step = float(np.median(np.diff(t))) if len(t) >= 2 else 0.0
+    return max(float(OUT_OF_LINE_NS), OUT_OF_LINE_PERIODS * step)
+
+
+@dataclass
+class ClockFaults:
+    """One stream's messages out of line in time, in file order: what to keep and what was wrong."""
+
+    keep: np.ndarray  # bool, per message in file order
+    backdated: int = 0  # messages of back-dated bursts (dropped)
+    bursts: int = 0
+    after_reset: int = 0  # messages from a clock reset on (dropped: the part before it is kept)
+    reset_back_ns: int = 0  # how far the clock went back
+    reset_at: int = -1  # the first message (file-order position) after the reset
+    disordered: bool = False  # the file stores this stream out of time order: sorting suffices
+
+    @property
+    def dropped(self) -> int:
+        return self.backdated + self.after_reset
+
+    def describe(self, times: np.ndarray) -> str | None:
+        """One line for the warning and the dataset's stats, or None when nothing was dropped."""
+        t = np.asarray(times, np.int64)
+        parts = []
+        if self.bursts:
+            parts.append(f"{self.backdated} message(s) in {self.bursts} burst(s) are back-dated (their "
+                         f"times fall behind the messages before them, then come back) and are dropped")
+        if self.after_reset:
+            parts.append(f"the time jumps back {_s(self.reset_back_ns)} at message {self.reset_at} "
+                         f"(+{_s(float(t[self.reset_at - 1] - t[0]))} into the stream) and does not "
+                         f"come back: a clock reset; the {self.after_reset} message(s) from there on "
+                         f"are dropped (the part before it is kept)")
+        return "; ".join(parts) or None
+
+
+def clock_faults(times: np.ndarray) -> ClockFaults:
+    """Find one stream's back-dated bursts and clock resets from its times in file order.
+
+    Recorders write messages as they arrive, so each message's time should not fall behind the
+    latest one before it by more than ``out_of_line_tolerance``. A run of messages that does and
+    then jumps forward again to the timeline is a back-dated burst (dropped); one that does not come
+    back is a clock reset (the stream is cut there: the time after it belongs to another clock and
+    would interleave with the part before when sorted). A stream with many backward jumps is
+    stored out of time order (legal in MCAP): it is only sorted, as before.
+    """
+    t = np.asarray(times, np.int64)
+    n = len(t)
+    keep = np.ones(n, bool)
+    if n < 3:
+        return ClockFaults(keep)
+    tol = out_of_line_tolerance(t)
+    steps = np.diff(t.astype(np.float64))
+    if int((steps < -tol).sum()) > max(3, 0.02 * n):
+        return ClockFaults(keep, disordered=True)
+    before = np.maximum.accumulate(t)
+    before = np.concatenate([t[:1], before[:-1]])  # the latest time before each message
+    behind = t.astype(np.float64) < before.astype(np.float64) - tol
+    if not behind.any():
+        return ClockFaults(keep)
+    edges = np.diff(behind.astype(np.int8), prepend=np.int8(0), append=np.int8(0))
+    out = ClockFaults(keep)
+    for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()):
+        if b < n and float(t[b]) - float(t[b - 1]) > tol:  # back on the timeline with a jump: a burst
+            keep[a:b] = False
+            out.backdated += b - a
+            out.bursts += 1
+        else:
+            keep[a:] = False
+            out.after_reset, out.reset_at = n - a, a
+            out.reset_back_ns = int(before[a] - t[a])
+            break
+    return out
 
 
 def choose_time_source(stamps: np.ndarray, log_times: np.ndarray, mode: str = "auto") -> TimeChoice:

@@ -30,6 +30,13 @@ log = logging.getLogger(__name__)
 Crop = tuple[int, int, int, int]  # as holodex_cli.imageops.Crop (importing it loads torch)
 
 
+class OddSizedFrame(ImageDecodeError):
+    """A frame of another size than its camera's, which the slot cannot store: dropped like a
+    corrupt frame (its ticks are left out) and counted apart."""
+
+    reason = "odd-sized"
+
+
 @dataclass
 class Slot:
     """One stored image stream of a row: a camera's colour or its depth."""
@@ -157,8 +164,9 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
                   on_progress: Callable[[int], None] | None = None) -> dict[str, int]:
     """Decode the needed messages (topic -> ordinal -> rows) into ``assembler``.
 
-    Returns the number of corrupt frames per slot (their rows are left out). Reading stops as
-    soon as every needed message has been seen.
+    Returns the number of frames dropped per reason and slot (``"corrupt image:cam_1"``,
+    ``"odd-sized image:cam_1"``: their rows are left out). Reading stops as soon as every needed
+    message has been seen.
     """
     remaining = sum(len(v) for v in needs.values())
     corrupt: dict[str, int] = {}
@@ -169,8 +177,9 @@ def decode_frames(rec: Recording, slots: Mapping[str, Slot], needs: Mapping[str,
         try:
             frame = fut.result()
         except (ImageDecodeError, UndecodableTopic) as e:
-            corrupt[slot.key] = corrupt.get(slot.key, 0) + 1
-            if corrupt[slot.key] == 1:
+            key = f"{getattr(e, 'reason', 'corrupt')} {slot.key}"
+            corrupt[key] = corrupt.get(key, 0) + 1
+            if corrupt[key] == 1:
                 log.warning("%s: %s: %s; the ticks using such frames are dropped", rec.path, slot.topic, e)
             assembler.fail(rows)
             return

@@ -36,7 +36,7 @@ class IngestConfig:
     min_motion: float = 0.0  # L2 joint motion (rad) needed since the last kept frame
     # frame-skip k stored as the policies' default. 1 with VINN's min_step (which moves the
     # target on past pauses) beat 2 in closed loop on rotate and can-spin and, with buffer 40, matched it on spin
-    # (development seeds 2000/3000; README "Results"); without min_step, 2 had beaten 1 on spin
+    # (development seeds 2000/3000; docs/results.md); without min_step, 2 had beaten 1 on spin
     skip: int = 1
     crop: dict[str, Crop] = field(default_factory=dict)  # camera name (or "*") -> x, y, w, h
     size: int | None = None  # stored images are size x size

@@ -9,6 +9,7 @@ streams rows into the dataset; an episode found unusable there is taken back fro
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 from pathlib import Path
 from typing import Callable
@@ -23,11 +24,13 @@ from holodex_cli.io.ingest_config import STALE_FRAME_PERIODS, STATE_GAP_PERIODS,
 from holodex_cli.io.ingest_options import check_span
 from holodex_cli.io.ingest_slots import needs, slots
 from holodex_cli.io.ingest_stats import EpisodeOutcome, episode_stats
-from holodex_cli.io.messages import to_joints
+from holodex_cli.io.messages import IMAGE_KINDS, to_joints
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream, scan
 from holodex_cli.io.sources import Source
 from holodex_cli.io.topics import Selection
+
+log = logging.getLogger(__name__)
 
 OnProgress = Callable[[int], None]  # bytes read so far
 
@@ -128,6 +131,80 @@ def _no_states_reason(rec: Recording, state: Stream) -> str:
     return f"{state.topic} has no usable joint state: " + "; ".join(parts)
 
 
+EPOCH_2000_NS = 946_684_800 * 1_000_000_000  # a recorder's clock before this was never set
+
+
+def _log_clock_hint(streams: dict[str, Stream]) -> str:
+    """When the stamps of a stream were set aside for a log time that is itself wrong (1970, or
+    one value for every message), a pointer to `time_source` header; else ''."""
+    for t, st in streams.items():
+        if not (st.stamp_problem and st.time_source.startswith("log_time")):
+            continue
+        times = st.times
+        if st.count >= 2 and len(times) < 2:
+            what = "holds one value for every message"
+        elif len(times) and int(times[0]) < EPOCH_2000_NS:
+            what = f"reads {_date(int(times[0]))}"
+        else:
+            continue
+        return (f"; the log time of {t} {what} (an unset recorder clock?) where its header.stamp "
+                f"looks sane: `time_source` header uses the stamps")
+    return ""
+
+
+def _date(ns: int) -> str:
+    import datetime
+
+    return datetime.datetime.fromtimestamp(ns / 1e9, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def _thin_camera(sel: Selection, streams: dict[str, Stream], rec: Recording) -> str | None:
+    """A camera (or depth) stream with fewer than two distinct frame times spans no time, so no
+    tick can use it: the reason, naming it and how to leave it out; else None."""
+    for cam in sel.cameras:
+        for what, topic in (("camera", cam.topic), ("depth of camera", cam.depth_topic)):
+            if topic is None or len(streams[topic].times) >= 2:
+                continue
+            n = streams[topic].count
+            others = [t.name for t in rec.topics().values() if t.kind in IMAGE_KINDS and t.count >= 2
+                      and t.name != topic and t.name != cam.depth_topic]
+            keep = [c.topic for c in sel.cameras if c.topic != topic and len(streams[c.topic].times) >= 2]
+            fix = (f"leave it out with `camera_topic` naming the cameras to keep ({', '.join(keep or others)})"
+                   if keep or others else "this recording has no other camera to use instead")
+            if what != "camera":
+                fix = "leave the depth out with `no_depth`"
+            return (f"{what} {cam.name} ({topic}) has {n} message(s): a single frame spans no time, "
+                    f"so no tick can use it; {fix}")
+    return None
+
+
+def _camera_after_state(sel: Selection, streams: dict[str, Stream], cfg: IngestConfig) -> dict[str, str]:
+    """Cameras whose frames run on past the last joint state: their clock may run ahead of the
+    state's (then every frame is paired with a later state). A warning per topic."""
+    state = streams[sel.state].times
+    out: dict[str, str] = {}
+    if len(state) < 2:
+        return out
+    for cam in sel.cameras:
+        times = streams[cam.topic].times
+        if len(times) < 2:
+            continue
+        step = median_interval(times) or 0
+        tol = max(int(cfg.tolerance * 1e9) if cfg.tolerance else STALE_FRAME_PERIODS * step, 200_000_000)
+        end, start = int(times[-1] - state[-1]), int(times[0] - state[0])
+        if end <= tol:
+            continue
+        after = int((times > state[-1]).sum())
+        text = (f"{after} frame(s) of camera {cam.name} are stamped after the last joint state, "
+                f"the last {end / 1e9:.3g} s after it")
+        if abs(end - start) <= tol:
+            text += (f", and its first frame as far after the first state: its clock may run "
+                     f"{end / 1e9:.3g} s ahead of the state's, which pairs each frame with the state "
+                     f"of that much later; check the stamps (`time_source`)")
+        out[cam.topic] = text
+    return out
+
+
 def read_episode(src: Source, rec: Recording, sel: Selection, cfg: IngestConfig,
                  joint_names: list[str] | None, on_progress: OnProgress) -> tuple[EpisodeOutcome, list[str]]:
     """Pass 1: the episode's streams and alignment (``outcome.skipped`` says why it is unusable),
@@ -142,22 +219,39 @@ def read_episode(src: Source, rec: Recording, sel: Selection, cfg: IngestConfig,
     state = streams[sel.state]
     outcome = EpisodeOutcome(src, rec.truncation, streams)
     names = joint_names or list(state.names or [])
+    hint = _log_clock_hint(streams)
+
+    def skip(reason: str) -> tuple[EpisodeOutcome, list[str]]:
+        return outcome.skip(reason + hint), names
+
     if len(state.times) == 0:
-        return outcome.skip(_no_states_reason(rec, state)), names
+        return skip(_no_states_reason(rec, state))
     repeated = sorted({n for n in state.names or [] if (state.names or []).count(n) > 1})
     if repeated:
-        return outcome.skip(f"{sel.state} names the joint(s) {', '.join(repeated)} more than "
-                            f"once; one of each would be lost (fix the publisher's names)"), names
-    check_span([streams[t].times for t in sel.topics if t != sel.command], cfg.hz, rec.path)
+        return skip(f"{sel.state} names the joint(s) {', '.join(repeated)} more than "
+                    f"once; one of each would be lost (fix the publisher's names)")
+    if "holds one value" in hint:
+        return skip("the streams cannot be aligned on their log times")
+    thin = _thin_camera(sel, streams, rec)
+    if thin:
+        return skip(thin)
+    try:
+        check_span([streams[t].times for t in sel.topics if t != sel.command], cfg.hz, rec.path)
+    except InputError as e:
+        raise InputError(str(e) + hint) from None
+    outcome.clock_warnings = {t: st.clock_fault for t, st in streams.items() if st.clock_fault}
+    for t, text in _camera_after_state(sel, streams, cfg).items():
+        log.warning("%s: %s", rec.path, text)
+        outcome.clock_warnings[t] = "; ".join(filter(None, (outcome.clock_warnings.get(t), text)))
     al = align(_align_input(sel, streams, cfg, names, rec), cfg.hz, state_sync=cfg.state_sync,
                min_motion=cfg.min_motion)
     al = _drop_nonfinite(al, cfg, rec)
     outcome.alignment = al
     if len(al.ticks) == 0:
-        return outcome.skip("the streams do not overlap in time"), names
+        return skip("the streams do not overlap in time")
     if len(al.kept) < cfg.skip + 1:
-        return outcome.skip(f"too short for `skip` {cfg.skip}: {len(al.kept)} frame(s) kept, "
-                            f"needs at least {cfg.skip + 1}"), names
+        return skip(f"too short for `skip` {cfg.skip}: {len(al.kept)} frame(s) kept, "
+                    f"needs at least {cfg.skip + 1}")
     return outcome, names
 
 
@@ -169,7 +263,7 @@ def write_episode(outcome: EpisodeOutcome, rec: Recording, sel: Selection, specs
     al = outcome.alignment
     assert al is not None, "write_episode needs read_episode's alignment"
     src = outcome.source
-    episode_slots = slots(sel, specs, rec)
+    episode_slots = slots(sel, specs, rec, sized=cfg.size is not None)
     writer.begin_episode(src.name, source=str(src.path), sha256=sha256, metadata=rec.metadata())
 
     def flush(rows: np.ndarray, stacks: dict[str, np.ndarray]) -> None:

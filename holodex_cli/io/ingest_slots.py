@@ -10,8 +10,7 @@ import numpy as np
 
 from holodex_cli.io.align import Alignment
 from holodex_cli.io.dataset import CameraSpec
-from holodex_cli.io.frames import Crop, Slot
-from holodex_cli.io.ingest_config import EpisodeUnusable
+from holodex_cli.io.frames import Crop, OddSizedFrame, Slot
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.scan import Stream
 from holodex_cli.io.topics import Selection
@@ -23,19 +22,23 @@ def _fits(crop: Crop | None, hw: tuple[int, int]) -> bool:
 
 @dataclass
 class ResizingSlot(Slot):
-    """A slot whose frames may change size within the recording where they are resized anyway
-    (--size, or a crop that still fits); otherwise a size change makes the episode unusable."""
+    """A slot whose frames may change size within the recording: resized to the stored size where
+    it is resized anyway (``size``, or a crop that still fits the frame); otherwise such a frame
+    is dropped (``OddSizedFrame``: its ticks are left out and counted, as corrupt frames are)."""
+
+    stored_hw: tuple[int, int] | None = None  # with `size`: every frame is stored at this size
 
     def process(self, pixels: np.ndarray) -> np.ndarray:
         hw = (int(pixels.shape[0]), int(pixels.shape[1]))
         if hw == self.source_hw:
             return super().process(pixels)
-        if self.size is None or not _fits(self.crop, hw):
-            hint = ("pass `size` S to store every frame at S x S" if self.size is None else
-                    f"the crop {','.join(map(str, self.crop or ()))} does not fit the new size")
-            raise EpisodeUnusable(f"{self.topic}: image size changed from {self.source_hw[1]}x"
-                                  f"{self.source_hw[0]} to {hw[1]}x{hw[0]} within the recording; {hint}")
-        return Slot.process(dataclasses.replace(self, source_hw=hw), pixels)
+        size = self.size or self.stored_hw
+        if size is None or not _fits(self.crop, hw):
+            hint = ("`size` S stores every frame at S x S" if size is None else
+                    f"the crop {','.join(map(str, self.crop or ()))} does not fit it")
+            raise OddSizedFrame(f"a frame of {hw[1]}x{hw[0]} where the camera's are "
+                                f"{self.source_hw[1]}x{self.source_hw[0]} ({hint})")
+        return Slot.process(dataclasses.replace(self, source_hw=hw, size=size), pixels)
 
 
 def _depth_crop(crop: Crop | None, colour_hw: tuple[int, int], depth_hw: tuple[int, int]) -> Crop | None:
@@ -47,8 +50,9 @@ def _depth_crop(crop: Crop | None, colour_hw: tuple[int, int], depth_hw: tuple[i
     return (int(round(x * sx)), int(round(y * sy)), max(1, int(round(w * sx))), max(1, int(round(h * sy))))
 
 
-def slots(sel: Selection, specs: list[CameraSpec], rec: Recording) -> dict[str, Slot]:
-    """topic -> slot, for every stored image stream (resize only where the size changes)."""
+def slots(sel: Selection, specs: list[CameraSpec], rec: Recording, *, sized: bool = False) -> dict[str, Slot]:
+    """topic -> slot, for every stored image stream (resize only where the size changes;
+    ``sized``: `size` was given, so a frame of another size is resized too)."""
     kinds = {t: info.kind or "" for t, info in rec.topics().items()}
     out: dict[str, Slot] = {}
     for cam, spec in zip(sel.cameras, specs):
@@ -56,13 +60,15 @@ def slots(sel: Selection, specs: list[CameraSpec], rec: Recording) -> dict[str, 
         c = sel.probes[cam.topic]
         out[cam.topic] = ResizingSlot(f"image:{cam.name}", cam.topic, kinds[cam.topic], False,
                                       (c.height, c.width), spec.crop,
-                                      size if spec.crop or size != (c.height, c.width) else None)
+                                      size if spec.crop or size != (c.height, c.width) else None,
+                                      stored_hw=size if sized else None)
         if cam.depth_topic:
             d = sel.probes[cam.depth_topic]
             crop = _depth_crop(spec.crop, (c.height, c.width), (d.height, d.width))
             out[cam.depth_topic] = ResizingSlot(f"depth:{cam.name}", cam.depth_topic, kinds[cam.depth_topic],
                                                 True, (d.height, d.width), crop,
-                                                size if crop or size != (d.height, d.width) else None)
+                                                size if crop or size != (d.height, d.width) else None,
+                                                stored_hw=size if sized else None)
     return out
 
 

@@ -29,6 +29,7 @@ class EpisodeOutcome:
     rows_written: int = 0
     info: "EpisodeInfo | None" = None
     files: list[dict[str, str]] = field(default_factory=list)
+    clock_warnings: dict[str, str] = field(default_factory=dict)  # topic -> what was out of line in time
 
     def skip(self, reason: str) -> "EpisodeOutcome":
         self.skipped = reason
@@ -60,11 +61,13 @@ def episode_stats(o: EpisodeOutcome, cfg: "IngestConfig") -> dict[str, Any]:
         "nonfinite_states": sum(s.nonfinite for s in o.streams.values()),
         "malformed_states": sum(s.malformed for s in o.streams.values()),
         "truncated": o.truncation.describe() if o.truncation else None,
+        "dropped_messages": dropped_messages(o.streams.values()),
+        "clock": dict(o.clock_warnings),
     }
     if al is not None:
         dropped = dict(al.dropped)
-        for slot, n in o.corrupt.items():
-            dropped[f"corrupt {slot}"] = n
+        for why, n in o.corrupt.items():  # "corrupt image:cam_1", "odd-sized image:cam_1"
+            dropped[why] = n
         stats.update({
             "ticks": int(len(al.ticks)),
             "kept": int(o.rows_written),
@@ -74,6 +77,16 @@ def episode_stats(o: EpisodeOutcome, cfg: "IngestConfig") -> dict[str, Any]:
             "frame_age_ms": {slot: age_stats(a) for slot, a in al.frame_age_ns.items()},
         })
     return stats
+
+
+def dropped_messages(streams: Any) -> dict[str, int]:
+    """Messages set aside before alignment, by reason and topic (``align.clock_faults``)."""
+    out: dict[str, int] = {}
+    for s in streams:
+        for why, n in (("back-dated", s.backdated), ("after a clock reset", s.after_reset)):
+            if n:
+                out[f"{why} {s.topic}"] = int(n)
+    return out
 
 
 def _merge_counts(dicts: list[dict[str, int]]) -> dict[str, int]:
@@ -114,6 +127,7 @@ def summarise(outcomes: list[EpisodeOutcome], topics: dict[str, Any], cfg: "Inge
             "messages": _merge_counts([s["messages"] for s in stats]),
         },
         "dropped_ticks": _merge_counts([s.get("dropped", {}) for s in stats]),
+        "dropped_messages": _merge_counts([s.get("dropped_messages", {}) for s in stats]),
         "frame_age_ms": {slot: age_stats(np.concatenate(v)) for slot, v in ages.items()},
         "skipped_episodes": [{"source": str(o.source.path), "reason": o.skipped}
                              for o in outcomes if o.skipped],

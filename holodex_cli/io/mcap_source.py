@@ -67,7 +67,7 @@ class McapRecording(Recording):
         except OSError as e:
             raise InputError(f"cannot read: {e.strerror}", path=self.path) from None
         if magic != MCAP_MAGIC:
-            raise InputError("not an MCAP file (bad magic bytes)", path=self.path)
+            raise InputError("not an MCAP file (bad magic bytes): not a readable recording", path=self.path)
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._counts: dict[int, int] = {}
@@ -120,6 +120,11 @@ class McapRecording(Recording):
                     elif isinstance(record, Metadata):
                         self._metadata[record.name] = dict(record.metadata)
             except Exception as e:
+                if not messages and not self._channels and not self._schemas:
+                    raise InputError(f"not a readable recording: nothing past the MCAP magic bytes "
+                                     f"can be read ({_describe(e)} at byte {f.tell()} of {self._size}); "
+                                     f"the file is corrupt, or cut short before its first message",
+                                     path=self.path) from None
                 self._counts = {cid: counts.get(cid, 0) for cid in self._channels}
                 self._scanned = True
                 self._truncated(Truncation(f.tell(), self._size, messages, _describe(e)))

@@ -51,8 +51,9 @@ class _RosbagsRecording(Recording):
             raise
         except Exception as e:
             self.close()
-            raise InputError(f"cannot read {self.format} ({type(e).__name__}: {e}); "
-                             f"the file may be truncated or corrupt", path=self.path) from None
+            raise InputError(f"not a readable recording: cannot read it as {self.format} "
+                             f"({type(e).__name__}: {e}); the file may be truncated or corrupt",
+                             path=self.path) from None
         self._connections = [c for r in self._readers for c in r.connections]
 
     def topics(self) -> dict[str, TopicInfo]:

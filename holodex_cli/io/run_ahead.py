@@ -4,7 +4,7 @@ Video streams decode one per thread this way (FFmpeg's decoders release the GIL)
 cameras' MP4s decoded side by side, one decoder thread each, took 1.41-1.63 s where one after
 another with FFmpeg's frame threads took 2.30-2.46 s on 2 cores (a throwaway script), and the
 whole video ingest went from 0.90x to 0.65x the baseline's wall time (bench/bench_video_ingest.py,
-README "Benchmarks").
+docs/benchmarks.md).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from holodex_cli.errors import InputError
-from holodex_cli.io.align import SortedStream, choose_time_source, sort_stream
+from holodex_cli.io.align import ClockFaults, SortedStream, choose_time_source, clock_faults, sort_stream
 from holodex_cli.io import cdr_fast
 from holodex_cli.io.messages import IMAGE_KINDS, JointMessage, normalise_type, stamp_ns, to_joints
 from holodex_cli.io.recording import Recording, UndecodableTopic
@@ -37,10 +37,18 @@ class Stream:
     nonfinite: int = 0  # joints: messages dropped for NaN/inf positions
     malformed: int = 0  # joints: messages dropped for an empty or mis-sized position
     stamp_problem: str | None = None  # what was implausible about the header stamps
+    backdated: int = 0  # messages dropped: back-dated bursts (``align.clock_faults``)
+    after_reset: int = 0  # messages dropped: from a clock reset on
+    clock_fault: str | None = None  # what was out of line in time, when something was dropped
 
     @property
     def times(self) -> np.ndarray:
         return self.sorted.times
+
+
+def _unnamed(n: int) -> tuple[str, ...]:
+    """The names of the joints of a JointState that carries none: j0, j1, ... in message order."""
+    return tuple(f"j{i}" for i in range(n))
 
 
 class _JointCollector:
@@ -53,12 +61,16 @@ class _JointCollector:
         self.malformed = 0
 
     def add(self, j: JointMessage, ordinal: int) -> bool:
-        names = tuple(j.names) if j.names else tuple(f"j{i}" for i in range(j.position.size))
+        names = tuple(j.names) if j.names else _unnamed(j.position.size)
         if self.names is None:
             if j.position.size == 0 or len(names) != j.position.size:
                 self.malformed += 1
                 return False
             self.names = list(names)
+            if not j.names:
+                log.warning("%s: %s: the joint states carry no joint names; the dataset names the "
+                            "%d joints %s in message order", self.path, self.topic, len(names),
+                            ", ".join(names))
             self._reorder[names] = None
         perm = self._reorder.get(names, False)
         if perm is False:
@@ -84,7 +96,7 @@ class _JointCollector:
 
     def add_rows(self, names: tuple[str, ...], positions: np.ndarray, ordinals: np.ndarray) -> np.ndarray:
         """``add`` for many messages of one name list that ``add`` already took once: (n,) kept."""
-        perm = self._reorder[names]
+        perm = self._reorder[names or _unnamed(positions.shape[1])]
         if perm is not None:
             positions = positions[:, perm]
         finite = np.isfinite(positions).all(axis=1)
@@ -245,18 +257,26 @@ def scan(rec: Recording, topics: list[str], *, time_source: str = "auto", fail_o
         flush(t)
     if on_progress is not None:
         on_progress(rec.stats.bytes_read)
+    choices = {t: choose_time_source(_np(stamps[t]), _np(logs[t]), time_source) for t in topics}
+    faults = {t: clock_faults(c.times) for t, c in choices.items()}
+    if any(f.disordered for f in faults.values()):  # a file stored out of time order: sort only
+        faults = {t: ClockFaults(np.ones(len(c.times), bool)) for t, c in choices.items()}
     out: dict[str, Stream] = {}
     for t in topics:
-        choice = choose_time_source(_np(stamps[t]), _np(logs[t]), time_source)
+        choice, fault = choices[t], faults[t]
         source = _describe_source(rec, t, choice.source, choice.problem)
-        s = sort_stream(choice.times)
-        stream = Stream(t, source, s, _np(ordinals[t])[s.index], counts[t],
-                        stamp_problem=choice.problem)
+        keep = fault.keep
+        s = sort_stream(choice.times[keep])
+        stream = Stream(t, source, s, _np(ordinals[t])[keep][s.index], counts[t],
+                        stamp_problem=choice.problem, backdated=fault.backdated,
+                        after_reset=fault.after_reset, clock_fault=fault.describe(choice.times))
+        if stream.clock_fault:
+            log.warning("%s: %s (%s): %s", rec.path, t, choice.source, stream.clock_fault)
         if t in joints:
             jc = joints[t]
             d = len(jc.names or [])
             values = np.frombuffer(jc.rows, np.float64).reshape(-1, d) if d else np.zeros((0, 0))
-            stream.values, stream.names = values[s.index], jc.names
+            stream.values, stream.names = values[keep][s.index], jc.names
             stream.nonfinite, stream.malformed = jc.nonfinite, jc.malformed
         out[t] = stream
     return out

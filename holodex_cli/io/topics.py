@@ -153,6 +153,9 @@ def select_topics(rec: Recording, *, cameras: Mapping[str, str | None] | None = 
                   auto_command: bool = True) -> Selection:
     """Resolve the streams of a recording (see module doc)."""
     topics = rec.topics()
+    if not topics and rec.truncation is not None:  # (salvage) nothing before the damage
+        raise InputError(f"not a readable recording: no topic could be read ({rec.truncation.describe()})",
+                         path=rec.path)
     image_topics = [t.name for t in topics.values() if t.kind in IMAGE_KINDS and t.count > 0]
     for t in (cameras or {}):
         _check_topic(topics, t, IMAGE_KINDS, f"an image ({IMAGE_TYPES})", rec)

@@ -14,7 +14,7 @@ import numpy as np
 from holodex_cli.artefact_kinds import INDEX
 from holodex_cli.camera_preprocess import preprocess_dicts
 from holodex_cli.artifacts import (MANIFEST, atomic_directory, hash_tree, provenance,
-                                   refuse_output_over_inputs, sha256_file)
+                                   check_new_output, sha256_file)
 from holodex_cli.errors import UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.knn import index_store as store
@@ -58,7 +58,7 @@ def build_index(dataset_path: str | Path, encoder_path: str | Path, out: str | P
     """Embed the chosen episodes' frames and write an index directory; returns a summary."""
     cfg = (dataclasses.replace(config) if config is not None else IndexConfig()).validate()
     device = resolve_device(cfg.device)
-    refuse_output_over_inputs(out, [dataset_path, encoder_path])  # before the work, not only at the end
+    check_new_output(out, overwrite, [dataset_path, encoder_path])  # before the work, not only at the end
     dataset = Dataset.open(dataset_path)
     encoder_path = Path(encoder_path)
     backbone, spec, enc_manifest = load_encoder(encoder_path, device)

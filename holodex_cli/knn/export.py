@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from holodex_cli.artifacts import MANIFEST, atomic_directory, refuse_output_over_inputs, sha256_file
+from holodex_cli.artifacts import MANIFEST, atomic_directory, check_new_output, sha256_file
 from holodex_cli.camera_preprocess import preprocess_table
 from holodex_cli.bundle.onnx_export import OnnxExportError
 from holodex_cli.bundle.vinn import Int8Request, write_vinn_bundle
@@ -108,7 +108,7 @@ def export_policy(index_path: str | Path, out: str | Path,
     also writes an int8 encoder (module docstring), or fails with UsageError saying why."""
     index_path = Path(index_path)
     ExportConfig(index=str(index_path), quantize=quantize).validate()  # before any loading
-    refuse_output_over_inputs(out, [index_path])
+    check_new_output(out, overwrite, [index_path])  # before loading anything
     art = load_index(index_path)
     index_k = int(art.manifest["config"]["k_ahead"])
     opts = resolve_options(options, index_k)

@@ -8,7 +8,10 @@ self-retrieval check runs beside it with a pure-image, single-nearest variant of
 - the query's distance to its own stored embedding is ~0 (``tolerance``: float noise from
   batch-1 vs batched convolutions), and
 - the nearest neighbour is the frame itself, and its action is exactly
-  ``s_{t+k} - s_t`` computed from the *dataset* (so the bundle's tables are checked too).
+  ``target_{t+k} - s_t`` computed from the *dataset* (so the bundle's tables are checked too),
+  where ``target`` is what the bundle moves towards (``VinnOptions.target``): the dataset's
+  commanded joint targets (``command``, and ``auto`` where the dataset recorded a command topic)
+  or its measured states (``state``).
 
 A nearest neighbour that is another frame at the same distance (a duplicate image) is counted
 as a tie, not a failure. With an int8 encoder (``precision="int8"``) the check is the one its
@@ -40,6 +43,8 @@ from holodex_cli.io.dataset import Dataset
 from holodex_cli.progress import ProgressFactory, null_progress
 
 SELF_TOLERANCE = 1e-4  # relative to the stored embedding's norm (plus 1e-6 absolute)
+# the ablation's `offline_mode` default: the neighbours' own actions s[t*+k] - s[t*]
+REPORT_MODE = "relative"
 
 
 @dataclass
@@ -117,13 +122,18 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     tolerance = INT8_MAX_REL_ERROR if int8 else SELF_TOLERANCE
     k_ahead = policy.vinn_options.k_ahead if is_vinn else None
     expected_next = np.asarray(dataset.next_indices(k_ahead)) if lookup is not None else None
+    target_table = _target_table(policy, dataset) if probe is not None else None
     held = lookup[rows] < 0 if lookup is not None else np.zeros(len(rows), bool)
-    protocol = (policy.variant(mode="relative", buffer=0, state_weight=0.0, min_step=0.0)
+    # the report's protocol: the bundle's k and weighting over plain image neighbours, scored by
+    # the one function the ablation scores with (metrics.neighbour_mse)
+    protocol = (policy.variant(buffer=0, state_weight=0.0, min_step=0.0, follow=0)
                 if held.any() else None)
 
     n, d = len(rows), len(policy.joint_names)
     actions = np.zeros((n, d), dtype=np.float64)
-    protocol_actions = np.zeros((int(held.sum()), d), dtype=np.float64)
+    k_protocol = policy.vinn_options.k if protocol is not None else 0
+    protocol_rows = np.full((int(held.sum()), k_protocol), -1, dtype=np.int64)
+    protocol_dist = np.full((int(held.sum()), k_protocol), np.inf)
     held_at = np.cumsum(held) - 1  # position of each held-out frame among them
     nearest_row = np.full(n, -1, dtype=np.int64)
     nearest_d = np.full(n, np.nan)
@@ -146,10 +156,13 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
             if why and "row" in why[0]:
                 nearest_row[i], nearest_d[i] = why[0]["row"], why[0]["distance"]
             if probe is not None:
-                _check_frame(probe, emb, state, int(lookup[r]), states, int(expected_next[r]), chk,
-                             tolerance)
+                _check_frame(probe, emb, state, int(lookup[r]), target_table, int(expected_next[r]),
+                             chk, tolerance)
             if protocol is not None and held[i]:
-                protocol_actions[held_at[i]] = protocol.act_on_embedding(emb, state)
+                nb = protocol.neighbours(emb, state)
+                m = len(nb.ids)
+                protocol_rows[held_at[i], :m] = policy.tables["dataset_row"][nb.ids]
+                protocol_dist[held_at[i], :m] = nb.distances
             task.advance(1)
     self_check = None
     if probe is not None and chk["frames_checked"] == 0:
@@ -158,6 +171,7 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
         chk["tolerance"] = tolerance
         chk["k_ahead"] = int(k_ahead)
         chk["precision"] = precision
+        chk["target"] = policy.target_source
         allowed = int((1 - INT8_MIN_AGREEMENT) * chk["frames_checked"]) if int8 else 0
         chk["passed"] = chk["misses"] <= allowed and chk["action_mismatches"] == 0
         self_check = chk
@@ -166,7 +180,8 @@ def replay(policy_path: str | Path, dataset_path: str | Path, episodes: Iterable
     held_out = None
     if protocol is not None:
         held_out = _held_out_error(policy, states, expected_next, rows[held], episode[held],
-                                   actions[held], protocol_actions, int(k_ahead))
+                                   actions[held], protocol_rows, protocol_dist, int(k_ahead),
+                                   _target_table(policy, dataset), dataset)
     elif lookup is not None:
         notes.append("every replayed episode is in the bundle's index: no held-out action error "
                      "(replay episodes it was not built from, e.g. build-index's `episodes`)")
@@ -180,26 +195,55 @@ HELD_OUT_MEASURE = ("action MSE on frames of episodes not in the bundle's index,
 
 
 def _held_out_error(policy, states, expected_next: np.ndarray, rows: np.ndarray,
-                    episodes: np.ndarray, replayed: np.ndarray, protocol: np.ndarray,
-                    k_ahead: int) -> dict[str, Any]:
-    """Held-out action error of the replayed actions and of the report's protocol, with the
-    mean-action predictor's, all on the same targets and scale."""
-    from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, zscored_mse
+                    episodes: np.ndarray, replayed: np.ndarray, neighbours: np.ndarray,
+                    distances: np.ndarray, k_ahead: int, targets: np.ndarray,
+                    dataset: Dataset) -> dict[str, Any]:
+    """Held-out action error of the report's protocol (the function the ablation scores its cells
+    with, so act, report and quickstart print the same figure), with the mean-action predictor's,
+    on the same targets and scale; and of the actions as replayed, against what the bundle acts on
+    (``targets``: the dataset's commanded joint targets for a bundle acting on commands)."""
+    from holodex_cli.vinn_core.metrics import (ActionScale, mean_action_mse, neighbour_mse,
+                                               one_second_error, random_pick_mse, zscored_mse)
 
     states = np.asarray(states, dtype=np.float64)
     indexed = np.asarray(policy.tables["dataset_row"], dtype=np.int64)
     train_actions = states[expected_next[indexed]] - states[indexed]
     target = states[expected_next[rows]] - states[rows]
     scale = ActionScale.from_actions(train_actions)
+    opts = policy.vinn_options
+    k = int(neighbours.shape[1])
+    protocol = neighbour_mse(neighbours, distances, rows, states, expected_next, [k], scale,
+                             weighting=opts.weighting, temperature=opts.temperature,
+                             mode=REPORT_MODE)[k]
+    targets = np.asarray(targets, dtype=np.float64)
+    replayed_scale = ActionScale.from_actions(targets[expected_next[indexed]] - states[indexed])
     return {"measure": HELD_OUT_MEASURE, "frames": int(len(rows)),
             "episodes": sorted({int(e) for e in episodes}), "k_ahead": k_ahead,
-            "mse_as_replayed": zscored_mse(replayed, target, scale),
-            "replayed_mode": policy.vinn_options.mode,
-            "mse_report_protocol": zscored_mse(protocol, target, scale),
-            "mean_action_mse": mean_action_mse(train_actions, target, scale)}
+            "mse_report_protocol": protocol,
+            "report_protocol": {"k": k, "weighting": opts.weighting, "mode": REPORT_MODE,
+                                "target": "state"},
+            "mean_action_mse": mean_action_mse(train_actions, target, scale),
+            "random_pick_mse": random_pick_mse(train_actions, target, scale),
+            "one_second": one_second_error(dataset, neighbours[:, 0], rows, indexed),
+            "mse_as_replayed": zscored_mse(replayed, targets[expected_next[rows]] - states[rows],
+                                           replayed_scale),
+            "replayed_mode": opts.mode, "replayed_target": policy.target_source}
 
 
-def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np.ndarray,
+def _target_table(policy, dataset: Dataset) -> np.ndarray:
+    """The dataset's own table of what the bundle's actions move towards: its commanded joint
+    targets for a bundle acting on commands, its measured states otherwise."""
+    if policy.target_source == "command":
+        commands = dataset.commands
+        if commands is None:  # the manifest matched, so the bundle's command table came from here
+            raise UsageError("the bundle acts on commanded joint targets (`target` command) but "
+                             "this dataset stores none; replay with `target` state",
+                             path=dataset.path)
+        return commands
+    return dataset.states
+
+
+def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, targets: np.ndarray,
                  expected_next: int, chk: dict[str, Any], tolerance: float = SELF_TOLERANCE) -> None:
     if row < 0:
         chk["not_in_index"] += 1
@@ -215,7 +259,7 @@ def _check_frame(probe, emb: np.ndarray, state: np.ndarray, row: int, states: np
         chk["misses"] += 1
     elif nb["row"] == row:
         chk["self_hits"] += 1
-        expected = states[expected_next].astype(np.float64) - state  # from the dataset itself
+        expected = targets[expected_next].astype(np.float64) - state  # from the dataset itself
         if not np.array_equal(action, expected):
             chk["action_mismatches"] += 1
     elif nb["image_distance"] <= self_d + tol and tolerance == SELF_TOLERANCE:

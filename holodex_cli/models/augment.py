@@ -13,7 +13,7 @@ Presets (DESIGN.md section 5):
   size, done with one ``affine_grid``/``grid_sample`` over the batch.
 * ``vinn-shuffle``: ``vinn`` plus the colour channels permuted (one of the five other orders) with
   p=0.5, before the jitter: hue stops telling objects apart. Measured on the development seeds
-  (README "Results"): it helped can-spin's unseen cans and cost rotate's unseen objects, so it is
+  (docs/results.md): it helped can-spin's unseen cans and cost rotate's unseen objects, so it is
   an option, not the default.
 
 Differences from torchvision worth knowing: the jitter order is fixed (brightness, contrast,

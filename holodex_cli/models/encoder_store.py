@@ -39,7 +39,7 @@ class EncoderSpec:
     mean: list[float]  # per RGB channel, on [0, 1] pixel values
     std: list[float]
     channel_order: str = "RGB"
-    algo: str = "none"  # byol | simclr | vicreg | mocov3 | none (random init) | bc
+    algo: str = "none"  # byol | simclr | vicreg | mocov3 | random (untrained; "none" before) | bc
     # per camera: how the dataset's frames were made from the raw images
     camera_preprocess: dict[str, CameraPreprocess] = field(default_factory=dict)
 

@@ -38,7 +38,7 @@ class TrainConfig:
     out: str
     algo: str = "byol"
     cameras: list[str] = field(default_factory=list)  # empty: every camera of the dataset
-    # Defaults sized for a CPU (README "Results": 30 demos, 3 cameras, about 5 min on 2 cores):
+    # Defaults sized for a CPU (docs/results.md: 30 demos, 3 cameras, about 5 min on 2 cores):
     # the small CNN pooled to a 2 x 2 grid at 64 px retrieves the object's pose better than a
     # globally pooled one, and ResNet-18 trains ~10x slower here. Pass --backbone resnet18
     # --image-size 96 --epochs 100 for the paper's setting on a GPU.
@@ -55,7 +55,7 @@ class TrainConfig:
     warmup_steps: int | None = None  # None: 5% of the steps
     # no random resized crop: the object keeps its place in both views. Against "vinn" (the same
     # plus the crop, the default until this release), over three encoder seeds on the development
-    # seeds (README "Results"): rotate level, can-spin's unseen cans 62% -> 74%, training objects
+    # seeds (docs/results.md): rotate level, can-spin's unseen cans 62% -> 74%, training objects
     # of can-spin and spin 96% -> 92-93%
     augment: str = "holodex"
     device: str = "auto"

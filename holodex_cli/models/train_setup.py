@@ -21,7 +21,7 @@ from holodex_cli.io.dataset import Dataset
 from holodex_cli.models.backbones import BACKBONES
 from holodex_cli.models.encoder_store import EncoderSpec, camera_preprocess_from_dataset
 from holodex_cli.models.frames import channel_stats, load_frames, place
-from holodex_cli.models.ssl import METHODS
+from holodex_cli.models.ssl import RANDOM, encoder_algos
 from holodex_cli.models.train_config import (DEFAULT_LR, DEFAULT_WEIGHT_DECAY, TrainConfig,
                                              resolve_precision, split_episodes)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -50,8 +50,13 @@ class Prepared:
 
 def check_request(config: TrainConfig) -> None:
     config.validate()
-    if config.algo not in METHODS:
-        raise UsageError(f"unknown algorithm {config.algo!r}; choose one of {', '.join(METHODS)}")
+    if config.algo not in encoder_algos():
+        raise UsageError(f"unknown algorithm {config.algo!r}; choose one of "
+                         f"{', '.join(encoder_algos())}")
+    if config.algo == RANDOM:
+        from holodex_cli.models.ssl.random_init import check_untrained_request
+
+        check_untrained_request(config)
     if config.backbone not in BACKBONES:
         raise UsageError(f"unknown backbone {config.backbone!r}; choose one of {', '.join(BACKBONES)}")
     if config.pretrained is not None and not Path(config.pretrained).is_file():
@@ -74,13 +79,16 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     train_rows, val_rows = ds.rows(train_eps), ds.rows(val_eps)
     n_samples = len(cameras) * len(train_rows)
     global_batch = config.batch_size * world_size
-    if global_batch > n_samples:
+    untrained = config.algo == RANDOM  # no steps: the training-only fields stay unset
+    if global_batch > n_samples and not untrained:
         procs = f" x {world_size} processes" if world_size > 1 else ""
         raise UsageError(f"`batch_size` {config.batch_size}{procs} is larger than the "
                          f"{n_samples} training frames (episodes {_span(train_eps)}, "
                          f"{len(cameras)} camera(s)); lower `batch_size`", path=ds.path)
-    steps_per_epoch = n_samples // global_batch
-    if config.steps is not None:
+    steps_per_epoch = 0 if untrained else n_samples // global_batch
+    if untrained:
+        epochs, steps = None, 0
+    elif config.steps is not None:
         epochs, steps = None, int(config.steps)
     else:
         epochs = int(config.epochs or DEFAULT_EPOCHS)
@@ -89,11 +97,12 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
         DEFAULT_LR[config.optimizer] * (1.0 if config.optimizer == "adam" else global_batch / 256))
     resolved = dataclasses.replace(
         config, cameras=cameras, episodes=train_eps, val_episodes=val_eps, epochs=epochs,
-        steps=steps, lr=float(lr),
-        weight_decay=float(config.weight_decay if config.weight_decay is not None
-                           else DEFAULT_WEIGHT_DECAY[config.optimizer]),
-        warmup_steps=int(config.warmup_steps if config.warmup_steps is not None
-                         else round(0.05 * steps)),
+        steps=None if untrained else steps, lr=None if untrained else float(lr),
+        weight_decay=None if untrained else float(
+            config.weight_decay if config.weight_decay is not None
+            else DEFAULT_WEIGHT_DECAY[config.optimizer]),
+        warmup_steps=None if untrained else int(
+            config.warmup_steps if config.warmup_steps is not None else round(0.05 * steps)),
         device=device.type, precision=resolve_precision(config.precision, device),
         channels_last=True if config.channels_last is None else bool(config.channels_last),
         dataset=str(Path(config.dataset)), out=str(Path(config.out)),
@@ -106,8 +115,12 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     spec = EncoderSpec(arch=config.backbone, image_size=config.image_size, feature_dim=0,
                        cameras=cameras, mean=mean, std=std, channel_order="RGB", algo=config.algo,
                        camera_preprocess=camera_preprocess_from_dataset(ds, cameras))
-    log.info("training on %d frames (%d episodes x %d camera(s)), %d held-out rows; %d steps",
-             n_samples, len(train_eps), len(cameras), len(val_rows), steps)
+    if untrained:
+        log.info("untrained encoder: normalisation from %d frames (%d episodes x %d camera(s)), "
+                 "%d held-out rows", n_samples, len(train_eps), len(cameras), len(val_rows))
+    else:
+        log.info("training on %d frames (%d episodes x %d camera(s)), %d held-out rows; %d steps",
+                 n_samples, len(train_eps), len(cameras), len(val_rows), steps)
     return Prepared(resolved, ds, train_rows, val_rows, place(frames, device), val_frames, spec,
                     steps_per_epoch, world_size)
 

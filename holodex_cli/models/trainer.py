@@ -8,6 +8,9 @@ so ``--resume`` from a checkpoint reproduces an uninterrupted run exactly (CPU, 
 
 Checkpoints go to ``OUT.ckpt/`` beside the output (removed after success unless
 ``keep_checkpoints``). Only rank 0 validates, checkpoints and writes the encoder.
+
+``algo`` "random" runs no loop: :func:`write_untrained` validates the seeded initial backbone
+once and writes it like a trained encoder (the floor that SSL must beat).
 """
 
 from __future__ import annotations
@@ -15,11 +18,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-
 import numpy as np
 import torch
 
@@ -27,18 +30,19 @@ from holodex_cli.artifacts import refuse_output_over_inputs
 from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.models import distributed
 from holodex_cli.models.augment import BatchAugment
-from holodex_cli.models.backbones import build_backbone, load_pretrained
+from holodex_cli.models.backbones import load_pretrained
 from holodex_cli.models.checkpoint import (checkpoint_dir, load_latest, rng_state,
                                            save_checkpoint, set_rng_state)
 from holodex_cli.models.embed import autocast_dtype
 from holodex_cli.models.encoder_store import EncoderSpec
 from holodex_cli.models.optim import build_optimizer, lr_at
-from holodex_cli.models.ssl import SSLMethod, build_method
+from holodex_cli.models.ssl import RANDOM, SSLMethod, build_method
+from holodex_cli.models.ssl.random_init import random_init_backbone
 from holodex_cli.models.device import resolve_device
 from holodex_cli.models.train_config import TrainConfig, fingerprint
 from holodex_cli.models.train_output import write_encoder
 from holodex_cli.models.train_setup import Prepared, prepare
-from holodex_cli.models.validation import MEASURE, Validator
+from holodex_cli.models.validation import MEASURE, Validation, Validator
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.threads import set_threads
 
@@ -51,10 +55,40 @@ class TrainResult:
     spec: EncoderSpec
     config: TrainConfig
     steps: int
-    final_loss: float
-    images_per_s: float
+    final_loss: float | None  # None: the untrained encoder (algo "random") has no loss
+    images_per_s: float | None
     validation: dict | None  # the last validation (with the untrained baseline beside it)
-    method: SSLMethod = field(repr=False)
+    method: SSLMethod | None = field(repr=False)  # None for algo "random"
+    backbone: torch.nn.Module | None = field(default=None, repr=False)  # the saved encoder
+
+
+def validation_record(res: Validation, step: int, epoch: float, k: int, baseline: dict) -> dict:
+    """One row of the per-epoch validation (curve.json's ``validation``, the manifest's last)."""
+    record = {"step": step, "epoch": epoch, "k": k,
+              "mse_at_k": res.at(k), "baseline_mse_at_k": baseline["mse_at_k"],
+              "mean_action_mse": res.mean_action_mse, "mse": res.report.mse,
+              "ks": res.report.ks, "mode": res.report.mode, "measure": MEASURE}
+    if res.deployed is not None:
+        record["deployed_rule"] = {"mode": res.deployed.mode, "mse_at_k": res.deployed.at(k),
+                                   "mse": res.deployed.mse}
+    return record
+
+
+def baseline_record(res: Validation, k: int, pretrained: bool) -> dict:
+    """The untrained (or pretrained) starting encoder's validation, beside every later one."""
+    return {"encoder": "pretrained" if pretrained else "random-init", "k": k,
+            "mse_at_k": res.at(k), **res.to_dict()}
+
+
+def make_validator(p: Prepared) -> Validator | None:
+    c = p.config
+    if p.val_frames is None:
+        log.info("no held-out episodes: training without validation")
+        return None
+    return Validator(p.dataset, len(c.cameras), p.train_rows, p.val_rows, p.frames,
+                     p.val_frames, ks=list(range(1, c.val_k_max + 1)),
+                     weighting=c.val_weighting, temperature=c.val_temperature, mode=c.val_mode,
+                     threads=torch.get_num_threads())
 
 
 def _seed(*parts: int) -> int:
@@ -68,8 +102,7 @@ def epoch_permutation(seed: int, epoch: int, n: int) -> torch.Tensor:
 
 def build_model(p: Prepared, device: torch.device) -> SSLMethod:
     c = p.config
-    torch.manual_seed(c.seed)
-    backbone = build_backbone(c.backbone)
+    backbone = random_init_backbone(c.backbone, c.seed)  # algo "random" saves exactly this
     if c.pretrained:
         load_pretrained(backbone, c.pretrained)
     method = build_method(c.algo, backbone, c.method_options).to(device)
@@ -110,17 +143,7 @@ class _Run:
 
     # -- setup -----------------------------------------------------------------------------
     def _validator(self) -> Validator | None:
-        p = self.p
-        if not self.ctx.is_main or p.val_frames is None:
-            if self.ctx.is_main:
-                log.info("no held-out episodes: training without validation")
-            return None
-        ks = list(range(1, self.c.val_k_max + 1))
-        return Validator(p.dataset, len(self.c.cameras), p.train_rows, p.val_rows, p.frames,
-                         p.val_frames, ks=ks,
-                         weighting=self.c.val_weighting, temperature=self.c.val_temperature,
-                         mode=self.c.val_mode,
-                         threads=torch.get_num_threads())
+        return make_validator(self.p) if self.ctx.is_main else None
 
     def _resume(self) -> None:
         ckpt = load_latest(self.ckpt_dir)
@@ -187,13 +210,7 @@ class _Run:
         res = self.validator(self.method.backbone, self.p.spec, self.device, self.c.precision,
                              self.c.channels_last)
         k = self.c.val_k
-        record = {"step": step, "epoch": step / self.p.steps_per_epoch, "k": k,
-                  "mse_at_k": res.at(k), "baseline_mse_at_k": self.baseline["mse_at_k"],
-                  "mean_action_mse": res.mean_action_mse, "mse": res.report.mse,
-                  "ks": res.report.ks, "mode": res.report.mode, "measure": MEASURE}
-        if res.deployed is not None:
-            record["deployed_rule"] = {"mode": res.deployed.mode, "mse_at_k": res.deployed.at(k),
-                                       "mse": res.deployed.mse}
+        record = validation_record(res, step, step / self.p.steps_per_epoch, k, self.baseline)
         self.validations.append(record)
         log.info("step %d: held-out action MSE (z-scored, as in the report) at k=%d: %.3f; "
                  "untrained encoder %.3f, mean-action predictor %.3f (lower is better)",
@@ -204,8 +221,7 @@ class _Run:
             return
         res = self.validator(self.method.backbone, self.p.spec, self.device, self.c.precision,
                              self.c.channels_last)
-        self.baseline = {"encoder": "pretrained" if self.c.pretrained else "random-init",
-                         "k": self.c.val_k, "mse_at_k": res.at(self.c.val_k), **res.to_dict()}
+        self.baseline = baseline_record(res, self.c.val_k, bool(self.c.pretrained))
 
     def _checkpoint(self, steps_done: int) -> None:
         if not self.ctx.is_main:
@@ -307,7 +323,45 @@ class _Run:
         distributed.barrier()
         return TrainResult(out=out, spec=p.spec, config=c, steps=total, final_loss=last_loss,
                            images_per_s=ips, validation={"last": last_val, "baseline": self.baseline},
-                           method=self.method)
+                           method=self.method, backbone=self.method.backbone)
+
+
+def write_untrained(config: TrainConfig, device: torch.device,
+                    progress: ProgressFactory = null_progress,
+                    command: str | None = None) -> TrainResult:
+    """``algo`` "random": the seeded initial backbone, validated once, written as an encoder.
+
+    The same preparation as training (cameras, split, frames, normalisation from the training
+    frames), no optimisation: seconds. Its one held-out validation is step 0 of curve.json and
+    is its own "untrained encoder" baseline, so reports read it like a trained encoder's.
+    """
+    set_threads(config.num_threads)
+    p = prepare(config, device, 1, progress)
+    c = p.config
+    backbone = random_init_backbone(c.backbone, c.seed).to(device)
+    if c.channels_last:
+        backbone = backbone.to(memory_format=torch.channels_last)
+    p.spec.feature_dim = int(backbone.feature_dim)
+    validator = make_validator(p)
+    baseline = last = None
+    rows: list[dict] = []
+    if validator is not None:
+        res = validator(backbone, p.spec, device, c.precision, c.channels_last)
+        baseline = baseline_record(res, c.val_k, pretrained=False)
+        last = validation_record(res, 0, 0.0, c.val_k, baseline)
+        rows = [last]
+        log.info("untrained encoder: held-out action MSE (z-scored, as in the report) at k=%d: "
+                 "%.3f, mean-action predictor %.3f (lower is better)", c.val_k, res.at(c.val_k),
+                 res.mean_action_mse)
+    validation = {"last": last, "baseline": baseline}
+    write_encoder(
+        c.out, c.overwrite, backbone, p.spec, c, method={"name": RANDOM, "options": {}},
+        training={"steps": 0, "steps_per_epoch": 0, "world_size": 1, "global_batch_size": None,
+                  "num_samples": p.num_samples, "final_loss": None, "images_per_s": None},
+        validation=validation, train_rows=[{"step": 0, "epoch": 0.0}], val_rows=rows,
+        baseline=baseline, command=command, inputs={"dataset": c.dataset})
+    return TrainResult(out=Path(c.out), spec=p.spec, config=c, steps=0, final_loss=None,
+                       images_per_s=None, validation=validation, method=None, backbone=backbone)
 
 
 def train_encoder(config: TrainConfig, progress: ProgressFactory = null_progress,
@@ -321,6 +375,11 @@ def train_encoder(config: TrainConfig, progress: ProgressFactory = null_progress
     refuse_output_over_inputs(checkpoint_dir(config.out), inputs,
                               option="`out`'s checkpoint directory")
     device = resolve_device(config.device)
+    if config.algo == RANDOM:
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1 or distributed.is_distributed():
+            raise UsageError("`algo` random trains nothing: run it in one process, not under "
+                             "torchrun")
+        return write_untrained(dataclasses.replace(config), device, progress, command)
     ctx = distributed.init_from_env(device.type)
     try:
         if ctx.enabled and device.type == "cuda":

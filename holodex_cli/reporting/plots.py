@@ -57,9 +57,15 @@ def _demo_axis(ax: Any, xs: list[int]) -> None:
     ax.grid(alpha=0.3)
 
 
+def _one_size(cells: list[dict[str, Any]]) -> bool:
+    """Fewer than two dataset sizes: a curve over sizes would be one point per line, so the
+    table says it all and no plot is drawn."""
+    return len({int(c["demos"]) for c in cells if int(c["demos"]) > 0}) < 2
+
+
 def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
     policies = [p for p in ("vinn", "bc-rep", "bc") if any(c["policy"] == p for c in cells)]
-    if not policies:
+    if not policies or _one_size(cells):
         return None
     fig, axes = _figure(len(policies))
     xs_all = sorted({int(c["demos"]) for c in cells if int(c["demos"]) > 0})
@@ -84,7 +90,7 @@ def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
 def success_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
     sim_cells = [c for c in cells if c.get("sim")]
     policies = [p for p in ("vinn", "bc-rep", "bc") if any(c["policy"] == p for c in sim_cells)]
-    if not policies:
+    if not policies or _one_size(sim_cells):
         return None
     fig, axes = _figure(len(policies))
     xs_all = sorted({int(c["demos"]) for c in sim_cells if int(c["demos"]) > 0})

@@ -20,19 +20,22 @@ import numpy as np
 
 from holodex_cli.ablation.store import SweepResults, load_sweep
 from holodex_cli.artefact_kinds import REPORT
-from holodex_cli.artifacts import atomic_directory, provenance
+from holodex_cli.artifacts import atomic_directory, check_new_output, provenance
 from holodex_cli.errors import InputError
 from holodex_cli.progress import ProgressFactory, null_progress
 from holodex_cli.reporting import plots
 from holodex_cli.reporting.failure_table import failure_table
 from holodex_cli.reporting.render import Section, to_html, to_markdown
 from holodex_cli.reporting.retrieval_table import retrieval_table
+from holodex_cli.reporting.verdict import verdict
 from holodex_cli.reporting.tables import (ALGO_NAMES, Table, mse_table, mse_vs_k_table,
+                                          one_second_table,
                                           success_table)
 
 log = logging.getLogger(__name__)
 TABLE_FILES = {"success": "success.csv", "mse": "mse.csv", "mse_vs_k": "mse_vs_k.csv",
-               "retrieval": "retrieval.csv", "failures": "failures.csv"}
+               "retrieval": "retrieval.csv", "failures": "failures.csv",
+               "one_second": "one_second.csv"}
 
 
 def build_tables(results: SweepResults) -> dict[str, Table]:
@@ -42,9 +45,13 @@ def build_tables(results: SweepResults) -> dict[str, Table]:
     succ = success_table(cells)
     if succ is not None:
         tables = {"success": succ, **tables}
-    by_k = mse_vs_k_table(cells)
-    if by_k is not None:
-        tables["mse_vs_k"] = by_k
+    one_second = one_second_table(cells)
+    if one_second is not None:
+        tables["one_second"] = one_second
+    if not nearest_only(results):  # under `nearest` every k scores the same: no table
+        by_k = mse_vs_k_table(cells)
+        if by_k is not None:
+            tables["mse_vs_k"] = by_k
     retrieval = retrieval_table(cells)
     if retrieval is not None:
         tables["retrieval"] = retrieval
@@ -52,6 +59,33 @@ def build_tables(results: SweepResults) -> dict[str, Table]:
     if failures is not None:
         tables["failures"] = failures
     return tables
+
+
+def nearest_only(results: SweepResults) -> bool:
+    """The sweep's VINN acts on its nearest frame alone (``nearest`` weighting), so k changes
+    no figure and an error-vs-k table or plot would carry no information."""
+    return ((results.manifest.get("config") or {}).get("weighting")) == "nearest"
+
+
+def _offline_text(results: SweepResults, tables: dict[str, Table]) -> list[str]:
+    """Why VINN's 1-step error can sit above the mean action's while it is the policy that
+    works in closed loop, and which offline figure to choose by instead."""
+    text = [
+        "Read the 1-step figure with care: a single nearest frame's action carries the whole "
+        "spread of one demonstration sample, so its z-scored MSE sits near a random demo frame's "
+        "(about the mean action's + 1.0), above the mean action's, even when the retrieval is "
+        "right; an averaging predictor (BC) can score below the mean action and still never "
+        "succeed in closed loop. Compare VINN with a random demo frame, not the mean action.",
+    ]
+    if "one_second" in tables:
+        text.append("The 1 s action error (the nearest frame's action over one second against "
+                    "the held-out frame's) is the offline figure that follows closed-loop success "
+                    "in the rig (bench/offline_vs_closed_loop.py): choose encoders by it on real "
+                    "data, where there is no sim.")
+    if nearest_only(results):
+        text.append("The error-vs-k table is left out: under the `nearest` weighting only the "
+                    "nearest frame acts, so every k scores the same.")
+    return text
 
 
 def _setup_items(results: SweepResults) -> list[str]:
@@ -117,6 +151,7 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
                  ) -> dict[str, Any]:
     """Write the report directory; returns paths and the tables (for the terminal)."""
     sweeps = [Path(p) for p in sweeps]
+    check_new_output(out, overwrite)  # before loading and tabling the sweep
     results = load_sweep(sweeps)
     if not results.cells:
         raise InputError("the sweep has no finished cells yet; run holodex ablate first",
@@ -133,7 +168,8 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         fig = {"error_vs_demos": plots.error_vs_demos(results.cells, fig_dir)}
         task.advance(1)
         fig["success_vs_demos"] = plots.success_vs_demos(results.cells, fig_dir)
-        fig["error_vs_k"] = plots.error_vs_k(results.cells, fig_dir)
+        if not nearest_only(results):
+            fig["error_vs_k"] = plots.error_vs_k(results.cells, fig_dir)
         task.advance(1)
         fig["encoder_loss"] = plots.encoder_loss(results.curves, fig_dir)
         task.advance(1)
@@ -143,7 +179,8 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
         def figs(*pairs: tuple[str, str]) -> list[tuple[Path, str]]:
             return [(fig[k], cap) for k, cap in pairs if fig.get(k) is not None]
 
-        sections = [Section("Setup", items=_setup_items(results), text=_protocol_text(results))]
+        sections = [Section("Verdict", text=[verdict(results.cells)]),
+                    Section("Setup", items=_setup_items(results), text=_protocol_text(results))]
         if "success" in tables:
             sections.append(Section("Closed-loop success", tables=[tables["success"]], figures=figs(
                 ("success_vs_demos", "Success rate vs number of demos (Wilson 95% intervals)"))))
@@ -152,7 +189,9 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
                 "Why each closed-loop episode that did not succeed ended: an object dropped off "
                 "the hand, tipped over on it, turned past the goal, or the time limit reached "
                 "with the task unfinished (short of the goal, or not held there)."]))
-        sections.append(Section("Offline action error", tables=[tables["mse"]], figures=figs(
+        offline = [tables["mse"]] + ([tables["one_second"]] if "one_second" in tables else [])
+        sections.append(Section("Offline action error", tables=offline, text=_offline_text(results, tables),
+                                figures=figs(
             ("error_vs_demos", "Held-out action MSE vs number of demos, per algorithm "
                                "(mean ± std over seeds)"))))
         if "retrieval" in tables:
@@ -184,4 +223,5 @@ def build_report(sweeps: Iterable[str | Path], out: str | Path, *, overwrite: bo
     return {"report": str(out), "html": str(out / "report.html"), "markdown": str(out / "report.md"),
             "tables_csv": {n: str(out / "tables" / TABLE_FILES[n]) for n in tables},
             "figures": [str(out / f) for f in figures], "cells": len(results.cells),
+            "verdict": sections[0].text[0],
             "tables": [dataclasses.asdict(t) for t in tables.values()]}

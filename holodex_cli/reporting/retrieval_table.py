@@ -12,11 +12,22 @@ from typing import Any
 from holodex_cli.reporting.tables import Table, method_key, method_label
 
 
-UNITS = {"position_mm": "{:.1f} mm", "angle_deg": "{:.1f}°", "yaw_deg": "yaw {:.1f}°"}
+# every pose-error key a task's ``pose_error`` returns, in words (``sim.tasks``)
+UNITS = {"position_mm": "position {:.1f} mm", "angle_deg": "angle {:.1f}°", "yaw_deg": "yaw {:.1f}°",
+         "goal_deg": "post angle error {:.1f}°"}
+
+
+def _words(key: str) -> str:
+    """A key no task has told this table about, as words: ``lift_mm`` -> ``lift {:.2f} mm``."""
+    name, _, unit = key.rpartition("_")
+    units = {"mm": " mm", "deg": "°", "rad": " rad", "m": " m"}
+    if name and unit in units:
+        return name.replace("_", " ") + " {:.2f}" + units[unit]
+    return key.replace("_", " ") + " {:.2f}"
 
 
 def _fmt(errors: dict[str, float]) -> str:
-    return ", ".join(UNITS.get(k, k + " {:.2f}").format(v) for k, v in errors.items())
+    return ", ".join(UNITS.get(k, _words(k)).format(v) for k, v in errors.items())
 
 
 def retrieval_table(cells: list[dict[str, Any]]) -> Table | None:

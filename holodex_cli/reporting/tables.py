@@ -3,7 +3,10 @@
 - MSE: held-out action MSE (z-scored) per method x dataset size, mean ± std over seeds.
 - Success: closed-loop successes pooled over seeds with a Wilson 95% interval, per method x
   dataset size on the training objects, and on unseen objects, the shape of the paper's table.
-- Error vs k: VINN's MSE per encoder x k at the largest dataset size.
+- Error vs k: VINN's MSE per encoder x k at the largest dataset size (left out under the
+  ``nearest`` weighting, where only the nearest frame acts and every k scores the same).
+- 1 s action error: the nearest frame's action over one second against the held-out frames',
+  per VINN encoder x dataset size, beside a random demo frame's and the mean action's.
 """
 
 from __future__ import annotations
@@ -115,8 +118,9 @@ def mse_table(cells: list[dict[str, Any]], k: int | None = None) -> Table:
     return Table(title=f"Held-out action MSE, z-scored per dimension{kk}",
                  columns=["method"] + [_size_header(d, lab) for d, lab in sizes], rows=rows,
                  records=records,
-                 note="mean ± std over seeds; lower is better; a useful policy beats the "
-                      "mean-action predictor and the random-init encoder")
+                 note="mean ± std over seeds; lower is better; an averaging predictor (BC) is "
+                      "judged against the mean action, a single-nearest VINN against a random "
+                      "demo frame (about the mean action's + 1.0)")
 
 
 def _pooled(cells: list[dict[str, Any]], objects: str) -> dict[tuple[str, str, int], list[int]]:
@@ -197,3 +201,44 @@ def mse_vs_k_table(cells: list[dict[str, Any]]) -> Table | None:
     return Table(title=f"VINN held-out MSE vs k ({largest} demos)",
                  columns=["encoder"] + [f"k = {k}" for k in ks], rows=rows, records=records,
                  note="mean ± std over seeds")
+
+
+def one_second_table(cells: list[dict[str, Any]]) -> Table | None:
+    """VINN's held-out 1 s action error (``metrics.one_second_error``) per encoder x size, with
+    the chance levels of the same frames; None for sweeps made before it was kept."""
+    vinn = [c for c in cells if c["policy"] == "vinn" and c.get("one_second")]
+    if not vinn:
+        return None
+    sizes = _sizes(vinn)
+    by: dict[tuple[str, int], list[float]] = defaultdict(list)
+    chance: dict[tuple[str, int], list[float]] = defaultdict(list)
+    for c in vinn:
+        f, d = c["one_second"], int(c["demos"])
+        by[(c["algo"], d)].append(float(f["nearest"]))
+        if c["algo"] == min((x["algo"] for x in vinn if x["seed"] == c["seed"] and int(x["demos"]) == d),
+                            key=lambda a: ALGO_ORDER.get(a, 9)):  # one per seed and size
+            chance[("random_pick", d)].append(float(f["random_pick"]))
+            chance[("mean_action", d)].append(float(f["mean_action"]))
+    algos = sorted({a for a, _ in by}, key=lambda a: (a == "random", ALGO_ORDER.get(a, 9)))
+    labels = {"random_pick": "A random demo frame (chance, ref.)", "mean_action": "Mean action (ref.)"}
+    rows, records = [], []
+    for key, label, source in ([(a, method_label("vinn", a), by) for a in algos]
+                               + [(r, labels[r], chance) for r in labels]):
+        row = [label]
+        for d, lab in sizes:
+            vals = source.get((key, d))
+            if not vals:
+                row.append("–")
+                continue
+            m, s = mean_std(vals)
+            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            records.append({"predictor": key, "demos": d, "demos_label": lab, "mse_mean": m,
+                            "mse_std": s, "seeds": len(vals)})
+        rows.append(row)
+    steps = vinn[0]["one_second"].get("frames_ahead")
+    return Table(title=f"Held-out action error over 1 s ({steps} frames), z-scored per dimension",
+                 columns=["predictor"] + [_size_header(d, lab) for d, lab in sizes], rows=rows,
+                 records=records,
+                 note="the nearest demo frame's own action s[t*+1 s] - s[t*] against the held-out "
+                      "frame's; mean ± std over seeds; lower is better; a useful retrieval beats "
+                      "a random demo frame")

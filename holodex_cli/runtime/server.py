@@ -121,8 +121,9 @@ class PolicyServer:
                 if not poller.poll(self.config.poll_ms):
                     continue
                 parts = self.socket.recv_multipart(copy=True)
-                self.socket.send_multipart(self.handle(parts))
-                self.requests += 1
+                answer = self.handle(parts)
+                self.requests += 1  # before the reply: a client that has it sees it counted
+                self.socket.send_multipart(answer)
         finally:
             self.socket.close(linger=0)
 

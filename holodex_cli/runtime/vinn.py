@@ -14,13 +14,29 @@ from typing import Any
 
 import numpy as np
 
-from holodex_cli.bundle.format import BundleError
+from holodex_cli.bundle.format import FIX, BundleError
 from holodex_cli.runtime.base import Policy
 from holodex_cli.vinn_core.faiss_index import read_index, reconstruct, set_faiss_threads, set_search_params
 from holodex_cli.vinn_core.retrieval import NeighbourSearch, Neighbours, VinnOptions, last_rows, next_rows
 from holodex_cli.vinn_core.vinn import OPTIONAL_TABLES, TABLES, neighbour_weights, vinn_actions
 
 SEARCH_OPTIONS = ("ef_search", "nprobe")  # recall knobs of hnsw / ivf indices
+
+
+def load_table(bundle: Any, rel: str) -> np.ndarray:
+    """One of a bundle's ``.npy`` tables as plain numbers, never unpickled; a file that holds
+    anything else (Python objects, text, a damaged header) is a BundleError naming it."""
+    path = bundle.file(rel)
+    try:
+        table = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        what = ("holds Python objects, which are never unpickled" if "allow_pickle" in str(e)
+                else f"cannot be read as a .npy table ({e})")
+        raise BundleError(f"{rel} {what}; {FIX}", path=bundle.path) from None
+    if not isinstance(table, np.ndarray) or table.dtype.kind not in "biuf":
+        raise BundleError(f"{rel} holds {getattr(table, 'dtype', type(table).__name__)} values, not "
+                          f"numbers; {FIX}", path=bundle.path)
+    return table
 
 
 class VinnPolicy(Policy):
@@ -31,8 +47,8 @@ class VinnPolicy(Policy):
         v = manifest["vinn"]
         set_faiss_threads(self.runtime.threads)
         self.index = read_index(self.bundle.file(v["index"]))
-        self.tables = {name: np.load(self.bundle.file(v["tables"][name])) for name in TABLES}
-        self.tables.update({name: np.load(self.bundle.file(v["tables"][name]))
+        self.tables = {name: load_table(self.bundle, v["tables"][name]) for name in TABLES}
+        self.tables.update({name: load_table(self.bundle, v["tables"][name])
                             for name in OPTIONAL_TABLES if name in v["tables"]})
         n = self.index.ntotal
         if self.index.d != self.embedding_dim or any(len(t) != n for t in self.tables.values()):

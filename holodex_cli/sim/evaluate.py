@@ -8,7 +8,7 @@ period (``ramp``, the default), as a position controller with a trajectory inter
 and as the teacher's own commands moved while it was recorded; ``ramp=False`` steps it once per
 tick (the PD loop then pulls the fingers towards it at once). Stepped, a target read from the
 demo's commands arrives as a jolt the teacher never gave: measured on the development seeds
-(README "Results") the commanded targets gained only when ramped.
+(docs/results.md) the commanded targets gained only when ramped.
 
 Works with anything that implements ``holodex_cli.policy.PolicyLike``: a loaded bundle, an
 in-memory policy (the ablation stage), or the references in ``sim.references``.
@@ -35,6 +35,7 @@ from holodex_cli.sim.retrieval_quality import RetrievalProbe
 from holodex_cli.sim.scene import CAMERAS
 from holodex_cli.sim.tasks import Task, get_task
 from holodex_cli.sim.trace import EpisodeTrace
+from holodex_cli.sim.variation import check_scene
 from holodex_cli.sim.world import JOINT_NAMES
 from holodex_cli.stats import wilson_interval
 
@@ -78,6 +79,7 @@ class EvalResult:
     # retrieval policies: privileged pose error of the acted-on demo frame vs the best one
     retrieval: dict[str, Any] | None = None
     control: str = "ramp"  # how targets reach the PD loop: ramp (over each tick) | step (once per tick)
+    scene: str = "clean"  # clean | varied (sim.variation: drawn from the eval's own seed stream)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -143,10 +145,13 @@ def _describe(policy) -> str:
 
 def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_index: np.ndarray,
                 rate: float, video=None, probe: RetrievalProbe | None = None,
-                ramp: bool = True, trace: EpisodeTrace | None = None) -> EpisodeOutcome:
+                ramp: bool = True, trace: EpisodeTrace | None = None,
+                scene: str = "clean") -> EpisodeOutcome:
     sizes = [max(policy.camera_shapes[c]) for c in policy.cameras] + [128]
-    start = start_episode(task, objects, seed, episode, max(sizes))
+    start = start_episode(task, objects, seed, episode, max(sizes), scene=scene, purpose="eval")
     world = start.world
+    # a varied scene's frames reach the policy as a recorder's CompressedImage would
+    compress = start.variation.compress if start.variation is not None else (lambda rgb: rgb)
     try:
         policy.reset()
         if hasattr(policy, "attach_sim"):
@@ -157,11 +162,11 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
         success_time, steps, ticks, failed = None, 0, 0, False
         limit_steps = int(round(task.time_limit_s / dt))
         if video is not None:
-            video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
+            video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile, noise=False)[0])
         if probe is not None:
             probe.start_episode()
         while steps < limit_steps and success_time is None and not failed:
-            images = {c: world.render(c, *map(int, policy.camera_shapes[c]))[0]
+            images = {c: compress(world.render(c, *map(int, policy.camera_shapes[c]))[0])
                       for c in policy.cameras}
             state = world.joint_positions()[joint_index]
             action = np.asarray(policy.act(images, state), dtype=np.float64)
@@ -188,7 +193,8 @@ def run_episode(policy, task: Task, objects, seed: int, episode: int, joint_inde
                 world.step(1)
                 steps += 1
                 if video is not None and steps % frame_every == 0:
-                    video.add_frame(world.render(VIDEO_CAMERA, video.tile, video.tile)[0])
+                    tile = video.tile
+                    video.add_frame(world.render(VIDEO_CAMERA, tile, tile, noise=False)[0])
                 if steps % SUCCESS_CHECK_STEPS == 0 and task.success(world):
                     success_time = world.time
                     break
@@ -219,7 +225,8 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
              progress: ProgressFactory = null_progress, demos: str | Path | None = None,
              retrieval: bool = True, ramp: bool = True,
              trace: str | Path | None = None,
-             stop: Callable[[Sequence[EpisodeOutcome]], bool] | None = None) -> EvalResult:
+             stop: Callable[[Sequence[EpisodeOutcome]], bool] | None = None,
+             scene: str = "clean") -> EvalResult:
     """Score ``policy`` (a PolicyLike, or "teacher"/"random") on ``episodes`` seeded episodes.
 
     With ``retrieval`` (and a policy that retrieves rows of a sim-recorded dataset: ``demos``, or
@@ -227,13 +234,16 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
     ``trace``: a .jsonl file for the tick-by-tick trace (``sim.trace``), written at the end.
     ``stop(outcomes)``, asked after each episode, ends the run early when true (e.g. once the
     rest of the seeded episodes cannot change a pass/fail verdict); ``episodes`` in the result is
-    then the number run, each episode the same as in a full run.
+    then the number run, each episode the same as in a full run. ``scene``: clean (fixed lights
+    and cameras, an empty table) or varied (``sim.variation``, drawn per episode from this run's
+    seed on a stream no recording draws from).
     """
     if isinstance(policy, str):
         policy = reference_policy(policy)
     task = get_task(task) if isinstance(task, str) else task
     if episodes < 1:
         raise UsageError(f"`episodes` must be >= 1, got {episodes}")
+    check_scene(scene)
     joint_index, rate = check_policy(policy)
     objs = select_objects(task.catalogue, objects, task.name)
     recorder = None
@@ -247,7 +257,7 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
     with progress(f"eval {task.name}", total=episodes, unit="ep") as bar:
         for ep in range(episodes):
             outcome = run_episode(policy, task, objs, seed, ep, joint_index, rate, recorder, probe,
-                                  ramp=ramp, trace=tracer)
+                                  ramp=ramp, trace=tracer, scene=scene)
             outcomes.append(outcome)
             bar.advance(1, ok=sum(o.success for o in outcomes))
             if stop is not None and ep + 1 < episodes and stop(outcomes):
@@ -265,4 +275,4 @@ def evaluate(policy, task: str | Task, episodes: int = 10, seed: int = 0,
         rate_hz=rate, time_limit_s=task.time_limit_s, outcomes=outcomes,
         failures=failure_counts(outcomes), video=video_path, trace=trace_path,
         retrieval=probe.summary() if probe is not None else None,
-        control="ramp" if ramp else "step")
+        control="ramp" if ramp else "step", scene=scene)

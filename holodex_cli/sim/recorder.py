@@ -29,6 +29,7 @@ from holodex_cli.sim.objects import select_objects
 from holodex_cli.sim.scene import CAMERAS, DEPTH_CAMERAS
 from holodex_cli.sim.tasks import get_task
 from holodex_cli.sim.teacher import sample_params
+from holodex_cli.sim.variation import check_scene
 from holodex_cli.sim.world import JOINT_NAMES
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,10 @@ class RecordConfig:
     camera_jitter_ms: float = 1.0  # std of the camera stamp jitter
     drop_probability: float = 0.01  # chance that a camera frame never arrives
     min_duration_s: float = 0.0  # keep recording (hand holding still) at least this long
+    # clean: fixed lights and cameras, an empty table; varied: lights, textures, camera poses,
+    # distractors, sensor noise and JPEG quality drawn per episode (sim.variation), which then
+    # replaces `jpeg_quality`
+    scene: str = "clean"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -69,6 +74,7 @@ class RecordConfig:
             raise UsageError(f"depth camera(s) {bad_depth} are not among the recorded cameras")
         if not 1 <= self.jpeg_quality <= 100:
             raise UsageError(f"`jpeg_quality` must be within 1..100, got {self.jpeg_quality}")
+        check_scene(self.scene)
 
 
 def _period_steps(hz: float, timestep: float, what: str) -> int:
@@ -83,6 +89,7 @@ def _publish_cameras(bag: rosbag.RosbagMcap, world, config: RecordConfig, rng, t
     """Render and queue every camera frame due at sim time ``t``; returns frames dropped."""
     dropped = 0
     size = config.image_size
+    quality = config.jpeg_quality if world.variation is None else world.variation.jpeg_quality
     for cam in config.cameras:
         if t + 1e-9 < next_frame[cam]:
             continue
@@ -101,7 +108,7 @@ def _publish_cameras(bag: rosbag.RosbagMcap, world, config: RecordConfig, rng, t
             dropped += 1
         else:
             bag.jpeg(rosbag.color_topic(cam), stamp, stamp + int(rng.uniform(6e6, 18e6)), rgb,
-                     frame_id, config.jpeg_quality)
+                     frame_id, quality)
         if drop_depth:
             dropped += 1
         elif depth is not None:
@@ -113,7 +120,8 @@ def _publish_cameras(bag: rosbag.RosbagMcap, world, config: RecordConfig, rng, t
 def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> dict[str, Any]:
     """Run the teacher for one episode and write it to ``path``; returns its summary."""
     task = get_task(config.task)
-    start = start_episode(task, objects, config.seed, episode, config.image_size)
+    start = start_episode(task, objects, config.seed, episode, config.image_size,
+                          scene=config.scene, purpose="record")
     world, rng = start.world, start.sensor_rng
     params = sample_params(start.teacher_rng)
     teacher = task.teacher(world, params, start.teacher_rng)
@@ -182,8 +190,11 @@ def record_episode(config: RecordConfig, episode: int, path: Path, objects) -> d
                 "joint_state_hz": f"{config.joint_state_hz:g}", "image_size": str(size),
                 "holodex_version": __version__,
                 "stamp_origin_ns": str(t0_ns),  # header stamp of sim time 0
+                "scene": config.scene,
                 privileged.TRACK_KEY: privileged.encode_track(track_t, track),
             }
+            if start.variation is not None:
+                metadata["scene_variation"] = start.variation.to_json()
             bag.close({METADATA_NAME: metadata})
             summary["messages"] = dict(sorted(bag.counts.items()))
         finally:

@@ -84,6 +84,9 @@ class CameraRenderer:
         if self._ctx is None:
             raise RuntimeError("renderer is closed")
         self._gl.make_current()
+        # the OpenGL context is shared by every model's renderer of this framebuffer size: bind
+        # this one's offscreen buffer again, or a frame is drawn into (and read from) another's
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._ctx)
         self._camera.fixedcamid = self.camera_id(camera)
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)

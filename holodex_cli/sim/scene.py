@@ -83,19 +83,79 @@ def _camera_xml(cam: CameraPose) -> str:
     return f'<camera name="{cam.name}" mode="fixed" pos="{p}" xyaxes="{vals}" fovy="{cam.fovy}"/>'
 
 
+_CLEAN_HEADLIGHT = ('<headlight ambient="0.35 0.35 0.35" diffuse="0.55 0.55 0.55" '
+                    'specular="0.1 0.1 0.1"/>')
+_CLEAN_TABLE_TEX = ('<texture name="table_tex" type="2d" builtin="checker" rgb1="0.62 0.55 0.45"\n'
+                    '             rgb2="0.58 0.51 0.42" width="64" height="64"/>\n'
+                    '    <material name="table_mat" texture="table_tex" texrepeat="6 6"/>')
+_CLEAN_LIGHTS = ('<light name="key" pos="0.3 -0.3 0.9" dir="-0.3 0.3 -0.9" castshadow="false"\n'
+                 '           diffuse="0.5 0.5 0.5"/>')
+_WALLS = (  # name, half-sizes, position, clean colour
+    ("wall_back", "0.6 0.01 0.5", "0 -0.35 0.4", "0.62 0.66 0.7 1"),
+    ("wall_left", "0.01 0.6 0.5", "-0.45 0.1 0.4", "0.7 0.7 0.72 1"),
+    ("wall_right", "0.01 0.6 0.5", "0.45 0.1 0.4", "0.68 0.7 0.74 1"),
+    ("wall_front", "0.6 0.01 0.5", "0 0.6 0.4", "0.6 0.64 0.68 1"),
+)
+_CLEAN_WALLS = "\n    ".join(
+    f'<geom name="{n}" type="box" size="{size}" pos="{pos}" contype="0"\n'
+    f'          conaffinity="0" rgba="{rgba}"/>' for n, size, pos, rgba in _WALLS)
+
+
+def _vec(values) -> str:
+    return " ".join(f"{float(v):.6g}" for v in values)
+
+
+def _varied_parts(variation, rig: RigLayout) -> tuple[str, str, str, str, str, str]:
+    """(headlight, assets, lights, walls, cameras, distractors) of a ``SceneVariation``."""
+    v = variation
+    headlight = (f'<headlight ambient="{_vec([v.headlight_ambient] * 3)}" '
+                 f'diffuse="{_vec([v.headlight_diffuse] * 3)}" specular="0.1 0.1 0.1"/>')
+    textures = [("table", v.table, 64)] + [(n, t, 32) for (n, *_), t in zip(_WALLS, v.walls)]
+    assets = "\n    ".join(
+        f'<texture name="{n}_tex" type="2d" builtin="{t.builtin}" rgb1="{_vec(t.rgb1)}" '
+        f'rgb2="{_vec(t.rgb2)}" width="{px}" height="{px}"/>'
+        f'<material name="{n}_mat" texture="{n}_tex" texrepeat="{_vec(t.repeat)}"/>'
+        for n, t, px in textures)
+    lights = "\n    ".join(
+        f'<light name="{"key" if i == 0 else f"fill_{i}"}" pos="{_vec(li.pos)}" '
+        f'dir="{_vec(li.dir)}" castshadow="false" diffuse="{_vec(li.diffuse)}" '
+        f'specular="{_vec(li.specular)}"/>'
+        for i, li in enumerate(v.lights))
+    walls = "\n    ".join(
+        f'<geom name="{n}" type="box" size="{size}" pos="{pos}" contype="0" conaffinity="0" '
+        f'material="{n}_mat"/>' for n, size, pos, _ in _WALLS)
+    cameras = "".join(
+        f'<camera name="{c.name}" mode="fixed" pos="{_vec(c.pos)}" xyaxes="{_vec(c.xyaxes)}" '
+        f'fovy="{c.fovy:.6g}"/>' for c in v.cameras)
+    extras = "".join(
+        f'<geom name="{d.name}" type="{d.type}" size="{_vec(d.size)}" pos="{_vec(d.pos)}" '
+        f'euler="0 0 {d.yaw:.6g}" rgba="{_vec(d.rgba)}" contype="0" conaffinity="0" group="0"/>'
+        for d in v.distractors)
+    return headlight, assets, lights, walls, cameras, extras
+
+
 def scene_xml(task_xml: str = "", task_assets: str = "", *, max_image_size: int = 256,
               gains: hand_mjcf.HandGains = hand_mjcf.HandGains(),
-              rig: RigLayout = PALM_DOWN) -> str:
-    """The full MJCF document; ``max_image_size`` sizes the offscreen framebuffer."""
+              rig: RigLayout = PALM_DOWN, variation=None) -> str:
+    """The full MJCF document; ``max_image_size`` sizes the offscreen framebuffer.
+
+    ``variation`` (a ``sim.variation.SceneVariation``) replaces the lights, the table's and
+    walls' textures and the cameras and adds its distractors; None is the clean scene."""
     size = max(64, int(max_image_size))
     hand_pos = " ".join(str(v) for v in rig.hand_pos)
+    if variation is None:
+        headlight, table_assets = _CLEAN_HEADLIGHT, _CLEAN_TABLE_TEX
+        lights, walls = _CLEAN_LIGHTS, _CLEAN_WALLS
+        cameras, extras = "".join(_camera_xml(c) for c in rig.camera_poses), ""
+    else:
+        headlight, table_assets, lights, walls, cameras, extras = _varied_parts(variation, rig)
     return f"""<mujoco model="holodex_allegro_rig">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="5"/>
   <visual>
     <global offwidth="{size}" offheight="{size}"/>
     <quality shadowsize="0" offsamples="0" numslices="12" numstacks="8"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1"/>
+    {headlight}
     <map znear="0.01" zfar="20"/>
   </visual>
   <default>
@@ -105,28 +165,18 @@ def scene_xml(task_xml: str = "", task_assets: str = "", *, max_image_size: int 
     </default>
   </default>
   <asset>
-    <texture name="table_tex" type="2d" builtin="checker" rgb1="0.62 0.55 0.45"
-             rgb2="0.58 0.51 0.42" width="64" height="64"/>
-    <material name="table_mat" texture="table_tex" texrepeat="6 6"/>
+    {table_assets}
     {task_assets}
   </asset>
   <worldbody>
-    <light name="key" pos="0.3 -0.3 0.9" dir="-0.3 0.3 -0.9" castshadow="false"
-           diffuse="0.5 0.5 0.5"/>
+    {lights}
     <geom name="table" class="world" type="box" size="0.35 0.35 0.01" pos="0 0.08 -0.01"
           material="table_mat"/>
     <!-- backdrop walls (a skybox costs more to render than the whole rig) -->
-    <geom name="wall_back" type="box" size="0.6 0.01 0.5" pos="0 -0.35 0.4" contype="0"
-          conaffinity="0" rgba="0.62 0.66 0.7 1"/>
-    <geom name="wall_left" type="box" size="0.01 0.6 0.5" pos="-0.45 0.1 0.4" contype="0"
-          conaffinity="0" rgba="0.7 0.7 0.72 1"/>
-    <geom name="wall_right" type="box" size="0.01 0.6 0.5" pos="0.45 0.1 0.4" contype="0"
-          conaffinity="0" rgba="0.68 0.7 0.74 1"/>
-    <geom name="wall_front" type="box" size="0.6 0.01 0.5" pos="0 0.6 0.4" contype="0"
-          conaffinity="0" rgba="0.6 0.64 0.68 1"/>
-    {"".join(_camera_xml(c) for c in rig.camera_poses)}
+    {walls}
+    {cameras}
     {hand_mjcf.hand_body(hand_pos, rig.hand_xyaxes)}
-    {task_xml}
+    {task_xml}{extras}
   </worldbody>
   {hand_mjcf.hand_contact_excludes()}
   {hand_mjcf.hand_actuators()}

@@ -22,12 +22,17 @@ JOINT_LIMITS = hand_mjcf.JOINT_LIMITS
 class SimWorld:
     """Hand + one task object. ``step`` advances physics; ``render`` draws a camera."""
 
-    def __init__(self, task, obj: ObjectSpec, max_image_size: int = 128):
+    def __init__(self, task, obj: ObjectSpec, max_image_size: int = 128, variation=None):
         self.task = task
         self.object = obj
         bodies, assets = task.mjcf(obj)
         self.rig = getattr(task, "rig", scene.PALM_DOWN)
-        self.xml = scene.scene_xml(bodies, assets, max_image_size=max_image_size, rig=self.rig)
+        # a sim.variation.SceneVariation (varied lights, textures, cameras, distractors and
+        # sensor noise) or None: the clean scene
+        self.variation = variation
+        self._noise_rngs: dict[str, np.random.Generator] = {}  # one stream per camera
+        self.xml = scene.scene_xml(bodies, assets, max_image_size=max_image_size, rig=self.rig,
+                                   variation=variation)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -95,13 +100,23 @@ class SimWorld:
         return self.data.site_xpos[self.tip_sites[finger]].copy()
 
     # -- cameras -------------------------------------------------------------------------
-    def render(self, camera: str, height: int, width: int,
-               depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    def render(self, camera: str, height: int, width: int, depth: bool = False,
+               noise: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """What ``camera`` sees: in a varied scene with the sensor's gain and noise (the
+        compression is the recorder's or the scoring loop's: ``SceneVariation.compress``).
+        Each camera's noise is its own seeded stream; ``noise=False`` (a rollout video's
+        frames) leaves it out and draws nothing from it."""
         if self._renderer is None:
             from holodex_cli.sim.render import CameraRenderer
 
             self._renderer = CameraRenderer(self.model, self.max_image_size, self.max_image_size)
-        return self._renderer.render(self.data, camera, height, width, depth)
+        rgb, z = self._renderer.render(self.data, camera, height, width, depth)
+        if self.variation is not None and noise:
+            if camera not in self._noise_rngs:
+                key = [self.variation.noise_seed, *camera.encode()]
+                self._noise_rngs[camera] = np.random.default_rng(np.random.SeedSequence(key))
+            rgb = self.variation.sensor(rgb, self._noise_rngs[camera])
+        return rgb, z
 
     def close(self) -> None:
         if self._renderer is not None:

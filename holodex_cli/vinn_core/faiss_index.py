@@ -16,7 +16,7 @@ INDEX_TYPES = ("flat", "hnsw", "ivf")
 # "auto": exact search up to this many frames, IVF above. Exact search costs ~0.1 ms per 1k 512-d
 # frames on one core (p50 / p99 1.06 / 1.45 ms at 10k on an idle machine: over the 1 ms target).
 # IVF lists hold ~IVF_LIST_FRAMES frames and auto_nprobe of them are probed: the ablation in
-# bench/bench_ivf.py (README "Benchmarks") against the previous rule (nlist ~sqrt N, nprobe 16),
+# bench/bench_ivf.py (docs/benchmarks.md) against the previous rule (nlist ~sqrt N, nprobe 16),
 # one core, VINN's own search: at 100k random embeddings recall@1 0.976 -> 0.998 at noise 0.6
 # of their spread, and on trajectory-like embeddings (random walks) p50 6.8 -> 1.2 ms, since
 # ~sqrt N lists over clustered data are uneven and the probed ones are the big ones.

@@ -24,7 +24,7 @@ class VinnOptions:
     """The VINN policy's options; set at export, overridable at load.
 
     The defaults are Holo-Dex's deployed rule: the single nearest frame that is not among the
-    last picks (Holo-Dex skipped 10; here 40, with the movable-frame filter of ``min_step``). Measured in the rig (``bench/vinn_closed_loop.py``, README "Results"), VINN's own
+    last picks (Holo-Dex skipped 10; here 40, with the movable-frame filter of ``min_step``). Measured in the rig (``bench/vinn_closed_loop.py``, docs/results.md), VINN's own
     k = 5 softmax average stalls: neighbours from different phases of the demos average to a
     small action, the hand barely moves, the image stays the same and so do the neighbours.
     """
@@ -40,14 +40,14 @@ class VinnOptions:
     buffer: int = 40
     # λ of the state term (T-Dex): the ranking distance is |e - e_i| + λ |s - s_i|; 0 = images
     # only. 3 is an option, not the default: with the held goal, over three encoder training seeds
-    # on the development seeds (README "Results"), +15 / +24 of 300 on rotate (training / unseen)
+    # on the development seeds (docs/results.md), +15 / +24 of 300 on rotate (training / unseen)
     # but -9 / +12 on can-spin, trading can-spin's training objects away
     state_weight: float = 0.0
     candidates: int | None = None  # fetched from FAISS before re-ranking (state term only)
     # L2 in state units (rad for joints). Frames whose own demo never gets this far from the
     # current state again are passed over (the still tail after a demo finished: picked, they
     # stall the hand for good), and the target moves on in the neighbour's demo until it is this
-    # far (Holo-Dex's dynamic k). 0 = off. 0.1 measured in the rig (README "Results").
+    # far (Holo-Dex's dynamic k). 0 = off. 0.1 measured in the rig (docs/results.md).
     min_step: float = 0.1
     # follow the chosen demo for this many ticks before the next query; 0 = query every tick
     follow: int = 0
@@ -55,7 +55,7 @@ class VinnOptions:
     # its measured joint state (state). Pressing on an object, the measured state stops at the
     # surface while the teacher's command went on into it (the squeeze): a policy that moves
     # to measured states presses less hard than the teacher did. auto = command where the
-    # index has the commanded targets, else state. Measured in the rig (README "Results").
+    # index has the commanded targets, else state. Measured in the rig (docs/results.md).
     target: str = "auto"
 
     def validate(self) -> "VinnOptions":

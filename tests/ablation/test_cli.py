@@ -83,3 +83,65 @@ def test_report_tables_go_to_stdout_and_fit_a_log_file(sweep_dataset, tmp_path, 
     assert "Held-out action MSE" not in cap.err
     table = [line for line in cap.out.splitlines() if "VINN (BYOL)" in line]
     assert table and not any("…" in line for line in table)
+
+
+class _Recorder:
+    """A progress factory that records each task's name, its advances and the ETAs it is given."""
+
+    def __init__(self):
+        self.tasks = []
+
+    def __call__(self, description="", total=None, unit="it"):
+        import contextlib
+
+        rec = self
+
+        class Task:
+            def __init__(self):
+                self.description, self.total, self.unit = description, total, unit
+                self.done, self.etas = 0, []
+
+            def advance(self, amount=1, **fields):
+                self.done += amount
+
+            def set_total(self, total):
+                self.total = total
+
+            def set_eta(self, seconds):
+                self.etas.append(seconds)
+
+        task = Task()
+        rec.tasks.append(task)
+        return contextlib.nullcontext(task)
+
+
+def test_sweep_names_its_stages_and_gives_an_eta_after_every_cell(sweep_dataset, tmp_path,
+                                                                 monkeypatch):
+    """Every long stage of a sweep is a named task (a bar, or plain lines off a terminal), the
+    closed-loop evaluations included; the sweep's bar gets an ETA after each cell."""
+    from holodex_cli.ablation import adapters, run_sweep, runner
+    from tests.ablation.conftest import tiny_config
+
+    def fake_eval(policy, task, episodes, seed, objects, progress, control="ramp"):
+        with progress("eval spin", total=episodes, unit="ep") as bar:
+            bar.advance(episodes)
+        return {"objects": objects, "episodes": episodes, "successes": 0, "retrieval": None,
+                "rate": 0.0, "ci95": [0.0, 0.5], "time_to_success_s": {"mean": None, "median": None},
+                "failures": {"timeout": episodes}, "outcomes": []}
+
+    monkeypatch.setattr(runner, "_resolve_sim", lambda config, dataset: ("spin", "sim on"))
+    monkeypatch.setattr(adapters, "sim_evaluate", fake_eval)
+    monkeypatch.setattr(adapters, "sim_reference", lambda policy, dataset_path: policy)
+    progress = _Recorder()
+    cfg = tiny_config(policies=["vinn", "bc"], demos=["all"], seeds=1, sim_episodes=2,
+                      sim_unseen=False)
+    summary = run_sweep(sweep_dataset, tmp_path / "sw", cfg, progress=progress)
+    names = [t.description for t in progress.tasks]
+    sweep = next(t for t in progress.tasks if t.description == "ablate")
+    assert sweep.unit == "cell" and sweep.done == summary["cells_computed"] > 0
+    assert len(sweep.etas) == sweep.done and sweep.etas[-1] == 0.0  # nothing left after the last
+    assert all(e is not None and e >= 0 for e in sweep.etas)
+    assert "embedding frames (byol-s0)" in names and "train byol" in names
+    assert "closed loop s0-vinn-byol-d4, train objects" in names  # 5 episodes, 1 held out
+    assert "BC seed 0, 4 demos" in names and "closed loop s0-bc-scratch-d4, train objects" in names
+    assert any(n.startswith("closed loop s0-teacher") for n in names)

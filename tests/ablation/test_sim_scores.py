@@ -66,7 +66,8 @@ def test_sweep_of_a_sim_dataset_scores_policies_in_closed_loop(sim_dataset, tmp_
         "Scripted teacher (privileged, ref.)", "Random actions (ref.)",
         "Blind replay of a demo (ref.)", "Joint-state nearest neighbour (ref.)"]
     assert any(t["title"].startswith("Retrieval quality") for t in rep["tables"])
-    assert any(f.endswith("success_vs_demos.png") for f in rep["figures"])
+    # one dataset size: a curve over sizes would be a point per line, so no plot
+    assert not any(f.endswith("success_vs_demos.png") for f in rep["figures"])
 
 
 def test_unknown_sim_task_is_a_clear_error(sim_dataset, tmp_path):

@@ -99,8 +99,10 @@ def test_report_tables_match_the_results_file(full_sweep, tmp_path):
         assert int(row["seeds"]) == 2
     html = (tmp_path / "report" / "report.html").read_text()
     assert "data:image/png;base64," in html and 'src="figures/' not in html
-    for name in ("error_vs_demos", "error_vs_k", "encoder_loss", "neighbours_byol"):
+    for name in ("error_vs_demos", "encoder_loss", "neighbours_byol"):
         assert (tmp_path / "report" / "figures" / f"{name}.png").is_file()
+    # the default `nearest` weighting: every k scores the same, so no error-vs-k plot
+    assert not (tmp_path / "report" / "figures" / "error_vs_k.png").exists()
     assert "VINN (BYOL)" in (tmp_path / "report" / "report.md").read_text()
 
 

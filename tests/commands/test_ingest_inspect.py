@@ -93,3 +93,23 @@ def test_the_old_camera_spelling_still_names_a_topic_and_says_it_is_deprecated(t
                        f"{topic}=front", "--no-depth", quiet=False)
     assert code == 0 and "deprecated" not in err
     assert Dataset.open(tmp_path / "old").cameras == Dataset.open(tmp_path / "new").cameras == ["front"]
+
+
+def test_inspect_keeps_topic_names_whole_and_its_own_metadata_out_of_the_list(tmp_path, capsys,
+                                                                             monkeypatch):
+    """At 80 columns a long topic name is printed whole on its row (not folded mid-word), and
+    the recording's metadata list leaves out holodex.video (shown as "video ..." lines)."""
+    from holodex_cli.commands import _ui
+    from rich.console import Console
+
+    long_topic = "/robot_left/camera_front_wrist/color/image_rect_raw/compressed"
+    rec = write_recording(tmp_path / "ep.mcap", Spec(
+        cams=[Cam(topic=long_topic)], state_topic="/allegro_hand/commanded_joint_states_filtered",
+        metadata={"holodex.video": {}, "site": {"lab": "b12"}}))
+    monkeypatch.setattr(_ui, "out_console", Console(width=80))
+    code, out, _ = run(capsys, "inspect", rec)
+    assert code == 0
+    rows = {line.split()[0]: line for line in out.splitlines() if line.startswith("/")}
+    assert long_topic in rows and "/allegro_hand/commanded_joint_states_filtered" in rows
+    assert "sensor_msgs/msg/CompressedImage" in rows[long_topic].split()
+    assert "metadata: site" in out and "holodex.video" not in out

@@ -69,11 +69,18 @@ class Cam:
     flavour: str = "ros2"  # "ros2" (CDR), "foxglove" (protobuf), "json"
     drop: tuple[int, ...] = ()  # frame numbers not written
     corrupt: tuple[int, ...] = ()  # frame numbers written as broken JPEG bytes
+    odd_size: tuple[int, ...] = ()  # frame numbers written at twice the width and height
+
+
+def frame_hw(i: int, cam: Cam) -> tuple[int, int]:
+    """(height, width) of frame i (twice the camera's for the frames in ``odd_size``)."""
+    k = 2 if i in cam.odd_size else 1
+    return k * cam.height, k * cam.width
 
 
 def _raw_payload(i: int, cam: Cam) -> tuple[str, int, bytes]:
     """(encoding, step, data) of frame i as a raw image."""
-    h, w, enc = cam.height, cam.width, cam.encoding
+    (h, w), enc = frame_hw(i, cam), cam.encoding
     rgb = frame_rgb(i, h, w)
     if enc == "rgb8":
         px = rgb
@@ -101,7 +108,7 @@ def _raw_payload(i: int, cam: Cam) -> tuple[str, int, bytes]:
 
 
 def _compressed_payload(i: int, cam: Cam) -> tuple[str, bytes]:
-    h, w = cam.height, cam.width
+    h, w = frame_hw(i, cam)
     if i in cam.corrupt:
         return "jpeg", b"\xff\xd8\xff\xe0" + bytes(range(64))
     if cam.encoding == "jpeg":
@@ -147,6 +154,7 @@ class Spec:
     duplicate_states: int = 0  # repeat the first N state messages (same stamp)
     state_json: bool = False  # joint states as JSON instead of CDR
     state_duration: float | None = None  # joint states stop earlier than the cameras
+    state_names: bool = True  # False: JointState messages carry no joint names
 
 
 def _state_messages(spec: Spec) -> list[tuple[int, dict]]:
@@ -161,6 +169,7 @@ def _state_messages(spec: Spec) -> list[tuple[int, dict]]:
         if spec.shuffled_names and k % 2:
             names, pos = names[::-1], pos[::-1]
         ns = T0 + int(round(t * S))
+        names = names if spec.state_names else []
         out.append((ns, {"header": header(ns if spec.stamps else 0), "name": names, "position": pos,
                          "velocity": [], "effort": []}))
     out = out[:spec.duplicate_states] + out
@@ -243,7 +252,8 @@ def _add_camera(w: Writer, spec: Spec, cam: Cam, records: list) -> None:
                 msgs.append({"header": hdr, "format": fmt, "data": data})
             else:
                 enc, step, data = _raw_payload(i, cam)
-                msgs.append({"header": hdr, "height": cam.height, "width": cam.width, "encoding": enc,
+                h, w = frame_hw(i, cam)
+                msgs.append({"header": hdr, "height": h, "width": w, "encoding": enc,
                              "is_bigendian": 0, "step": step, "data": data})
         datas = cdr_encode(name, msgs)
     elif cam.flavour == "foxglove":
@@ -344,3 +354,35 @@ def write_rosbags(path: str | Path, spec: Spec, kind: str = "ros1") -> Path:
                     conns[topic] = w.add_connection(topic, mt, typestore=ts)
                 w.write(conns[topic], t, ts.serialize_cdr(msg, mt))
     return path
+
+
+def rewrite(src: Path, out: Path, change) -> Path:
+    """A copy of the MCAP ``src`` in the same file order, each ROS 2 message (CDR, header first)
+    replaced by ``change(topic, index, stamp_ns, log_time_ns)`` -> a list of (stamp_ns, log_time_ns):
+    the message written once per pair, with that header.stamp and log time ([]: left out).
+    ``index`` is the message's position among its topic's messages in the file."""
+    from mcap.reader import make_reader
+
+    with open(src, "rb") as f, open(out, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start(profile="ros2", library="holodex-tests")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        seen: dict[str, int] = {}
+        for schema, channel, msg in reader.iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas[schema.id])
+            i = seen.get(channel.topic, 0)
+            seen[channel.topic] = i + 1
+            data = bytearray(msg.data)
+            sec, nsec = struct.unpack_from("<iI", data, 4)
+            for stamp, log_time in change(channel.topic, i, sec * S + nsec, msg.log_time):
+                struct.pack_into("<iI", data, 4, stamp // S, stamp % S)
+                w.add_message(channels[channel.id], log_time=log_time, data=bytes(data),
+                              publish_time=log_time)
+        w.finish()
+    return out

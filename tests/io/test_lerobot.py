@@ -55,7 +55,7 @@ def test_round_trip_with_images_is_exact(tmp_path, capsys, source):
     code, out, err = run(["export-dataset", source.path, "--format", "lerobot", "--images",
                           "--task", "stack the cubes", "--out", tmp_path / "lr"], capsys)
     assert code == 0, err
-    assert "3 episode(s), 36 frames at 5 fps" in out
+    assert "3 episodes, 36 frames at 5 fps" in out
     code, out, err = run(["ingest", tmp_path / "lr", "--out", tmp_path / "back", "--skip", "2"], capsys)
     assert code == 0, err
     back = Dataset.open(tmp_path / "back")

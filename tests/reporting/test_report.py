@@ -81,3 +81,41 @@ def test_report_of_an_empty_sweep_is_a_clear_error(tmp_path):
         build_report([tmp_path / "sw"], tmp_path / "rep")
     with pytest.raises(InputError, match="not a holodex sweep|no such sweep"):
         build_report([tmp_path / "nothing"], tmp_path / "rep")
+
+
+def _sections(md):
+    return [line[3:] for line in md.splitlines() if line.startswith("## ")]
+
+
+def test_the_report_opens_with_a_verdict_in_words(tmp_path):
+    make_sweep(tmp_path / "sw", CELLS)
+    build_report([tmp_path / "sw"], tmp_path / "rep")
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert _sections(md)[0] == "Verdict"
+    line = md.split("## Verdict", 1)[1].strip().splitlines()[0]
+    # VINN 17/20 (two seeds) against BC 1/10 (one) at 5 demos, training objects
+    assert line.startswith("Verdict: with 5 demos, on the training objects, VINN (BYOL) with 17/20 "
+                           "(85%, 95% interval 64–95%) closed-loop successes wins, 75 points above "
+                           "the next best, BC"), line
+    assert "1/10 (10%" in line and "on unseen objects 13/20 against 0/10" in line
+
+
+def test_plots_over_sizes_need_two_sizes_and_k_needs_a_weighting_that_uses_it(tmp_path):
+    one_size = [c for c in CELLS if c["demos"] == 5]
+    make_sweep(tmp_path / "sw", one_size)
+    manifest = json.loads((tmp_path / "sw" / "manifest.json").read_text())
+    manifest["config"]["weighting"] = "nearest"
+    (tmp_path / "sw" / "manifest.json").write_text(json.dumps(manifest))
+    r = build_report([tmp_path / "sw"], tmp_path / "rep")
+    figs = {f.split("/")[-1] for f in r["figures"]}
+    assert not figs & {"success_vs_demos.png", "error_vs_demos.png", "error_vs_k.png"}, figs
+    assert "mse_vs_k" not in r["tables_csv"]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "Number of neighbours" not in _sections(md)
+    assert "under the `nearest` weighting only the nearest frame acts" in md
+    assert "Compare VINN with a random demo frame, not the mean action" in md
+    # with two sizes and a weighting that uses k, all three come back
+    make_sweep(tmp_path / "sw2", CELLS)
+    r2 = build_report([tmp_path / "sw2"], tmp_path / "rep2")
+    figs2 = {f.split("/")[-1] for f in r2["figures"]}
+    assert {"success_vs_demos.png", "error_vs_demos.png", "error_vs_k.png"} <= figs2

@@ -4,6 +4,7 @@ A handful of requests against one server process (restarted once); no timings as
 """
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -182,3 +183,22 @@ def test_serve_refuses_a_missing_bundle_and_a_busy_port(served, tmp_path, capsys
     with pytest.raises(SystemExit) as e:
         main(["serve", str(bundle), "--port", str(port)])  # the fixture's server holds it
     assert e.value.code == 3 and f"cannot listen on tcp://127.0.0.1:{port}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_the_server_with_one_line_and_exit_0(served, signum):
+    """A server's normal stop is no error (issue 29): one line naming the signal and the requests
+    answered, exit 0, the port free again."""
+    ds, bundle, _, _ = served
+    port = _free_port()
+    proc = _start(bundle, port)  # answered one info probe
+    with PolicyClient(f"tcp://127.0.0.1:{port}", session="stop", timeout_s=10) as client:
+        client.act(frame(ds, 2), ds.states[2])
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    lines = err.strip().splitlines()
+    assert lines[-1] == f"stopped ({signal.Signals(signum).name}) after 2 requests"
+    assert "error" not in err.lower() and "Traceback" not in err
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", port))  # released

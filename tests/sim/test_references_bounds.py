@@ -70,7 +70,7 @@ def _check(task, name, demos):
 
 # Measured failures of the yardstick, kept visible: strict, so a fix that brings one inside its
 # bound fails here until the mark is removed. None at present: spin's blind references met
-# their bounds once spin asked for a held turn to a post either way (README "Results"; they
+# their bounds once spin asked for a held turn to a post either way (docs/results.md; they
 # succeeded 19-41/50 when turning 90 degrees counter-clockwise was enough).
 KNOWN_FAILURES: dict[tuple[str, str], str] = {}
 

@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from holodex_cli.vinn_core.metrics import ActionScale, mean_action_mse, vinn_offline, zscored_mse
+from holodex_cli.vinn_core.metrics import (ActionScale, mean_action_mse, one_second_frames,
+                                           random_pick_mse, retrieval_action_error, vinn_offline,
+                                           zscored_mse)
 
 
 def _toy():
@@ -45,3 +47,47 @@ def test_mean_action_predictor_and_scale():
     assert mean_action_mse(actions, held_out, scale) == pytest.approx(1.0, abs=0.06)
     assert zscored_mse(held_out, held_out, scale) == 0.0
     assert ActionScale.from_actions(np.zeros((4, 2))).std.tolist() == [1.0, 1.0]  # constant joints
+
+
+def test_random_pick_is_the_mean_action_plus_the_actions_own_variance():
+    rng = np.random.default_rng(1)
+    train = rng.normal(0.5, 2.0, size=(400, 2))
+    target = rng.normal(0.5, 2.0, size=(300, 2))
+    scale = ActionScale.from_actions(train)
+    # the exact expectation over picks equals the average over every database frame as the pick
+    every = np.mean([zscored_mse(np.broadcast_to(a, target.shape), target, scale) for a in train])
+    assert random_pick_mse(train, target, scale) == pytest.approx(every, rel=1e-9)
+    assert random_pick_mse(train, target, scale) == pytest.approx(
+        mean_action_mse(train, target, scale) + 1.0, rel=1e-9)
+    assert one_second_frames(5.0) == 5 and one_second_frames(0.2) == 1
+
+
+def test_retrieval_action_error_against_a_hand_computed_example():
+    # one episode of 1-d states 0, 1, 3, 6 (rows 0-3) as the database, a held-out one (rows 4-6)
+    states = np.array([[0.0], [1.0], [3.0], [6.0], [0.0], [2.0], [2.0]])
+    nxt1 = np.array([1, 2, 3, 3, 5, 6, 6])
+    nxt2 = np.array([2, 3, 3, 3, 6, 6, 6])
+    db, q = np.arange(4), np.array([4, 5, 6])
+    nb = np.array([0, 1, 3])  # each held-out frame's nearest database frame
+    one = retrieval_action_error(nb, q, db, states, nxt1)
+    train = np.array([1.0, 2.0, 3.0, 0.0])  # the database's 1-step actions
+    sd = train.std()
+    # predictions 1, 2, 0 against targets 2, 0, 0
+    assert one["nearest"] == pytest.approx(((1 - 2) ** 2 + (2 - 0) ** 2 + 0) / 3 / sd ** 2)
+    assert one["mean_action"] == pytest.approx(((1.5 - 2) ** 2 + 1.5 ** 2 + 1.5 ** 2) / 3 / sd ** 2)
+    assert one["random_pick"] == pytest.approx(one["mean_action"] + 1.0)
+    two = retrieval_action_error(nb, q, db, states, nxt2, frames=np.array([True, False, True]))
+    # 2-step: predictions 3, 0 (row 3 is its episode's last) against 2, 0; scale of 3, 5, 3, 0
+    sd2 = np.array([3.0, 5.0, 3.0, 0.0]).std()
+    assert two["frames"] == 2 and two["nearest"] == pytest.approx((1 + 0) / 2 / sd2 ** 2)
+    scaled = retrieval_action_error(nb, q, db[:2], states, nxt1, scale_rows=db)
+    assert scaled["nearest"] == pytest.approx(one["nearest"])  # same picks, same scale
+    with pytest.raises(ValueError, match="no frames"):
+        retrieval_action_error(nb, q, db, states, nxt1, frames=np.zeros(3, bool))
+
+
+def test_act_scores_with_the_ablations_offline_mode():
+    from holodex_cli.ablation.config import SweepConfig
+    from holodex_cli.knn.replay import REPORT_MODE
+
+    assert REPORT_MODE == SweepConfig().offline_mode

@@ -4,6 +4,11 @@ Adding a method is one module here (an :class:`SSLMethod` subclass) plus one lin
 ``METHODS``: train-encoder, quickstart and ablate accept it, their help lists it, and reports
 name it by its label. Importing this package imports no torch; a method's module is imported
 when the method is asked for.
+
+``BASELINES`` holds the encoders that are chosen like a method (``algo``) but trained by none:
+``random``, the untrained encoder (:mod:`holodex_cli.models.ssl.random_init`), the floor an SSL
+method must beat. :func:`encoder_algos` is what ``--algo`` / ``--algos`` accept; ``METHODS``
+stays the SSL methods only (``ablate``'s default grid, ``--head-dim``).
 """
 
 from __future__ import annotations
@@ -33,16 +38,34 @@ METHODS: dict[str, MethodEntry] = {
 }
 
 
+RANDOM = "random"  # the untrained encoder: seeded initialisation, no training
+
+# name -> its backbone builder and how reports name it; chosen by ``algo`` like a method
+BASELINES: dict[str, MethodEntry] = {
+    RANDOM: MethodEntry("holodex_cli.models.ssl.random_init:random_init_backbone",
+                        "random-init encoder"),
+}
+
+
 def method_names() -> list[str]:
     return list(METHODS)
 
 
+def encoder_algos() -> list[str]:
+    """What ``algo`` may be: every SSL method, then the untrained baselines."""
+    return [*METHODS, *BASELINES]
+
+
 def method_label(name: str) -> str:
-    return METHODS[name].label if name in METHODS else name
+    entry = METHODS.get(name) or BASELINES.get(name)
+    return entry.label if entry else name
 
 
 def method_class(name: str) -> type["SSLMethod"]:
     """The class registered as ``name`` (its module is imported now)."""
+    if name in BASELINES:
+        raise UsageError(f"{name!r} is the untrained encoder, not an SSL method: it has no "
+                         f"loss and no options")
     if name not in METHODS:
         raise UsageError(f"unknown algorithm {name!r}; choose one of {', '.join(METHODS)}")
     return load(METHODS[name].target)
@@ -71,5 +94,5 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["METHODS", "MethodEntry", "SSLMethod", "build_method", "method_class", "method_label",
-           "method_names"]
+__all__ = ["BASELINES", "METHODS", "MethodEntry", "RANDOM", "SSLMethod", "build_method",
+           "encoder_algos", "method_class", "method_label", "method_names"]

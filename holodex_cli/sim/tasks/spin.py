@@ -7,12 +7,12 @@ the spindle, below the spokes) stands beside it, 60-150 degrees from the handle'
 counter-clockwise or clockwise (random per episode); the post and the spindle's stem are white
 when the turn is counter-clockwise and black when it is clockwise: the cameras show which way
 to turn and how far, the joint state does not (the stem's colour is there for the encoder:
-the post alone is small in a 64-pixel frame; README "Results"). Success: the handle within 20
+the post alone is small in a 64-pixel frame; docs/results.md). Success: the handle within 20
 degrees of the post for 2 s, within 30 s. The episode fails once the handle has turned 90
 degrees the wrong way. The spindle's position and the handle's angle (over the whole turn) are
 random per episode too.
 
-Why this rule (README "Results"): with the earlier rule (turn 90 degrees counter-clockwise,
+Why this rule (docs/results.md): with the earlier rule (turn 90 degrees counter-clockwise,
 reaching it was enough) a fingertip sweeping at spoke height caught the handle wherever it
 pointed, every push turned it the right way, and the blind references succeeded (development
 seeds: state-nn 41/50, replay 20/50). Here a blind policy cannot tell which way to turn nor
