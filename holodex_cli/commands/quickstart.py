@@ -107,12 +107,11 @@ def register(app: typer.Typer) -> None:
         if one:
             floor = (h.get("random_init") or {}).get("one_second")
             lines.append(
-                f"  VINN acts on one demo frame: judge its 1-step MSE against a random demo "
-                f"frame's ({one['random_pick']:.2f}), not the mean action's; over 1 s its nearest "
+                "  VINN acts on one demo frame, so judge it against a random demo frame (about the "
+                "mean action's + 1.0 on this scale), not the mean action; over 1 s its nearest "
                 f"frame's error is {one['nearest']:.2f} against a random frame's "
-                f"{one['random_pick']:.2f}" + (f" (random-init encoder {floor['nearest']:.2f})"
-                                               if floor else "") + ", the figure that tracks "
-                f"closed-loop success")
+                f"{one['random_pick']:.2f} and the mean action's {one['mean_action']:.2f}"
+                + (f" (random-init encoder {floor['nearest']:.2f})" if floor else ""))
         lines += [f"  ({s['sim']['note']})",
                   f"policy bundle: {s['policy']}  (try: holodex act {s['policy']} {s['dataset']})",
                   f"report: {s['report']}"]

@@ -59,6 +59,12 @@ def mean_std(values: list[float]) -> tuple[float, float]:
     return m, s
 
 
+def mean_cell(values: list[float]) -> tuple[str, float, float]:
+    """A table cell over seeds: ("0.412 ± 0.031", mean, std), or the mean alone for one seed."""
+    m, s = mean_std(values)
+    return (f"{m:.3f} ± {s:.3f}" if len(values) > 1 else f"{m:.3f}"), m, s
+
+
 @dataclass
 class Table:
     title: str
@@ -109,8 +115,8 @@ def mse_table(cells: list[dict[str, Any]], k: int | None = None) -> Table:
             if not vals:
                 row.append("–")
                 continue
-            m, s = mean_std(vals)
-            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            text, m, s = mean_cell(vals)
+            row.append(text)
             records.append({"policy": policy, "algo": algo, "demos": d, "demos_label": label,
                             "mse_mean": m, "mse_std": s, "seeds": len(vals)})
         rows.append(row)
@@ -193,8 +199,8 @@ def mse_vs_k_table(cells: list[dict[str, Any]]) -> Table | None:
             if not vals:
                 row.append("–")
                 continue
-            m, s = mean_std(vals)
-            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            text, m, s = mean_cell(vals)
+            row.append(text)
             records.append({"algo": a, "k": k, "demos": largest, "mse_mean": m, "mse_std": s,
                             "seeds": len(vals)})
         rows.append(row)
@@ -230,8 +236,8 @@ def one_second_table(cells: list[dict[str, Any]]) -> Table | None:
             if not vals:
                 row.append("–")
                 continue
-            m, s = mean_std(vals)
-            row.append(f"{m:.3f} ± {s:.3f}" if len(vals) > 1 else f"{m:.3f}")
+            text, m, s = mean_cell(vals)
+            row.append(text)
             records.append({"predictor": key, "demos": d, "demos_label": lab, "mse_mean": m,
                             "mse_std": s, "seeds": len(vals)})
         rows.append(row)
