@@ -386,3 +386,17 @@ def rewrite(src: Path, out: Path, change) -> Path:
                               publish_time=log_time)
         w.finish()
     return out
+
+
+def run_cli(argv, capsys):
+    """``holodex ARGV`` in-process: (exit code, stdout, stderr), whitespace collapsed (rich wraps
+    at 80 columns)."""
+    from holodex_cli.cli import main
+
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as e:
+        code = e.code or 0
+    out = capsys.readouterr()
+    return code, " ".join(out.out.split()), " ".join(out.err.split())

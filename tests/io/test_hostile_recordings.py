@@ -19,27 +19,17 @@ import numpy as np
 import pytest
 
 from holodex_cli.artifacts import seal_manifest, sha256_file
-from holodex_cli.cli import main
 from holodex_cli.errors import EXIT_INPUT, InputError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.io.ingest import IngestConfig, ingest
 from tests.io.recordings import (JOINTS, T0, Cam, Spec, frame_number, joint_value, rewrite,
-                                 write_recording)
+                                 run_cli, write_recording)
 
 S = 1_000_000_000
 CAM = "/cam_1/color/image_raw/compressed"
 CAM2 = "/cam_2/color/image_raw/compressed"
 STATE = "/joint_states"
 
-
-def run_cli(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, " ".join(out.out.split()), " ".join(out.err.split())  # (rich wraps at 80 columns)
 
 
 def _ingest(path, out, caplog, **cfg):

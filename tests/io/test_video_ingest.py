@@ -11,27 +11,17 @@ import pytest
 
 pytest.importorskip("av")
 
-from holodex_cli.cli import main  # noqa: E402
 from holodex_cli.io.dataset import Dataset  # noqa: E402
 from holodex_cli.io.ingest import IngestConfig, ingest  # noqa: E402
 from holodex_cli.io.inspect import inspect_path  # noqa: E402
 from holodex_cli.io.video_config import VideoConfig  # noqa: E402
-from tests.io.recordings import S, T0, Spec, frame_number, write_recording  # noqa: E402
+from tests.io.recordings import S, T0, Spec, frame_number, run_cli, write_recording  # noqa: E402
 from tests.io.videos import VideoCam, beside, encode, expected, write_video_file, write_video_recording  # noqa: E402
 
 
 def frames_of(ds, camera="cam_1"):
     return [frame_number(im) for im in ds.images(camera)]
 
-
-def run_cli(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, " ".join(out.out.split()), " ".join(out.err.split())  # (rich wraps at 80 columns)
 
 
 @pytest.fixture
