@@ -160,3 +160,22 @@ def test_bad_settings_fail_before_anything_is_written(recordings, tmp_path):
         run_quickstart(tmp_path / "qs", QuickstartConfig(data=str(recordings), augment="zoom"))
     assert not (tmp_path / "qs").exists()
     assert QuickstartConfig().validate().algo == "byol"
+
+
+def test_the_printed_summary_opens_with_the_verdict_and_gives_vinns_chance_levels(
+        recordings, tmp_path, capsys, monkeypatch):
+    import holodex_cli.quickstart as qs
+    from tests.commands.cli import run
+
+    s = run_quickstart(tmp_path / "qs", tiny(recordings))
+    one = s["headline"]["vinn"]["one_second"]
+    assert one["random_pick"] > one["mean_action"]  # a single frame's chance level is above it
+    monkeypatch.setattr(qs, "run_quickstart", lambda *a, **k: s)  # the CLI prints this summary
+    code, out, err = run(capsys, "quickstart", "--data", recordings, "--out", tmp_path / "cli")
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[1] == s["verdict"] and lines[1].startswith("Verdict: no closed-loop scores")
+    said = " ".join(out.split())
+    assert (f"over 1 s its nearest frame's error is {one['nearest']:.2f} against a random frame's "
+            f"{one['random_pick']:.2f} and the mean action's {one['mean_action']:.2f}") in said
+    assert f"(try: holodex act {s['policy']} {s['dataset']})" in said
