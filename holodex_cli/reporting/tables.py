@@ -65,6 +65,21 @@ def mean_cell(values: list[float]) -> tuple[str, float, float]:
     return (f"{m:.3f} ± {s:.3f}" if len(values) > 1 else f"{m:.3f}"), m, s
 
 
+def mean_row(label: str, columns: list[tuple[list[float] | None, dict[str, Any]]]
+             ) -> tuple[list[str], list[dict[str, Any]]]:
+    """One table row over seeds: ``label`` then a ``mean_cell`` per column ("–" where a column
+    has no values), and a CSV record per filled column (its ``record`` keys plus mean, std, seeds)."""
+    row, records = [label], []
+    for vals, record in columns:
+        if not vals:
+            row.append("–")
+            continue
+        text, m, s = mean_cell(vals)
+        row.append(text)
+        records.append({**record, "mse_mean": m, "mse_std": s, "seeds": len(vals)})
+    return row, records
+
+
 @dataclass
 class Table:
     title: str
@@ -109,17 +124,11 @@ def mse_table(cells: list[dict[str, Any]], k: int | None = None) -> Table:
     methods = sorted({(p, a) for p, a, _ in groups}, key=lambda m: method_key(*m))
     rows, records = [], []
     for policy, algo in methods:
-        row = [method_label(policy, algo)]
-        for d, label in sizes:
-            vals = groups.get((policy, algo, d))
-            if not vals:
-                row.append("–")
-                continue
-            text, m, s = mean_cell(vals)
-            row.append(text)
-            records.append({"policy": policy, "algo": algo, "demos": d, "demos_label": label,
-                            "mse_mean": m, "mse_std": s, "seeds": len(vals)})
+        row, recs = mean_row(method_label(policy, algo), [
+            (groups.get((policy, algo, d)), {"policy": policy, "algo": algo, "demos": d,
+                                             "demos_label": label}) for d, label in sizes])
         rows.append(row)
+        records += recs
     kk = f" (VINN at k = {k})" if k else ""
     return Table(title=f"Held-out action MSE, z-scored per dimension{kk}",
                  columns=["method"] + [_size_header(d, lab) for d, lab in sizes], rows=rows,
@@ -193,17 +202,10 @@ def mse_vs_k_table(cells: list[dict[str, Any]]) -> Table | None:
     algos = sorted({a for a, _ in by}, key=lambda a: ALGO_ORDER.get(a, 9))
     rows, records = [], []
     for a in algos:
-        row = [method_label("vinn", a)]
-        for k in ks:
-            vals = by.get((a, k))
-            if not vals:
-                row.append("–")
-                continue
-            text, m, s = mean_cell(vals)
-            row.append(text)
-            records.append({"algo": a, "k": k, "demos": largest, "mse_mean": m, "mse_std": s,
-                            "seeds": len(vals)})
+        row, recs = mean_row(method_label("vinn", a),
+                             [(by.get((a, k)), {"algo": a, "k": k, "demos": largest}) for k in ks])
         rows.append(row)
+        records += recs
     return Table(title=f"VINN held-out MSE vs k ({largest} demos)",
                  columns=["encoder"] + [f"k = {k}" for k in ks], rows=rows, records=records,
                  note="mean ± std over seeds")
@@ -230,17 +232,11 @@ def one_second_table(cells: list[dict[str, Any]]) -> Table | None:
     rows, records = [], []
     for key, label, source in ([(a, method_label("vinn", a), by) for a in algos]
                                + [(r, labels[r], chance) for r in labels]):
-        row = [label]
-        for d, lab in sizes:
-            vals = source.get((key, d))
-            if not vals:
-                row.append("–")
-                continue
-            text, m, s = mean_cell(vals)
-            row.append(text)
-            records.append({"predictor": key, "demos": d, "demos_label": lab, "mse_mean": m,
-                            "mse_std": s, "seeds": len(vals)})
+        row, recs = mean_row(label, [(source.get((key, d)), {"predictor": key, "demos": d,
+                                                             "demos_label": lab})
+                                     for d, lab in sizes])
         rows.append(row)
+        records += recs
     steps = vinn[0]["one_second"].get("frames_ahead")
     return Table(title=f"Held-out action error over 1 s ({steps} frames), z-scored per dimension",
                  columns=["predictor"] + [_size_header(d, lab) for d, lab in sizes], rows=rows,

@@ -137,12 +137,9 @@ def test_registry_lists_random_beside_the_ssl_methods():
 
 
 def _cli(capsys, *args):
-    from holodex_cli.cli import main
+    from tests.commands.cli import run
 
-    with pytest.raises(SystemExit) as exit_info:
-        main(["train-encoder", *args])
-    out = capsys.readouterr()
-    return exit_info.value.code, out.out, out.err
+    return run(capsys, "train-encoder", *args, quiet=False)
 
 
 def test_cli_writes_it_in_one_line_and_refuses_training_flags(tiny_dataset, tmp_path, capsys):
