@@ -3,15 +3,12 @@ for every command; help exits 0 (issue 29: click's exit 2 read as "bad input")."
 
 import pytest
 
-from holodex_cli.cli import main
 from holodex_cli.errors import EXIT_USAGE
+from tests.commands.cli import run as run_quiet
 
 
 def run(capsys, *argv):
-    with pytest.raises(SystemExit) as e:
-        main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
+    return run_quiet(capsys, *argv, quiet=False)  # as typed: no -q in front
 
 
 @pytest.mark.parametrize("argv, message", [
