@@ -201,4 +201,7 @@ def test_ctrl_c_or_sigterm_stops_the_server_with_one_line_and_exit_0(served, sig
     assert lines[-1] == f"stopped ({signal.Signals(signum).name}) after 2 requests"
     assert "error" not in err.lower() and "Traceback" not in err
     with socket.socket() as s:
-        s.bind(("127.0.0.1", port))  # released
+        # released: no socket listens there (SO_REUSEADDR lets the bind past the closed
+        # connections' TIME_WAIT, as a restarted server's would, not past a listener)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
