@@ -7,6 +7,7 @@ Command modules import their library code inside the command function so that
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import logging
 import os
@@ -120,8 +121,29 @@ def _plain_help(typer_app: typer.Typer) -> None:
             _plain_help(group.typer_instance)
 
 
+def _finishing(callback):
+    """A command's function, marking when it has returned: its outputs are then complete, and a
+    signal arriving while the CLI exits has nothing left to interrupt (exit 0, no line)."""
+    @functools.wraps(callback)
+    def run(*args, **kwargs):
+        rv = callback(*args, **kwargs)
+        _finished[:] = [True]
+        return rv
+    return run
+
+
+def _mark_finish(typer_app: typer.Typer) -> None:
+    for info in typer_app.registered_commands:
+        if info.callback is not None and not hasattr(info.callback, "__wrapped__"):
+            info.callback = _finishing(info.callback)
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            _mark_finish(group.typer_instance)
+
+
 _register_commands()
 _plain_help(app)
+_mark_finish(app)
 
 
 def _fail(message: str, code: int) -> None:
@@ -133,11 +155,14 @@ def _fail(message: str, code: int) -> None:
 
 _SIGNAL_NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
 _received: list[int] = []  # signals caught during this main()
+_finished: list[bool] = []  # the command's function returned (``_finishing``)
 
 
 def _on_signal(signum: int, frame: object) -> None:
     """First SIGINT/SIGTERM: unwind like Ctrl-C (partial outputs are removed on the way out).
     A second one while that cleanup runs quits at once (the next run removes what is left)."""
+    if _finished:
+        return  # the outputs are complete: nothing to unwind
     if _received:
         os._exit(128 + signum)
     _received.append(signum)
@@ -166,6 +191,7 @@ _unraisable_before = [sys.__unraisablehook__]  # the hook _redeliver replaced, f
 @contextlib.contextmanager
 def _signal_handlers() -> Iterator[None]:
     _received.clear()
+    _finished.clear()
     interrupt_notes()  # (notes of an earlier main() in this process are not this run's)
     interrupt_handled(False)
     if threading.current_thread() is not threading.main_thread():

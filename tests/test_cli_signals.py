@@ -165,6 +165,45 @@ def test_exit_codes_raised_by_commands_are_kept(monkeypatch, capsys):
                                           if c.name != "_exit_test"]
 
 
+def test_a_signal_after_the_command_returned_finds_nothing_to_interrupt(capsys):
+    """A SIGTERM that lands while the CLI winds down after a finished command (a sweep's result
+    already printed, CI saw one) exits 0 with the result, not "interrupted; nothing kept"."""
+    @cli.app.command("_finish_test", hidden=True)
+    def _finish_test(ctx: typer.Context, during: bool = typer.Option(False, "--during")) -> None:
+        from holodex_cli.commands import _ui
+
+        _ui.result("all written")
+        if during:  # still inside the command: that is an interrupt
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+        else:  # click runs this once the command's function has returned
+            ctx.call_on_close(lambda: os.kill(os.getpid(), signal.SIGTERM))
+
+    cli._mark_finish(cli.app)
+    try:
+        with pytest.raises(SystemExit) as e:
+            main(["_finish_test"])
+        assert e.value.code == 0
+        assert capsys.readouterr() == ("all written\n", "")
+        with pytest.raises(SystemExit) as e:
+            main(["_finish_test", "--during"])
+        assert e.value.code == 143
+        assert "interrupted (SIGTERM)" in capsys.readouterr().err
+    finally:
+        cli.app.registered_commands[:] = [c for c in cli.app.registered_commands
+                                          if c.name != "_finish_test"]
+
+
+def test_every_command_marks_when_it_has_returned():
+    def commands(app):
+        for info in app.registered_commands:
+            yield info
+        for group in app.registered_groups:
+            yield from commands(group.typer_instance)
+
+    assert all(hasattr(info.callback, "__wrapped__") for info in commands(cli.app))
+
+
 def test_console_script_exit_code_on_sigint(tmp_path, recording):
     """The real entry point (python -m holodex_cli), no patching: a bad option still exits 3,
     a finished ingest 0 with its summary on stdout under --json."""
