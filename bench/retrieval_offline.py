@@ -88,7 +88,8 @@ def main(argv=None) -> int:
     embeddings = {}
     for spec_text in args.encoder:
         backbone, spec = _encoder(spec_text, ds, list(ds.cameras), rows, seed=0)
-        embeddings[spec_text] = adapters.embed_rows(backbone, spec, ds, list(ds.cameras))[rows].astype(np.float64)
+        # the encoder's own cameras (one trained on a subset embeds only those, as build-index does)
+        embeddings[spec_text] = adapters.embed_rows(backbone, spec, ds, list(spec.cameras))[rows].astype(np.float64)
     picks: dict[str, list] = {name: [] for name in embeddings}
     for q in queries:
         others = np.flatnonzero(episode != episode[q])

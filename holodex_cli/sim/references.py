@@ -38,9 +38,11 @@ class TeacherPolicy:
 
     name = "teacher"
 
-    def __init__(self, rate_hz: float = 5.0, image_size: int = 128):
-        self.cameras = ["cam_1"]  # rendered like a real policy's input, though never looked at
-        self.camera_shapes = {"cam_1": (image_size, image_size)}
+    def __init__(self, rate_hz: float = 5.0):
+        # blind: the loop renders nothing for it (rendering a frame it never looked at took a
+        # third of an episode's time)
+        self.cameras: list[str] = []
+        self.camera_shapes: dict[str, tuple[int, int]] = {}
         self.joint_names = list(JOINT_NAMES)
         self.rate_hz = float(rate_hz)
         self._world = None
@@ -68,9 +70,9 @@ class RandomPolicy:
 
     name = "random"
 
-    def __init__(self, rate_hz: float = 5.0, scale: float = 0.15, image_size: int = 128):
-        self.cameras = ["cam_1"]
-        self.camera_shapes = {"cam_1": (image_size, image_size)}
+    def __init__(self, rate_hz: float = 5.0, scale: float = 0.15):
+        self.cameras: list[str] = []  # blind, as the teacher
+        self.camera_shapes: dict[str, tuple[int, int]] = {}
         self.joint_names = list(JOINT_NAMES)
         self.rate_hz = float(rate_hz)
         self.scale = float(scale)

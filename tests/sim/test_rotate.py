@@ -185,19 +185,18 @@ def test_recorded_episode_ingests_cleanly(tmp_path):
 
 
 @pytest.mark.slow
-def test_teacher_succeeds_and_random_does_not():
-    """50 episodes each on seed 0, all six objects (~1.5 min on 2 cores). Measured when the
-    task was added: teacher 58/60, random 0/50 (seed 0); teacher 60/60 on seed 1."""
+def test_the_teacher_succeeds_on_the_unseen_objects_too():
+    """30 episodes on seed 0, the unseen objects (~1.5 min on 2 cores): the training objects'
+    teacher and random bounds are test_references_bounds.py's (50 episodes each), so only the
+    unseen half is left here. Measured: teacher 58/60 on all six objects (seed 0) when the task
+    was added, 60/60 on seed 1; 30/30 on the unseen ones (seed 0) in 0.3.0."""
     from holodex_cli.sim.evaluate import evaluate
 
     from tests.sim.verdicts import passes, verdict_decided
 
-    teacher = evaluate("teacher", "rotate", episodes=50, seed=0, objects="all",
-                       stop=verdict_decided(0.9, 1.0))
-    assert passes(teacher.successes, teacher.episodes, 0.9, 1.0), teacher.successes
-    random = evaluate("random", "rotate", episodes=50, seed=0, objects="all",
-                      stop=verdict_decided(0.0, 0.05))
-    assert passes(random.successes, random.episodes, 0.0, 0.05), random.successes
+    teacher = evaluate("teacher", "rotate", episodes=30, seed=0, objects="unseen",
+                       stop=verdict_decided(0.9, 1.0, 30))
+    assert passes(teacher.successes, teacher.episodes, 0.9, 1.0, 30), teacher.successes
 
 
 def test_near_the_goal_the_teacher_shortens_its_strokes_by_how_far_the_last_one_turned():
