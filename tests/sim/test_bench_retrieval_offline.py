@@ -3,6 +3,8 @@
 import importlib.util
 from pathlib import Path
 
+import numpy as np
+
 from holodex_cli.io.ingest import IngestConfig, ingest
 
 SPIN_SEED = 4
@@ -61,3 +63,46 @@ def test_a_task_with_a_post_adds_the_turn_left_and_the_way(tmp_path, capsys):
     assert len(ways) == 2  # SPIN_SEED's two demos turn opposite ways
     for name in lines:
         assert figure(name, "other way", "%") == 100.0, lines[name]
+
+
+def test_an_encoder_of_one_camera_embeds_only_that_camera(touch_recording, tmp_path, capsys,
+                                                         monkeypatch):
+    """An encoder trained on cam_2 alone is scored as build-index would use it, on cam_2's frames
+    (it embedded every camera of the dataset before, with another camera's statistics)."""
+    from holodex_cli.models.trainer import train_encoder
+    from holodex_cli.models.train_config import TrainConfig
+
+    rec, _ = touch_recording
+    ingest([rec], tmp_path / "ds", IngestConfig())
+    train_encoder(TrainConfig(dataset=str(tmp_path / "ds"), out=str(tmp_path / "enc"), algo="random",
+                              backbone="small", image_size=32, cameras=["cam_2"]))
+    from holodex_cli.ablation import adapters
+
+    embedded = []
+    real = adapters.embed_rows
+    monkeypatch.setattr(adapters, "embed_rows", lambda b, spec, ds, cams: embedded.append(cams) or real(b, spec, ds, cams))
+    assert _bench().main([str(tmp_path / "ds"), "--task", "touch", "--encoder", str(tmp_path / "enc"),
+                          "--queries", "6"]) == 0
+    assert embedded == [["cam_2"]] and "(6 queries)" in capsys.readouterr().out
+
+
+def test_pixel_retrieval_rows_with_regions_of_interest(touch_recording, tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("pixel_retrieval", BENCH.with_name("pixel_retrieval.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rec, _ = touch_recording
+    ingest([rec], tmp_path / "ds", IngestConfig())
+    assert module.main([str(tmp_path / "ds"), "--task", "touch", "--roi", "cam_1=4,4,16,16",
+                        "--size", "8", "--queries", "10"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split("median")[0].strip(): float(line.split("median")[1].split("deg")[0])
+            for line in out.splitlines()[1:]}
+    assert set(rows) == {"every camera", "every camera, standardised", "ROIs",
+                         "ROIs, gray, standardised", "cam_1 ROI, gray, standardised"}
+    assert all(0.0 <= v <= 180.0 for v in rows.values())
+    # a standardised image is blind to a uniform change of light: the features of x and 0.5 x agree
+    frames = {"cam_1": np.full((2, 8, 8, 3), 100, np.uint8)}
+    frames["cam_1"][0, :4] = 200
+    frames["cam_1"][1] = frames["cam_1"][0] // 2
+    f = module.features(frames, ["cam_1"], {}, 8, gray=True, standardise=True)
+    np.testing.assert_allclose(f[0], f[1], atol=1e-4)
