@@ -38,3 +38,16 @@ def test_resolve_device():
         for name in ("cuda", "cuda:1"):
             with pytest.raises(UsageError, match="no CUDA device"):
                 resolve_device(name)
+
+
+def test_capped_holds_every_stage_to_the_jobs_share_and_restores_the_counts():
+    from holodex_cli.threads import capped
+
+    set_threads(2)
+    with capped(1):
+        assert (torch.get_num_threads(), faiss.omp_get_max_threads()) == (1, 1)
+        set_threads(None, processes=1)  # the trainer's "every core": the job's one
+        assert torch.get_num_threads() == 1
+        set_threads(8)
+        assert (torch.get_num_threads(), faiss.omp_get_max_threads()) == (1, 1)
+    assert (torch.get_num_threads(), faiss.omp_get_max_threads()) == (2, 2)

@@ -66,16 +66,10 @@ def prepare(dataset_path: str | Path, config: SweepConfig) -> tuple[Dataset, Swe
     return dataset, config, sizes, sim_note
 
 
-def run_sweep(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
-              shard: tuple[int, int] | None = None, overwrite: bool = False,
-              progress: ProgressFactory = null_progress, command: str | None = None
-              ) -> dict[str, Any]:
-    """Run every cell of ``config``'s grid (or of shard ``(i, n)``) not yet in ``out``.
-
-    Returns a summary: cells computed/skipped, encoder trainings, embedding passes, BC
-    trainings, time per phase, and the results file.
-    """
-    t_start = time.perf_counter()
+def sweep_fields(dataset_path: str | Path, config: SweepConfig, command: str | None
+                 ) -> tuple[Dataset, SweepConfig, list, dict, dict[str, Any]]:
+    """(dataset, resolved config, sizes, splits per seed, the manifest's fields) of a sweep: what
+    ``run_sweep`` and the executors' parent (``executors.base``) write, from one place."""
     dataset, config, sizes, sim_note = prepare(dataset_path, config)
     episodes = [e.index for e in dataset.episodes]
     splits = {s: make_split(episodes, s, config.val_episodes) for s in seed_values(config)}
@@ -91,6 +85,20 @@ def run_sweep(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
         "sim": {"task": config.sim_task, "note": sim_note},
         "provenance": provenance(command, {"dataset": dataset_path}),
     }
+    return dataset, config, sizes, splits, fields
+
+
+def run_sweep(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
+              shard: tuple[int, int] | None = None, overwrite: bool = False,
+              progress: ProgressFactory = null_progress, command: str | None = None
+              ) -> dict[str, Any]:
+    """Run every cell of ``config``'s grid (or of shard ``(i, n)``) not yet in ``out``.
+
+    Returns a summary: cells computed/skipped, encoder trainings, embedding passes, BC
+    trainings, time per phase, and the results file.
+    """
+    t_start = time.perf_counter()
+    dataset, config, sizes, splits, fields = sweep_fields(dataset_path, config, command)
     store, resumed = SweepStore.create_or_resume(out, fields, overwrite=overwrite)
     ctx = SweepContext(dataset=dataset, dataset_path=Path(dataset_path), config=config, store=store,
                        cameras=config.cameras, sizes=sizes, seeds={}, sim_task=config.sim_task,

@@ -33,16 +33,39 @@ def _rerun_options(manifest: dict) -> tuple[str, ...]:
 
     if manifest.get("merged_from"):
         return ("--merge",)
+    executor = _executor_options(manifest.get("executor"))
     try:
         words = shlex.split(str((manifest.get("provenance") or {}).get("command") or ""))
     except ValueError:
-        return ()
+        return executor
     for i, w in enumerate(words):
         if w == "--shard" and i + 1 < len(words):
             return ("--shard", words[i + 1])
         if w.startswith("--shard="):
             return ("--shard", w.split("=", 1)[1])
-    return ()
+    return executor
+
+
+def _executor_options(saved: dict | None) -> tuple[str, ...]:
+    """The manifest's ``executor`` settings (ExecutorConfig: its fields are these options) ->
+    the options that differ from the defaults, so a rerun runs where the sweep ran."""
+    import dataclasses
+
+    from holodex_cli.ablation.executors.settings import ExecutorConfig
+
+    if not saved or saved.get("executor", "local") == "local":
+        return ()
+    default, out = ExecutorConfig(), []
+    for f in dataclasses.fields(ExecutorConfig):
+        value = saved.get(f.name, getattr(default, f.name))
+        if value == getattr(default, f.name) or value is None:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(value, dict):  # slurm_param: KEY=VALUE, or a bare KEY for a flag
+            out += [a for k, v in value.items() for a in (flag, k if v is True else f"{k}={v}")]
+        else:
+            out += [flag, str(value)]
+    return tuple(out)
 
 
 def _augment(value: dict, cfg: dict):
@@ -118,6 +141,17 @@ def register(app: typer.Typer) -> None:
         sim_episodes: int = typer.Option(10, "--sim-episodes", help="Closed-loop episodes per policy and object set (0: no sim)."),
         no_unseen: bool = typer.Option(False, "--no-unseen", help="Score on the training objects only."),
         shard: Optional[str] = typer.Option(None, "--shard", help="Run only slice i/n (0-based, e.g. $SLURM_ARRAY_TASK_ID/8); merge with --merge."),
+        executor: str = typer.Option("local", "--executor", help="Where the sweep runs: local (this process), submitit (SLURM, or local processes with --submitit-cluster local) or ray; see docs/cluster.md."),
+        jobs: int = typer.Option(1, "--jobs", help="Jobs (submitit, ray): job i runs slice i/N of the groups into OUT; they resume each other."),
+        retries: int = typer.Option(1, "--retries", help="Times a failed or killed job is submitted again (it resumes its finished cells)."),
+        job_cpus: Optional[int] = typer.Option(None, "--job-cpus", "--slurm-cpus-per-job", help="CPUs, and torch/FAISS threads, per job (default: an equal share of this machine's; on SLURM the job's cpus-per-task)."),
+        job_gpus: int = typer.Option(0, "--job-gpus", "--slurm-gpus-per-job", help="GPUs per job (SLURM's --gpus-per-node; Ray's num_gpus); --device cuda needs >= 1."),
+        submitit_cluster: str = typer.Option("auto", "--submitit-cluster", help="auto (SLURM where srun exists), slurm, or local (the same jobs as processes here)."),
+        slurm_partition: Optional[str] = typer.Option(None, "--slurm-partition", help="SLURM partition of the jobs."),
+        slurm_time: Optional[str] = typer.Option(None, "--slurm-time", help="Time limit of each job: minutes or HH:MM:SS (default 24:00:00; a retry resumes where it stopped)."),
+        slurm_mem: Optional[str] = typer.Option(None, "--slurm-mem", help="Memory per job, as sbatch --mem (e.g. 32G)."),
+        slurm_param: Optional[List[str]] = typer.Option(None, "--slurm-param", help="More sbatch options, KEY=VALUE (repeatable; e.g. account=mylab, qos=high)."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to run on (e.g. auto, ray://head:10001; default: start a local Ray)."),
         keep_policies: bool = typer.Option(False, "--keep-policies", help="Keep every cell's policy bundle in SWEEP/policies/ (for holodex act / sim eval)."),
         device: str = typer.Option("cpu", "--device", help="Torch device: cpu, cuda, mps, auto."),
         merge: bool = typer.Option(False, "--merge", help="Combine the shard directories given as PATHS into --out."),
@@ -141,9 +175,10 @@ def register(app: typer.Typer) -> None:
             return
         if len(paths) != 1:
             raise UsageError("give exactly one DATASET (or --merge with shard directories)")
-        from holodex_cli.ablation import SweepConfig, run_sweep
+        from holodex_cli.ablation import SweepConfig
         from holodex_cli.ablation.config import (head_options, parse_algos, parse_demos, parse_ks,
                                                  parse_policies, parse_shard)
+        from holodex_cli.ablation.executors import ExecutorConfig, run_ablation
 
         if epochs is not None:
             steps = None
@@ -163,13 +198,18 @@ def register(app: typer.Typer) -> None:
             bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,
             sim_unseen=not no_unseen, sim_control="step" if step_targets else "ramp",
             keep_policies=keep_policies, device=device)
-        summary = run_sweep(paths[0], out, cfg, shard=parse_shard(shard), overwrite=overwrite,
-                            progress=_ui.rich_progress)
+        runs_on = ExecutorConfig.from_options(
+            executor=executor, jobs=jobs, retries=retries, job_cpus=job_cpus, job_gpus=job_gpus,
+            submitit_cluster=submitit_cluster, slurm_partition=slurm_partition, slurm_time=slurm_time,
+            slurm_mem=slurm_mem, slurm_param=slurm_param, ray_address=ray_address)
+        summary = run_ablation(paths[0], out, cfg, runs_on, shard=parse_shard(shard), overwrite=overwrite,
+                               progress=_ui.rich_progress)
         if as_json:
             _ui.print_json(summary)
             return
         c = summary["counters"]
-        where = f" (shard {summary['shard']})" if summary["shard"] else ""
+        where = f" (shard {summary['shard']})" if summary["shard"] else (
+            f" ({count(len(summary['jobs']), 'job')} on {executor})" if "jobs" in summary else "")
         _ui.result(f"{out}{where}: {count(summary['cells_computed'], 'cell')} computed, "
                    f"{summary['cells_skipped']} already done; "
                    f"{count(c['encoder_trainings'], 'encoder training')}, "
