@@ -19,7 +19,9 @@ from dataclasses import dataclass, field
 from holodex_cli.ablation.config import (MEAN_POLICY, NO_ENCODER, RANDOM_ENCODER, SCRATCH,
                                          SIM_REFERENCES, SweepConfig)
 
-GROUP_ORDER = {"encoder": 0, "bc": 1, "reference": 2}  # expensive first: round-robin balances
+# expensive kinds first, then algorithm before seed: round-robin then gives each shard the same
+# mix of algorithms (seed first put every BYOL encoder of 2 seeds into shard 0 of 2)
+GROUP_ORDER = {"encoder": 0, "bc": 1, "reference": 2}
 
 
 @dataclass(frozen=True)
@@ -52,7 +54,8 @@ def seed_values(config: SweepConfig) -> list[int]:
 
 
 def build_groups(config: SweepConfig, sizes: list[tuple[int, str]]) -> list[Group]:
-    """Every group of the grid, with its cells, in a fixed order (expensive kinds first)."""
+    """Every group of the grid, with its cells, in a fixed order (expensive kinds first, then by
+    algorithm and seed)."""
     groups: list[Group] = []
     want_vinn = "vinn" in config.policies
     want_rep = "bc-rep" in config.policies
@@ -78,7 +81,7 @@ def build_groups(config: SweepConfig, sizes: list[tuple[int, str]]) -> list[Grou
         if config.sim_task and config.sim_episodes > 0:  # resolved: the sim can score here
             ref.cells += [Cell(seed, NO_ENCODER, p, 0, "-") for p in SIM_REFERENCES]
         groups.append(ref)
-    groups.sort(key=lambda g: (GROUP_ORDER[g.kind], g.seed, g.algo))
+    groups.sort(key=lambda g: (GROUP_ORDER[g.kind], g.algo, g.seed))
     return groups
 
 

@@ -58,7 +58,7 @@ def test_slurm_params_are_sbatch_options():
     (["--executor", "ray", "--jobs", "0"], "--jobs must be >= 1"),
     (["--executor", "ray", "--slurm-partition", "gpu"], "--slurm-partition is a setting of --executor submitit"),
     (["--executor", "submitit", "--ray-address", "auto"], "--ray-address is a setting of --executor ray"),
-    (["--executor", "submitit", "--slurm-mem", "lots"], "--slurm-mem must look like sbatch's --mem"),
+    (["--executor", "submitit", "--slurm-mem", "lots"], "--slurm-mem must look like a SLURM memory size"),
     (["--executor", "ray", "--jobs", "2", "--device", "cuda"], "--device cuda with --executor ray needs --job-gpus >= 1"),
     (["--executor", "ray", "--jobs", "2", "--shard", "0/2"], "give one or the other"),
 ])

@@ -55,6 +55,15 @@ def test_groups_and_shards_partition_the_grid():
     assert all(sum(g.kind == "encoder" for g in p) >= 1 for p in parts)
 
 
+def test_shards_take_the_same_mix_of_algorithms():
+    """Two algorithms (whose encoders cost differently) x 2 seeds over 2 shards: one of each per
+    shard, not both of one algorithm in a shard (bench/ablate_executors.py, docs/cluster.md)."""
+    groups = build_groups(SweepConfig(algos=["byol", "simclr"], seeds=2), [(1, "1")])
+    for i in range(2):
+        encoders = [g for g in shard_groups(groups, (i, 2)) if g.kind == "encoder"]
+        assert sorted(g.algo for g in encoders) == ["byol", "simclr"]
+
+
 def test_fingerprint_ignores_grid_axes_and_execution_details():
     a = SweepConfig(algos=["byol"], demos=[1], seeds=1)
     b = SweepConfig(algos=["byol", "simclr"], demos=[1, 5], seeds=3, device="cuda", keep_policies=True)

@@ -183,8 +183,11 @@ def test_distractors_never_touch_the_hand_or_the_object(task_name):
 
 
 class _Spy(RandomPolicy):
+    """Random actions, looking at cam_1 (the random reference itself renders nothing)."""
+
     def __init__(self):
-        super().__init__(image_size=40)
+        super().__init__()
+        self.cameras, self.camera_shapes = ["cam_1"], {"cam_1": (40, 40)}
         self.first = []
 
     def reset(self):

@@ -91,8 +91,8 @@ class ExecutorConfig:
         if self.slurm_time is not None:
             slurm_minutes(self.slurm_time)
         if self.slurm_mem is not None and not _MEM.match(str(self.slurm_mem)):
-            raise UsageError(f"`slurm_mem` must look like sbatch's --mem (a size in MB, or with "
-                             f"K, M, G or T: 32G), got {self.slurm_mem!r}")
+            raise UsageError(f"`slurm_mem` must look like a SLURM memory size (MB, or with K, "
+                             f"M, G or T: 32G), got {self.slurm_mem!r}")
         if device is not None and self.distributed and device == "cuda" and self.job_gpus < 1:
             # submitit hides the GPUs from a job that asks for none (CUDA_VISIBLE_DEVICES=""),
             # and Ray (2.61) no longer does: every job would land on GPU 0, unreserved

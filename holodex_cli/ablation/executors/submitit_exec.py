@@ -56,7 +56,10 @@ class SubmititEngine:
         submitit = require_submitit()
         cluster = None if config.submitit_cluster == "auto" else config.submitit_cluster
         try:
-            self.executor = submitit.AutoExecutor(folder=Path(folder) / "%j", cluster=cluster)
+            # one flat folder (files named by job id): with "%j" in it the local controller makes
+            # "%j" itself and opens <id>/<id>_0_log.out before the parent has made <id>/, which
+            # under load lost jobs at their start (FileNotFoundError in controllers.log)
+            self.executor = submitit.AutoExecutor(folder=Path(folder), cluster=cluster)
         except (RuntimeError, ValueError) as e:  # "slurm" forced where there is no srun
             raise UsageError(f"`submitit_cluster` {config.submitit_cluster}: {e}") from None
         self.cluster = self.executor.cluster
