@@ -48,16 +48,18 @@ DATASET = ArtefactKind(
     "dataset", 1, (1,),
     ("num_frames", "num_episodes", "hz", "skip", "joint_names", "cameras", "episodes", "arrays"),
     "an aligned dataset of recorded episodes (holodex ingest)", "re-run ingest")
+# 2: spec.input_stage (an older holodex would rebuild the network without it)
 ENCODER = ArtefactKind(
-    "encoder", 1, (1,), ("spec", "weights_sha256"),
+    "encoder", 2, (1, 2), ("spec", "weights_sha256"),
     "a self-supervised image encoder (holodex train-encoder)", "retrain the encoder")
 INDEX = ArtefactKind(
     "index", 1, (1,), ("config", "num_rows", "embedding_dim", "cameras", "joint_names"),
     "an embedding index over a dataset's frames (holodex build-index)", "rebuild the index")
 # 2: manifest.sha256 beside the manifest; 3: ONNX graphs; 4: optional int8 encoder;
-# 5: VINN's optional commanded-target table (tables/command.npy) and its `target` option
+# 5: VINN's optional commanded-target table (tables/command.npy) and its `target` option;
+# 6: encoder.input_stage (an older runtime's torch backend would rebuild the encoder without it)
 POLICY = ArtefactKind(
-    "policy", 5, (1, 2, 3, 4, 5), ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"),
+    "policy", 6, (1, 2, 3, 4, 5, 6), ("policy", "encoder", "preprocess", "joint_names", "rate_hz", "files"),
     "a policy bundle a robot loads (holodex export)", "re-export the bundle")
 SWEEP = ArtefactKind(
     "sweep", 1, (1,), ("config", "protocol", "protocol_fingerprint", "dataset"),

@@ -45,7 +45,7 @@ def test_the_table_is_consistent():
     assert set(KINDS) == {"dataset", "encoder", "index", "policy", "sweep", "report", "sim-recording"}
     for name, kind in KINDS.items():
         assert kind.name == name and kind.format_version in kind.readable and kind.fields
-    assert POLICY.readable == (1, 2, 3, 4, 5)  # old bundles stay loadable
+    assert POLICY.readable == (1, 2, 3, 4, 5, 6)  # old bundles stay loadable
 
 
 def test_a_dataset_manifest_without_its_arrays_is_one_clear_error(tmp_path):
@@ -64,7 +64,7 @@ def test_inspect_names_any_artefact_from_its_manifest(tmp_path, capsys):
                                                    "provenance": {"command": "holodex export x"}}))
     report = inspect_path(pol)
     assert report["description"].startswith("a policy bundle") and report["readable"] is False
-    assert "this release reads 1, 2, 3, 4, 5: re-export the bundle" in report["note"]
+    assert "this release reads 1, 2, 3, 4, 5, 6: re-export the bundle" in report["note"]
     code, out, _ = run(capsys, "inspect", pol, quiet=False)
     assert code == 0 and "a policy bundle a robot loads" in out and "format version 9" in out
     assert "command: holodex export x" in out

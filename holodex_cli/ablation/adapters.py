@@ -91,14 +91,17 @@ def encoder_curve(path: Path) -> Any:
 
 
 def random_encoder(arch: str, image_size: int, cameras: list[str], dataset: Any, seed: int,
-                   mean: list[float], std: list[float]) -> tuple[torch.nn.Module, EncoderSpec]:
+                   mean: list[float], std: list[float],
+                   input_stage: str = "rgb") -> tuple[torch.nn.Module, EncoderSpec]:
     """A randomly initialised backbone (the reference every trained encoder must beat): the
-    initialisation ``train-encoder --algo random --seed`` saves (the same function)."""
+    initialisation ``train-encoder --algo random --seed`` saves (the same function), with the
+    sweep's input stage so that the floor sees what the trained encoders see."""
     from holodex_cli.models.ssl.random_init import random_init_backbone
 
-    backbone = random_init_backbone(arch, seed).eval()
+    backbone = random_init_backbone(arch, seed, input_stage).eval()
     spec = EncoderSpec(arch=arch, image_size=image_size, feature_dim=int(backbone.feature_dim),
                        cameras=list(cameras), mean=list(mean), std=list(std), algo="random",
+                       input_stage=input_stage,
                        camera_preprocess=camera_preprocess_from_dataset(dataset, list(cameras)))
     return backbone, spec
 

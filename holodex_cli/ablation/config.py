@@ -131,6 +131,10 @@ class SweepConfig:
             from holodex_cli.models.augment import preset
 
             preset(self.encoder_options["augment"])
+        if "input_stage" in self.encoder_options:
+            from holodex_cli.models.backbones import check_input_stage
+
+            check_input_stage(self.encoder_options["input_stage"])
         try:  # the VINN rule scored in the sim: the rule's own checks
             VinnOptions(weighting=self.weighting, temperature=self.temperature,
                         buffer=self.buffer, min_step=self.min_step, target=self.target).validate()

@@ -107,8 +107,9 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
     mean, std = channel_stats({c: RowView(ctx.dataset.images(c), sd.train_rows) for c in ctx.cameras},
                               sample=STATS_SAMPLE, seed=group.seed)
     init_seed = derived_seed(group.seed, "random-encoder")
+    stage = cfg.encoder_options.get("input_stage", "rgb")  # the trained encoders' stage
     backbone, spec = adapters.random_encoder(cfg.backbone, cfg.image_size, ctx.cameras, ctx.dataset,
-                                             init_seed, mean, std)
+                                             init_seed, mean, std, stage)
     enc_dir = ctx.store.encoder_dir(name)
     if RANDOM_ENCODER in cfg.algos and not (enc_dir / MANIFEST).is_file():
         # `algos` names it: save the very encoder these cells use (index / export it like any)
@@ -118,7 +119,8 @@ def _reference_group(ctx: SweepContext, group: Group, pending: list[Cell], task:
     if any(_needs_embeddings(c) for c in pending):
         passes = ctx.counters["reference_embedding_passes"]
         emb = _embeddings(ctx, name, backbone, spec, "reference_embedding_passes",
-                          key=f"random-init {spec.arch} {spec.image_size} seed {group.seed}",
+                          key=f"random-init {spec.arch} {spec.image_size} seed {group.seed}"
+                              + ("" if stage == "rgb" else f" {stage}"),
                           description=f"embedding frames (random encoder, seed {group.seed})")
         if ctx.counters["reference_embedding_passes"] > passes:
             ctx.clock.lap(RANDOM_SETUP)

@@ -74,10 +74,12 @@ def write_encoder(directory: Path, backbone: nn.Module, image_size: int,
 
 
 def encoder_manifest(*, arch: str, feature_dim: int, image_size: int, mean: Sequence[float],
-                     std: Sequence[float], algo: Any, **extra: Any) -> dict[str, Any]:
-    """The manifest's ``encoder`` section."""
+                     std: Sequence[float], algo: Any, input_stage: str = "rgb",
+                     **extra: Any) -> dict[str, Any]:
+    """The manifest's ``encoder`` section (``input_stage``: run inside the network, so the ONNX
+    graph has it; the torch runtime rebuilds it from this name)."""
     return {"program": fmt.ENCODER_PROGRAM, "state_dict": fmt.ENCODER_STATE, "arch": arch,
-            "feature_dim": feature_dim, "image_size": image_size,
+            "input_stage": input_stage, "feature_dim": feature_dim, "image_size": image_size,
             "mean": list(mean), "std": list(std), "channel_order": "RGB",
             "algo": algo, "input": "float32 (N, 3, S, S), RGB, (x/255 - mean) / std",
             "torch_version": torch.__version__, **extra}

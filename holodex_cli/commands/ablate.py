@@ -68,14 +68,6 @@ def _executor_options(saved: dict | None) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _augment(value: dict, cfg: dict):
-    """encoder_options {"augment": A} (from --augment A) -> A."""
-    other = sorted(set(value or {}) - {"augment"})
-    if other:
-        raise ValueError(f"encoder_options {', '.join(other)} do not come from an option")
-    return (value or {}).get("augment")
-
-
 def _stepped(value, section) -> bool | None:
     """sim_control "step" -> --step-targets."""
     return None if value is None else value == "step"
@@ -91,7 +83,7 @@ SAVED = Saved(
             "offline_mode": "offline-mode", "val_episodes": "val-episodes", "cameras": "camera",
             "backbone": "backbone", "image_size": "image-size", "encoder_steps": "steps",
             "encoder_epochs": ("epochs", whole), "encoder_batch_size": "batch-size",
-            "encoder_options": ("augment", _augment),
+            "encoder_options.augment": "augment", "encoder_options.input_stage": "input-stage",
             "method_options": ("head-dim", _head_dim), "bc_steps": "bc-steps",
             "bc_epochs": "bc-epochs", "bc_batch_size": "bc-batch-size", "bc_lr": "bc-lr",
             "bc_use_state": "bc-state", "sim_task": "sim-task", "sim_episodes": "sim-episodes",
@@ -124,6 +116,7 @@ def register(app: typer.Typer) -> None:
         epochs: Optional[int] = typer.Option(None, "--epochs", help="Encoder training epochs (instead of --steps)."),
         batch_size: int = typer.Option(32, "--batch-size", help="Encoder training batch size."),
         augment: Optional[str] = typer.Option(None, "--augment", help="Encoder augmentation preset, as train-encoder's: holodex (default, no crop), vinn (adds a random resized crop: better on spin-like tasks) or vinn-shuffle."),
+        input_stage: Optional[str] = typer.Option(None, "--input-stage", help="Encoder input stage, as train-encoder's: rgb (default), standardize or gray; the random-init reference uses the same."),
         head_dim: Optional[int] = typer.Option(None, "--head-dim", help="Width of every SSL projector/predictor (default: the papers' 4096-8192; smaller is much faster on a CPU)."),
         bc_steps: int = typer.Option(300, "--bc-steps", help="BC / BC-Rep head training steps."),
         bc_epochs: Optional[float] = typer.Option(None, "--bc-epochs", help="BC training epochs over its subset (instead of --bc-steps)."),
@@ -192,7 +185,7 @@ def register(app: typer.Typer) -> None:
             val_episodes=val_episodes, **rule,
             cameras=list(camera) if camera else None, backbone=backbone, image_size=image_size,
             encoder_steps=steps, encoder_epochs=epochs, encoder_batch_size=batch_size,
-            encoder_options={"augment": augment} if augment else {},
+            encoder_options={k: v for k, v in (("augment", augment), ("input_stage", input_stage)) if v},
             method_options=head_options(algo_list, head_dim) if head_dim else {},
             bc_steps=bc_steps, bc_epochs=bc_epochs, bc_batch_size=bc_batch_size, bc_lr=bc_lr,
             bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,

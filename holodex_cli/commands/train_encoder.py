@@ -22,7 +22,7 @@ def _steps(value, cfg: dict):
 SAVED = Saved(
     kind="encoder", command=("train-encoder",), section="config",
     fields={"algo": "algo", "cameras": "camera", "backbone": "backbone", "pretrained": "pretrained",
-            "image_size": "image-size", "epochs": "epochs", "steps": ("steps", _steps),
+            "image_size": "image-size", "input_stage": "input-stage", "epochs": "epochs", "steps": ("steps", _steps),
             "batch_size": "batch-size", "lr": "lr", "optimizer": "optimizer",
             "weight_decay": "weight-decay", "lr_schedule": "schedule", "augment": "augment",
             "device": "device", "precision": "precision", "channels_last": "channels-last",
@@ -93,6 +93,7 @@ def register(app: typer.Typer) -> None:
         backbone: str = typer.Option("small-spatial", "--backbone", help="small-spatial (default: a small CNN pooled to a 2x2 grid, CPU-sized), small (globally pooled), resnet18, resnet34 or resnet50."),
         pretrained: Optional[Path] = typer.Option(None, "--pretrained", help="Local torchvision-format weights to start from (nothing is downloaded)."),
         image_size: int = typer.Option(64, "--image-size", help="Square model input, pixels (frames are resized once)."),
+        input_stage: str = typer.Option("rgb", "--input-stage", help="What the network does to each image first: rgb (default: nothing), standardize (each image's own mean and spread taken out of every channel), or gray (a luma mix, standardised the same way): takes out what a change of light does to the whole frame. Saved in the encoder and the bundle; every runtime applies it."),
         epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the training frames (default 3, CPU-sized; the paper trained for hundreds on a GPU)."),
         steps: Optional[int] = typer.Option(None, "--steps", help="Optimiser steps instead of --epochs."),
         batch_size: int = typer.Option(32, "--batch-size", help="Images per step and process."),
@@ -128,7 +129,7 @@ def register(app: typer.Typer) -> None:
         cfg = TrainConfig(
             dataset=str(dataset), out=str(out), algo=algo, cameras=list(camera or []),
             backbone=backbone, pretrained=str(pretrained) if pretrained else None,
-            image_size=image_size, epochs=epochs, steps=steps, batch_size=batch_size, lr=lr,
+            image_size=image_size, input_stage=input_stage, epochs=epochs, steps=steps, batch_size=batch_size, lr=lr,
             optimizer=optimizer, weight_decay=weight_decay, lr_schedule=schedule, augment=augment,
             device=device, precision=precision, channels_last=channels_last,
             episodes=parse_index_list(episodes), val_episodes=parse_index_list(val_episodes, "--val-episodes"),

@@ -3,6 +3,13 @@
 torchvision ResNets with the classifier removed (512-d for resnet18/34, 2048-d for resnet50),
 and a small CNN for quick runs and tests. Weights are never downloaded: start from scratch or
 from a local torchvision-format weights file (``load_pretrained``).
+
+An input stage (``INPUT_STAGES``) may run first, inside the network, so that training, the
+index, the ONNX graph and both runtimes apply it alike: ``standardize`` takes each image's own
+mean and spread out of every channel, ``gray`` mixes the channels to one luma-like channel
+first. Either removes what a change of light does to the whole frame (a dimmer lamp, a camera's
+exposure), which otherwise moves a frame's embedding further than the object's pose does
+(docs/results.md 0.3.0). The stage has no weights: the state dict is the backbone's.
 """
 
 from __future__ import annotations
@@ -58,11 +65,71 @@ BACKBONES: dict[str, Callable[[], nn.Module]] = {
 }
 
 
-def build_backbone(arch: str) -> nn.Module:
-    """A freshly initialised backbone; ``module.feature_dim`` is its output width."""
+INPUT_STAGES = ("rgb", "standardize", "gray")
+_LUMA = (0.299, 0.587, 0.114)
+_VAR_FLOOR = 1e-4  # of a normalised channel: a flat image stays flat instead of amplifying noise
+
+
+class InputStage(nn.Module):
+    """``rgb``: the input unchanged; ``standardize``: each image's channels to zero mean and unit
+    spread over the image; ``gray``: a luma mix of the (normalised) channels, standardised the
+    same way and repeated on the 3 input channels, so any backbone and its weights take it."""
+
+    def __init__(self, mode: str = "rgb"):
+        super().__init__()
+        check_input_stage(mode)
+        self.mode = mode
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.mode == "rgb":
+            return x
+        if self.mode == "gray":
+            x = (_LUMA[0] * x[:, 0:1] + _LUMA[1] * x[:, 1:2] + _LUMA[2] * x[:, 2:3])
+        mean = x.mean(dim=(2, 3), keepdim=True)
+        var = (x - mean).pow(2).mean(dim=(2, 3), keepdim=True)
+        x = (x - mean) / torch.sqrt(var + _VAR_FLOOR)
+        return x.expand(-1, 3, -1, -1) if self.mode == "gray" else x
+
+
+def check_input_stage(mode: str) -> str:
+    if mode not in INPUT_STAGES:
+        raise UsageError(f"unknown input stage {mode!r}; choose one of {', '.join(INPUT_STAGES)}")
+    return mode
+
+
+_STAGED: dict[type, type] = {}
+
+
+def _staged_class(base: type) -> type:
+    """``base`` whose forward runs ``self.input_stage`` first (in forward itself, not a hook, so
+    torch.fx, torch.export and the ONNX exporter all trace it)."""
+    if base not in _STAGED:
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return base.forward(self, self.input_stage(x))
+
+        _STAGED[base] = type(f"Staged{base.__name__}", (base,), {"forward": forward,
+                                                                 "__module__": __name__})
+    return _STAGED[base]
+
+
+def build_backbone(arch: str, input_stage: str = "rgb") -> nn.Module:
+    """A freshly initialised backbone; ``module.feature_dim`` is its output width.
+
+    A stage other than ``rgb`` is a weightless child module run at the start of forward, so
+    the state dict and ``load_pretrained`` are the plain backbone's.
+    """
     if arch not in BACKBONES:
         raise UsageError(f"unknown backbone {arch!r}; choose one of {', '.join(BACKBONES)}")
-    return BACKBONES[arch]()
+    net = BACKBONES[arch]()
+    if check_input_stage(input_stage) != "rgb":
+        net.input_stage = InputStage(input_stage)
+        net.__class__ = _staged_class(type(net))
+    return net
+
+
+def input_stage_of(backbone: nn.Module) -> str:
+    stage = getattr(backbone, "input_stage", None)
+    return stage.mode if isinstance(stage, InputStage) else "rgb"
 
 
 def load_pretrained(backbone: nn.Module, path: str | Path) -> None:

@@ -28,7 +28,7 @@ from torch import nn
 
 from holodex_cli.errors import TrainingError, UsageError
 from holodex_cli.imageops import to_model_input
-from holodex_cli.models.backbones import build_backbone
+from holodex_cli.models.backbones import build_backbone, input_stage_of
 from holodex_cli.models.embed import embed
 from holodex_cli.models.frames import STATS_SAMPLE, channel_stats
 from holodex_cli.models.mlp import mlp
@@ -189,6 +189,7 @@ class BCModel:
     encoder_algo: str  # "bc" for end-to-end; the SSL method for BC-Rep
     config: BCConfig
     curve: list[dict[str, float]] = field(default_factory=list)
+    input_stage: str = "rgb"  # the frozen encoder's (BC-Rep); end-to-end BC: "rgb"
 
     @property
     def frozen_encoder(self) -> bool:
@@ -290,6 +291,7 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
             task.advance(1, loss=value)
     net.eval()
     return BCModel(net=net.cpu(), cameras=list(cameras), image_size=image_size, mean=mean, std=std,
+                   input_stage=input_stage_of(net.encoder),
                    arch=arch, encoder_algo=algo, config=config, curve=curve)
 
 

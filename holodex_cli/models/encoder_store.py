@@ -24,7 +24,7 @@ from torch import nn
 from holodex_cli.artefact_kinds import ENCODER
 from holodex_cli.artifacts import sha256_file
 from holodex_cli.camera_preprocess import CameraPreprocess, preprocess_table
-from holodex_cli.errors import InputError, IntegrityError
+from holodex_cli.errors import InputError, IntegrityError, UsageError
 from holodex_cli.models.backbones import build_backbone
 
 WEIGHTS = "backbone.pt"
@@ -42,6 +42,7 @@ class EncoderSpec:
     algo: str = "none"  # byol | simclr | vicreg | mocov3 | random (untrained; "none" before) | bc
     # per camera: how the dataset's frames were made from the raw images
     camera_preprocess: dict[str, CameraPreprocess] = field(default_factory=dict)
+    input_stage: str = "rgb"  # models.backbones.InputStage, inside the network ("rgb" before 0.4)
 
     def __post_init__(self) -> None:
         self.camera_preprocess = preprocess_table(self.camera_preprocess)
@@ -81,7 +82,10 @@ def load_encoder(directory: str | Path, device: str | torch.device = "cpu"
     if sha256_file(weights) != manifest["weights_sha256"]:
         raise IntegrityError(f"{WEIGHTS} does not match the sha256 in its manifest; the encoder "
                              f"was altered, re-train or restore it", path=directory)
-    backbone = build_backbone(spec.arch)
+    try:
+        backbone = build_backbone(spec.arch, spec.input_stage)
+    except UsageError as e:  # a manifest naming a stage or backbone this version does not know
+        raise InputError(str(e), path=directory) from None
     state = torch.load(weights, map_location="cpu", weights_only=True)
     result = backbone.load_state_dict(state, strict=False)
     if result.missing_keys or result.unexpected_keys:

@@ -16,6 +16,7 @@ import torch
 from holodex_cli.io.dataset import parse_index_list  # noqa: F401 (re-export)
 from holodex_cli.errors import UsageError
 from holodex_cli.models.augment import preset
+from holodex_cli.models.backbones import check_input_stage
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,9 @@ class TrainConfig:
     backbone: str = "small-spatial"
     pretrained: str | None = None
     image_size: int = 64
+    # what runs on the normalised image before the backbone (models.backbones.INPUT_STAGES):
+    # "rgb" (nothing), "standardize" (each image's own mean and spread out), "gray" (luma, then so)
+    input_stage: str = "rgb"
     epochs: int | None = None  # exactly one of epochs / steps; neither: DEFAULT_EPOCHS (3)
     steps: int | None = None
     batch_size: int = 32  # per process
@@ -98,6 +102,7 @@ class TrainConfig:
         if self.lr is not None and not self.lr > 0:
             raise UsageError(f"`lr` must be > 0, got {self.lr}")
         preset(self.augment)
+        check_input_stage(self.input_stage)
         return self
 
 

@@ -113,6 +113,7 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     val_frames = (load_frames(ds, cameras, val_rows, config.image_size, progress=progress)
                   if len(val_rows) and load_validation else None)
     spec = EncoderSpec(arch=config.backbone, image_size=config.image_size, feature_dim=0,
+                       input_stage=config.input_stage,
                        cameras=cameras, mean=mean, std=std, channel_order="RGB", algo=config.algo,
                        camera_preprocess=camera_preprocess_from_dataset(ds, cameras))
     if untrained:

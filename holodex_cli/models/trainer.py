@@ -102,7 +102,7 @@ def epoch_permutation(seed: int, epoch: int, n: int) -> torch.Tensor:
 
 def build_model(p: Prepared, device: torch.device) -> SSLMethod:
     c = p.config
-    backbone = random_init_backbone(c.backbone, c.seed)  # algo "random" saves exactly this
+    backbone = random_init_backbone(c.backbone, c.seed, c.input_stage)  # algo "random" saves exactly this
     if c.pretrained:
         load_pretrained(backbone, c.pretrained)
     method = build_method(c.algo, backbone, c.method_options).to(device)
@@ -338,7 +338,7 @@ def write_untrained(config: TrainConfig, device: torch.device,
     set_threads(config.num_threads)
     p = prepare(config, device, 1, progress)
     c = p.config
-    backbone = random_init_backbone(c.backbone, c.seed).to(device)
+    backbone = random_init_backbone(c.backbone, c.seed, c.input_stage).to(device)
     if c.channels_last:
         backbone = backbone.to(memory_format=torch.channels_last)
     p.spec.feature_dim = int(backbone.feature_dim)

@@ -56,8 +56,11 @@ class _ResNet(torch.nn.Module):
                 cin = planes * (4 if bottleneck else 1)
             setattr(self, f"layer{i}", torch.nn.Sequential(*layer))
         self.feature_dim = cin
+        self.input_stage: torch.nn.Module | None = None  # build_architecture sets it
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.input_stage is not None:
+            x = self.input_stage(x)
         x = self.maxpool(torch.relu(self.bn1(self.conv1(x))))
         x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
         return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(x, 1), 1)
@@ -73,8 +76,11 @@ class _SmallCNN(torch.nn.Module):
         self.features = torch.nn.Sequential(*layers)
         self.grid = grid
         self.feature_dim = feature_dim * grid * grid
+        self.input_stage: torch.nn.Module | None = None  # build_architecture sets it
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.input_stage is not None:
+            x = self.input_stage(x)
         return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(self.features(x), self.grid), 1)
 
 
@@ -103,11 +109,37 @@ def fold_batchnorm(net: torch.nn.Module) -> torch.nn.Module:
     return net
 
 
-def build_architecture(arch: Any, path: Any = None) -> torch.nn.Module:
+_LUMA = (0.299, 0.587, 0.114)
+INPUT_STAGES = ("rgb", "standardize", "gray")
+
+
+class _InputStage(torch.nn.Module):
+    """``holodex_cli.models.backbones.InputStage``: no weights, the same arithmetic."""
+
+    def __init__(self, mode: str):
+        super().__init__()
+        self.mode = mode
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.mode == "gray":
+            x = _LUMA[0] * x[:, 0:1] + _LUMA[1] * x[:, 1:2] + _LUMA[2] * x[:, 2:3]
+        mean = x.mean(dim=(2, 3), keepdim=True)
+        var = (x - mean).pow(2).mean(dim=(2, 3), keepdim=True)
+        x = (x - mean) / torch.sqrt(var + 1e-4)
+        return x.expand(-1, 3, -1, -1) if self.mode == "gray" else x
+
+
+def build_architecture(arch: Any, path: Any = None, input_stage: Any = "rgb") -> torch.nn.Module:
     if arch not in ARCHITECTURES:
         raise BundleError(f"encoder architecture {arch!r} is not supported by this runtime "
                           f"(supported: {', '.join(ARCHITECTURES)}); update holodex", path=path)
-    return ARCHITECTURES[arch]()
+    if input_stage not in INPUT_STAGES:
+        raise BundleError(f"encoder input stage {input_stage!r} is not supported by this runtime "
+                          f"(supported: {', '.join(INPUT_STAGES)}); update holodex", path=path)
+    net = ARCHITECTURES[arch]()
+    if input_stage != "rgb":  # a weightless child: the state-dict keys stay the backbone's
+        net.input_stage = _InputStage(input_stage)
+    return net
 
 
 NORM_BUFFERS = ("feature_mean", "feature_std", "state_mean", "state_std", "action_mean",

@@ -111,7 +111,7 @@ class TorchEncoder:
         torch.set_num_threads(int(threads))
         self.image_size, self.mean, self.std = int(enc["image_size"]), enc["mean"], enc["std"]
         self.channels_last = channels_last
-        net = build_architecture(enc.get("arch"), bundle.path)
+        net = build_architecture(enc.get("arch"), bundle.path, enc.get("input_stage", "rgb"))
         path = bundle.file(enc.get("state_dict", ENCODER_STATE))
         load_weights(net, path, "encoder", f"{enc.get('arch')} backbone")
         net = fold_batchnorm(net.eval())

@@ -42,6 +42,7 @@ def test_ablate_shards_merge_and_report_as_json(sweep_dataset, tmp_path, capsys)
     (["--demos", "1,50"], "--demos 50 asks for more demos than exist", 3),
     (["--shard", "3/2"], "--shard 3/2: need 0 <= i < n", 3),
     (["--augment", "zoom"], "unknown augmentation preset 'zoom'; choose one of holodex, vinn", 3),
+    (["--input-stage", "hsv"], "unknown input stage 'hsv'; choose one of rgb, standardize, gray", 3),
 ])
 def test_bad_options_give_one_line_and_an_exit_code(sweep_dataset, tmp_path, capsys, argv,
                                                     message, exit_code):
@@ -62,6 +63,22 @@ def test_augment_reaches_every_encoder_of_the_sweep(sweep_dataset, tmp_path, cap
     assert sweep["config"]["encoder_options"] == {"augment": "vinn"}
     encoders = list((tmp_path / "sw" / "encoders").glob("*/manifest.json"))
     assert encoders and {json.loads(m.read_text())["config"]["augment"] for m in encoders} == {"vinn"}
+
+
+def test_the_input_stage_reaches_every_encoder_and_the_random_reference(sweep_dataset, tmp_path,
+                                                                       capsys):
+    tiny = [a for a in TINY]
+    tiny[tiny.index("--algos") + 1] = "byol,random"
+    tiny[tiny.index("--policies") + 1], tiny[tiny.index("--demos") + 1] = "vinn", "all"
+    code, _, err = run(["ablate", str(sweep_dataset), "--out", str(tmp_path / "sw"), *tiny,
+                        "--input-stage", "gray", "--augment", "vinn"], capsys)
+    assert code == 0, err
+    sweep = json.loads((tmp_path / "sw" / "manifest.json").read_text())
+    assert sweep["config"]["encoder_options"] == {"augment": "vinn", "input_stage": "gray"}
+    specs = {m.parent.name: json.loads(m.read_text())["spec"]
+             for m in (tmp_path / "sw" / "encoders").glob("*/manifest.json")}
+    assert {s["algo"] for s in specs.values()} == {"byol", "random"}
+    assert {s["input_stage"] for s in specs.values()} == {"gray"}
 
 
 def test_report_of_a_missing_sweep(tmp_path, capsys):

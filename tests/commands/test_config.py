@@ -232,10 +232,11 @@ def test_a_saved_sweep_config_reads_back_as_ablate_options(tmp_path):
     cfg = SweepConfig(algos=["byol", "vicreg"], policies=["vinn", "bc"], demos=[1, "all"], seeds=2,
                       k=[1, 5], cameras=["cam_1"], encoder_steps=None, encoder_epochs=2.0,
                       method_options=head_options(["byol", "vicreg"], 64), sim_task="spin",
-                      sim_unseen=False, bc_use_state=True, encoder_options={"augment": "vinn"})
+                      sim_unseen=False, bc_use_state=True,
+                      encoder_options={"augment": "vinn", "input_stage": "gray"})
     v = _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1,
                                              "config": dataclasses.asdict(cfg)})
-    assert v["augment"] == "vinn"
+    assert (v["augment"], v["input_stage"]) == ("vinn", "gray")
     assert parse_algos(v["algos"]) == cfg.algos and parse_policies(v["policies"]) == cfg.policies
     assert parse_demos(v["demos"]) == cfg.demos and parse_ks(v["k"]) == cfg.k
     assert (v["head_dim"], v["epochs"], v["no_unseen"], v["bc_state"], v["camera"], v["sim_task"]) == \
@@ -254,8 +255,8 @@ def test_a_sweep_whose_encoder_options_no_option_sets_is_refused(tmp_path):
         v = _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1, "config": cfg})
         assert v.get("augment") == given
     cfg = dataclasses.asdict(SweepConfig(encoder_options={"augment": "vinn", "lr": 0.1}))
-    with pytest.raises(UsageError, match="encoder_options = .* cannot be given as --augment "
-                                         r"\(encoder_options lr do not come from an option\)"):
+    with pytest.raises(UsageError, match="saved field config.encoder_options.lr has no option of "
+                                         "holodex ablate"):
         _read_saved(tmp_path, "sweep.json", {"kind": "sweep", "format_version": 1, "config": cfg})
 
 

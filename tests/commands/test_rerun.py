@@ -22,7 +22,8 @@ def pipeline(tmp_path_factory):
         ["ingest", *recs, "--out", root / "ds", "--size", "16", "--skip", "1"],
         ["train-encoder", root / "ds", "--out", root / "enc", "--backbone", "small", "--image-size",
          "16", "--steps", "4", "--batch-size", "4", "--schedule", "constant", "--threads", "1",
-         "--device", "cpu", "--opt", "proj_hidden_dim=16", "--val-episodes", "2"],
+         "--device", "cpu", "--opt", "proj_hidden_dim=16", "--val-episodes", "2",
+         "--input-stage", "gray"],  # a setting beside the defaults, which rerun must carry
         ["build-index", root / "ds", "--encoder", root / "enc", "--out", root / "idx", "--index", "hnsw"],
         ["export", root / "idx", "--out", root / "pol", "--k", "2", "--weighting", "softmax"],
     ]

@@ -45,6 +45,7 @@ def test_fingerprint_ignores_fields_that_do_not_change_the_result():
     (dict(batch_size=1), "^`batch_size` must be >= 2 \\(batch statistics\\), got 1$"),
     (dict(lr=0.0), "^`lr` must be > 0, got 0.0$"),
     (dict(augment="zoom"), "^unknown augmentation preset 'zoom'; choose one of holodex, vinn, vinn-shuffle, none$"),
+    (dict(input_stage="hsv"), "^unknown input stage 'hsv'; choose one of rgb, standardize, gray$"),
 ])
 def test_train_config_validates_itself_by_field(changes, message):
     with pytest.raises(UsageError, match=message):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from holodex_cli.artefact_kinds import ENCODER
 from holodex_cli.artifacts import read_manifest, sha256_file
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.models import trainer as trainer_module
@@ -38,7 +39,7 @@ def test_every_method_trains_and_its_loss_falls(tiny_dataset, tmp_path, algo):
 def test_manifest_records_spec_split_curve_validation_and_provenance(tiny_dataset, tmp_path):
     out = tmp_path / "enc"
     result = train_encoder(tiny_config(tiny_dataset, out, "byol", epochs=2, steps=None))
-    manifest = read_manifest(out, "encoder", (1,))
+    manifest = read_manifest(out, "encoder", ENCODER.readable)
     ds = Dataset.open(tiny_dataset)
     spe = (3 * 16) // 8
     cfg = manifest["config"]
@@ -92,7 +93,7 @@ def test_several_cameras_are_pooled_as_samples_and_concatenated_for_validation(t
     out = tmp_path / "enc"
     result = train_encoder(tiny_config(ds.path, out, "vicreg", steps=3, batch_size=16,
                                        precision="bf16", channels_last=True))
-    manifest = read_manifest(out, "encoder", (1,))
+    manifest = read_manifest(out, "encoder", ENCODER.readable)
     assert manifest["spec"]["cameras"] == ["left", "right"]
     assert manifest["training"]["num_samples"] == 2 * 20  # 2 training episodes x 2 cameras
     assert result.validation["baseline"]["num_train"] == 20  # one (concatenated) row per frame

@@ -23,12 +23,13 @@ from holodex_cli.runtime.architectures import ARCHITECTURES
 RAW, CROP, STORED, SIZE, N, D = (40, 48), (4, 2, 40, 36), (30, 30), 32, 12, 5
 
 
-def _bundle(root, arch: str, seed: int = 0):
+def _bundle(root, arch: str, seed: int = 0, input_stage: str = "rgb"):
     """A VINN bundle whose index holds torch's embeddings of ``N`` random raw frames."""
     torch.manual_seed(seed)
-    backbone = build_backbone(arch).eval()
+    backbone = build_backbone(arch, input_stage).eval()
     spec = EncoderSpec(arch=arch, image_size=SIZE, feature_dim=backbone.feature_dim,
-                       cameras=["cam_1"], mean=[0.5, 0.45, 0.4], std=[0.25, 0.25, 0.25])
+                       cameras=["cam_1"], mean=[0.5, 0.45, 0.4], std=[0.25, 0.25, 0.25],
+                       input_stage=input_stage)
     rng = np.random.default_rng(seed)
     raw = rng.integers(0, 256, (N, *RAW, 3), dtype=np.uint8)
     stored = imageops.crop_resize(raw, CROP, STORED)
@@ -41,7 +42,7 @@ def _bundle(root, arch: str, seed: int = 0):
               "dataset_row": np.arange(N, dtype=np.int64), "timestamp": np.arange(N, dtype=np.int64)}
     pre = {"cam_1": {"source_height": RAW[0], "source_width": RAW[1], "crop": list(CROP),
                      "height": STORED[0], "width": STORED[1]}}
-    path = root / f"policy_{arch}"
+    path = root / f"policy_{arch}_{input_stage}"
     write_vinn_bundle(path, backbone=backbone, spec=spec, cameras=["cam_1"], camera_preprocess=pre,
                       faiss_index=make_faiss_index(emb, "flat"), tables=tables,
                       options=VinnOptions(k=1, buffer=0, k_ahead=1), joint_names=[f"j{i}" for i in range(D)],
@@ -64,6 +65,30 @@ def test_onnx_and_torch_backends_agree_for_every_architecture(tmp_path, arch):
             (a_why,), (b_why,) = onnx.explain(), eager.explain()
             assert a_why["row"] == b_why["row"] == i and a_why["weight"] == b_why["weight"]
             assert a_why["distance"] == pytest.approx(b_why["distance"], abs=1e-3)
+
+
+@pytest.mark.parametrize("stage", ["standardize", "gray"])
+def test_both_backends_run_the_encoders_input_stage(tmp_path, stage):
+    path, raw, stored, tables = _bundle(tmp_path, "small-spatial", input_stage=stage)
+    assert json.loads((path / "manifest.json").read_text())["encoder"]["input_stage"] == stage
+    onnx, eager = Policy.load(path, backend="onnx"), Policy.load(path, backend="torch")
+    for i in range(0, N, 3):  # rows with a next row (an episode's last frame is never retrieved)
+        # a frame under a dimmer light and lower contrast is, for the stage, the same frame
+        dim = (stored[i].astype(np.float32) * 0.6 + 20).round().astype(np.uint8)
+        for policy in (onnx, eager):
+            policy.act({"cam_1": stored[i]}, tables["state"][i].astype(np.float64))
+            assert policy.explain()[0]["row"] == i  # the index was embedded through the stage
+            policy.act({"cam_1": dim}, tables["state"][i].astype(np.float64))
+            assert policy.explain()[0]["row"] == i
+        np.testing.assert_allclose(onnx.embed({"cam_1": raw[i]}), eager.embed({"cam_1": raw[i]}),
+                                   rtol=1e-4, atol=1e-4)
+
+
+def test_an_input_stage_the_runtime_does_not_know_is_refused(tmp_path):
+    path = _bundle(tmp_path, "small", input_stage="gray")[0]
+    _reseal(path, lambda m: m["encoder"].update(input_stage="sepia"))
+    with pytest.raises(BundleError, match="input stage 'sepia' is not supported"):
+        Policy.load(path, backend="torch")
 
 
 def test_auto_picks_onnx_when_it_is_installed(tmp_path):

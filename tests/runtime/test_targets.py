@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from holodex_cli.artefact_kinds import POLICY
 from holodex_cli.errors import UsageError
 from holodex_cli.knn.index_store import load_index
 from holodex_cli.runtime import BundleError, Policy
@@ -31,7 +32,7 @@ def test_the_default_moves_to_the_commanded_target_where_the_bundle_has_one(bund
     ds, path, _, _, root = bundles
     assert "command" in load_index(root / "cmd_policy_index").tables
     manifest = json.loads((path / "manifest.json").read_text())
-    assert manifest["format_version"] == 5 and "tables/command.npy" in manifest["files"]
+    assert manifest["format_version"] == POLICY.format_version and "tables/command.npy" in manifest["files"]
     assert manifest["vinn"]["tables"]["command"] == "tables/command.npy"
     p = Policy.load(path, min_step=0.0)
     assert p.target_source == "command"

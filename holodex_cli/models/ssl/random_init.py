@@ -27,10 +27,10 @@ TRAINING_ONLY = ("epochs", "steps", "batch_size", "lr", "optimizer", "weight_dec
                  "keep_checkpoints", "method_options")
 
 
-def random_init_backbone(arch: str, seed: int) -> nn.Module:
+def random_init_backbone(arch: str, seed: int, input_stage: str = "rgb") -> nn.Module:
     """``arch`` initialised from ``seed`` (the global torch RNG is seeded, as training does)."""
     torch.manual_seed(int(seed))
-    return build_backbone(arch)
+    return build_backbone(arch, input_stage)
 
 
 def training_only_settings(config: Any) -> list[str]:
