@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from unittest import mock
 
 import pytest
 
@@ -42,18 +43,9 @@ NOT_DETERMINISTIC = {"eval_s"}  # a timing
 def cli(*argv, env: dict | None = None) -> tuple[int, str, str]:
     """The CLI in this process: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()
-    saved = {k: os.environ.get(k) for k in (env or {})}
-    os.environ.update(env or {})
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
-                pytest.raises(SystemExit) as e:
-            main(["-q", *[str(a) for a in argv]])
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    with mock.patch.dict(os.environ, env or {}), contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(err), pytest.raises(SystemExit) as e:
+        main(["-q", *[str(a) for a in argv]])
     return e.value.code, out.getvalue(), err.getvalue()
 
 

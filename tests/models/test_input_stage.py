@@ -32,7 +32,8 @@ def test_gray_is_one_standardised_luma_channel_on_all_three_inputs():
     x = _images(1)
     y = InputStage("gray")(x)
     assert y.shape == x.shape
-    torch.testing.assert_close(y[:, 0], y[:, 1]) and torch.testing.assert_close(y[:, 0], y[:, 2])
+    torch.testing.assert_close(y[:, 0], y[:, 1])
+    torch.testing.assert_close(y[:, 0], y[:, 2])
     luma = 0.299 * x[:, 0] + 0.587 * x[:, 1] + 0.114 * x[:, 2]
     want = (luma - luma.mean(dim=(1, 2), keepdim=True)) / luma.std(dim=(1, 2), unbiased=False, keepdim=True)
     torch.testing.assert_close(y[:, 0], want, atol=1e-3, rtol=0)

@@ -9,6 +9,7 @@ from holodex_cli.ablation.config import SweepConfig
 from holodex_cli.ablation.executors.settings import ExecutorConfig
 from holodex_cli.ablation.runner import run_sweep
 from holodex_cli.artifacts import MANIFEST, write_json
+from holodex_cli.manifests import load_manifest
 from holodex_cli.progress import ProgressFactory, null_progress
 
 
@@ -25,9 +26,7 @@ def run_local(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
 
 
 def record_executor(out: Path, executor: ExecutorConfig) -> None:
-    import json
-
-    manifest = json.loads((out / MANIFEST).read_text())
+    manifest = load_manifest(out, "sweep")
     if "executor" in manifest and manifest["executor"] != executor.record():
         manifest["executor"] = executor.record()
         write_json(out / MANIFEST, manifest)
