@@ -72,5 +72,13 @@ SIM_RECORDING = ArtefactKind(
     "demonstrations recorded in the simulated rig, as ROS 2 bags (holodex sim record)",
     "record them again")
 
+# LeRobot's pretrained-model folder (config.json, model.safetensors, processors) with this
+# manifest beside it: what holodex needs to run it in the sim (holodex_cli.peers)
+PEER_POLICY = ArtefactKind(
+    "peer-policy", 1, (1,), ("policy", "cameras", "camera_shapes", "image_size", "joint_names",
+                             "rate_hz", "action", "config"),
+    "LeRobot's ACT or Diffusion Policy trained on a holodex dataset (holodex train-policy)",
+    "train it again")
+
 KINDS: dict[str, ArtefactKind] = {k.name: k for k in (
-    DATASET, ENCODER, INDEX, POLICY, SWEEP, REPORT, SIM_RECORDING)}
+    DATASET, ENCODER, INDEX, POLICY, SWEEP, REPORT, SIM_RECORDING, PEER_POLICY)}

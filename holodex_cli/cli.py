@@ -43,7 +43,7 @@ from holodex_cli.errors import EXIT_USAGE, HolodexError, Interrupted, LossyResul
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
-    "inspect", "ingest", "train_encoder", "build_index", "export", "export_dataset", "act",
+    "inspect", "ingest", "train_encoder", "train_policy", "build_index", "export", "export_dataset", "act",
     "ablate", "report", "rerun", "quickstart", "sim", "serve",
 ]
 

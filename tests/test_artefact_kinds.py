@@ -42,7 +42,8 @@ def test_wrong_kind_and_unreadable_version(tmp_path):
 
 
 def test_the_table_is_consistent():
-    assert set(KINDS) == {"dataset", "encoder", "index", "policy", "sweep", "report", "sim-recording"}
+    assert set(KINDS) == {"dataset", "encoder", "index", "policy", "sweep", "report", "sim-recording",
+                          "peer-policy"}
     for name, kind in KINDS.items():
         assert kind.name == name and kind.format_version in kind.readable and kind.fields
     assert POLICY.readable == (1, 2, 3, 4, 5, 6)  # old bundles stay loadable

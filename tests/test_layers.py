@@ -24,7 +24,7 @@ LAYERS = {
     # (format + both writers)
     "io": 1, "models": 1, "vinn_core": 1, "bundle": 1,
     # stages: train is models' trainer; index + export (knn), act (runtime), sim, ablate, report
-    "knn": 2, "runtime": 2, "sim": 2, "ablation": 2, "reporting": 2, "quickstart": 2,
+    "knn": 2, "runtime": 2, "sim": 2, "ablation": 2, "reporting": 2, "quickstart": 2, "peers": 2,
     # the command line
     "commands": 3, "cli": 4, "entry": 5, "__main__": 6,  # entry: the console script
 }

@@ -16,14 +16,20 @@ from typing import Any, Sequence
 
 from holodex_cli.errors import UsageError
 from holodex_cli.models.ssl import METHODS, encoder_algos, method_class, method_names
+from holodex_cli.peers.config import PEER_POLICIES
 from holodex_cli.vinn_core.options import ACTION_MODES, VinnOptions
 
 SSL_ALGOS = tuple(method_names())  # the SSL registry's methods, in its order
 # what `algos` accepts: the SSL methods and "random" (the untrained encoder; the reference group
 # scores it for every seed whatever `algos` says, and naming it also saves that encoder)
 ENCODER_ALGOS = tuple(encoder_algos())
-POLICIES = ("vinn", "bc", "bc-rep")
+POLICIES = ("vinn", "bc", "bc-rep")  # the default grid
+# LeRobot's ACT and Diffusion Policy (holodex_cli.peers; need the lerobot extra), on request
+PEERS = PEER_POLICIES
 GRID_FIELDS = ("algos", "policies", "demos", "seeds")
+# Protocol fields added after sweeps were first written: left out of the protocol at their
+# default, so a sweep written before them keeps its fingerprint and resumes.
+LATER_FIELDS = {"peer_steps": 2000, "peer_batch_size": 8}
 # Execution details that do not change a cell's numbers (not part of the fingerprint).
 EXECUTION_FIELDS = ("device", "keep_policies", "neighbour_queries")
 
@@ -78,6 +84,8 @@ class SweepConfig:
     bc_batch_size: int = 32
     bc_lr: float = 3e-4
     bc_use_state: bool = False
+    peer_steps: int = 2000  # ACT / Diffusion Policy training steps per cell (train-policy's default)
+    peer_batch_size: int = 8
     sim_task: str | None = None  # set from the dataset when it was recorded by the sim
     sim_episodes: int = 10
     sim_unseen: bool = True
@@ -96,6 +104,9 @@ class SweepConfig:
         for name in GRID_FIELDS + EXECUTION_FIELDS:
             d.pop(name)
         d["policy_k"] = self.resolved_policy_k()
+        for name, default in LATER_FIELDS.items():
+            if d.get(name) == default:
+                d.pop(name)
         return d
 
     def fingerprint(self) -> str:
@@ -120,6 +131,18 @@ class SweepConfig:
                              f"got {self.val_episodes}")
         if self.sim_episodes < 0:
             raise UsageError(f"`sim_episodes` must be >= 0, got {self.sim_episodes}")
+        for name in ("peer_steps", "peer_batch_size"):
+            if getattr(self, name) < 1:
+                raise UsageError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        peers = [p for p in self.policies if p in PEERS]
+        if peers:
+            import importlib.util
+
+            if importlib.util.find_spec("lerobot") is None:
+                from holodex_cli.io.lerobot import EXTRA
+
+                raise UsageError(f"`policies` {', '.join(peers)} come from the optional lerobot package: "
+                                 f"{EXTRA} (in a venv of its own: lerobot 0.4 pins torch < 2.11)")
         for name in ("offline_mode", "sim_mode"):
             if getattr(self, name) not in ACTION_MODES:
                 raise UsageError(f"`{name}` must be one of {', '.join(ACTION_MODES)}, got "
@@ -165,7 +188,7 @@ def parse_algos(text: str | Sequence[str]) -> list[str]:
 
 
 def parse_policies(text: str | Sequence[str]) -> list[str]:
-    return _parse_choices(text, POLICIES, "`policies`", "policy(ies)")
+    return _parse_choices(text, POLICIES + PEERS, "`policies`", "policy(ies)")
 
 
 def parse_demos(text: str | Sequence[Any]) -> list[int | str]:

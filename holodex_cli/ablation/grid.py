@@ -9,26 +9,28 @@ trained in exactly one shard:
   every dataset size;
 - ``reference`` group per seed: a randomly initialised encoder's VINN cells, the mean-action
   predictor's cells and, with the sim, the scripted teacher and a random policy (demos 0);
-- ``bc`` group per seed: end-to-end BC cells (one BC training per dataset size).
+- ``bc`` group per seed: end-to-end BC cells (one BC training per dataset size);
+- ``peer`` group per (seed, LeRobot policy): ACT or Diffusion Policy cells (one training per
+  dataset size), when ``policies`` names them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from holodex_cli.ablation.config import (MEAN_POLICY, NO_ENCODER, RANDOM_ENCODER, SCRATCH,
+from holodex_cli.ablation.config import (MEAN_POLICY, NO_ENCODER, PEERS, RANDOM_ENCODER, SCRATCH,
                                          SIM_REFERENCES, SweepConfig)
 
 # expensive kinds first, then algorithm before seed: round-robin then gives each shard the same
 # mix of algorithms (seed first put every BYOL encoder of 2 seeds into shard 0 of 2)
-GROUP_ORDER = {"encoder": 0, "bc": 1, "reference": 2}
+GROUP_ORDER = {"encoder": 0, "peer": 1, "bc": 2, "reference": 3}
 
 
 @dataclass(frozen=True)
 class Cell:
     seed: int
     algo: str  # SSL method, "random", "scratch" (BC) or "none" (mean predictor)
-    policy: str  # vinn | bc | bc-rep | mean
+    policy: str  # vinn | bc | bc-rep | act | diffusion | mean | a sim reference
     demos: int
     demos_label: str = ""  # "all" when it is every training episode
 
@@ -39,9 +41,9 @@ class Cell:
 
 @dataclass
 class Group:
-    kind: str  # encoder | reference | bc
+    kind: str  # encoder | reference | bc | peer
     seed: int
-    algo: str
+    algo: str  # a peer group's: the peer policy
     cells: list[Cell] = field(default_factory=list)
 
     @property
@@ -74,6 +76,9 @@ def build_groups(config: SweepConfig, sizes: list[tuple[int, str]]) -> list[Grou
         if "bc" in config.policies:
             groups.append(Group("bc", seed, SCRATCH,
                                 [Cell(seed, SCRATCH, "bc", d, label) for d, label in sizes]))
+        for peer in (p for p in config.policies if p in PEERS):
+            groups.append(Group("peer", seed, peer,
+                                [Cell(seed, SCRATCH, peer, d, label) for d, label in sizes]))
         ref = Group("reference", seed, RANDOM_ENCODER)
         for d, label in sizes:
             ref.cells.append(Cell(seed, RANDOM_ENCODER, "vinn", d, label))

@@ -63,6 +63,9 @@ def run_group(ctx: SweepContext, group: Group, pending: list[Cell], task: Progre
         _reference_group(ctx, group, pending, task)
     elif group.kind == "bc":
         _bc_group(ctx, pending, task)
+    elif group.kind == "peer":
+        for cell in pending:
+            _finish(ctx, _peer_cell(ctx, cell), task)
     else:  # pragma: no cover - build_groups makes only these
         raise ValueError(f"unknown group kind {group.kind}")
 
@@ -209,6 +212,48 @@ def _bc_cell(ctx: SweepContext, cell: Cell) -> dict:
         pred = predict_bc(model, {c: RowView(ctx.dataset.images(c), sd.val_rows) for c in ctx.cameras},
                           ctx.states[sd.val_rows])
     return _finish_bc_cell(ctx, cell, rec, model, pred)
+
+
+def _peer_cell(ctx: SweepContext, cell: Cell) -> dict:
+    """LeRobot's ACT / Diffusion Policy trained on the cell's demos (``train-policy``'s loop and
+    defaults, the sweep's steps and batch), then scored in the sim through the folder it wrote,
+    as ``holodex sim eval`` loads it. No held-out error: its one-frame absolute target is not the
+    sweep's s[t+k] - s[t] (``mse`` None)."""
+    from holodex_cli.peers.config import PeerConfig
+    from holodex_cli.peers.policy import LeRobotPolicy
+    from holodex_cli.peers.train import train_peer
+
+    rec, _ = _base(ctx, cell)
+    cfg = ctx.config
+    rec["mse"], rec["sim"] = None, None
+    with contextlib.ExitStack() as stack:
+        if cfg.keep_policies:
+            out = ctx.store.path / "policies" / cell.id
+            rec["policy_bundle"] = out.relative_to(ctx.store.path).as_posix()
+        else:
+            out = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="holodex-peer-"))) / "policy"
+        peer = PeerConfig(dataset=str(ctx.dataset_path), out=str(out), policy=cell.policy,
+                          steps=cfg.peer_steps, batch_size=cfg.peer_batch_size,
+                          episodes=list(rec["train_episodes"]), seed=derived_seed(cell.seed, cell.id),
+                          device=cfg.device, checkpoint_every=0, overwrite=True)
+        with ctx.timed("peer_training"):
+            result = train_peer(peer, progress=renamed(ctx.progress, f"{cell.policy} {cell.id}"))
+        ctx.counters["peer_trainings"] += 1
+        rec.update(train_loss=result.final_loss, train_seconds=result.train_seconds,
+                   steps=result.steps, parameters=result.parameters)
+        if ctx.sim_task is None or cfg.sim_episodes <= 0:
+            return rec
+        with ctx.timed("sim"):
+            policy = LeRobotPolicy(out, device=cfg.device)
+            seed = derived_seed(cell.seed, "sim")  # the same episodes as every policy of the seed
+            sim: dict[str, Any] = {"task": ctx.sim_task}
+            for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
+                sim[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
+                                                     objects, progress=_closed_loop(ctx, cell, objects),
+                                                     control=cfg.sim_control)
+                ctx.counters["sim_evaluations"] += 1
+        rec["sim"] = sim
+    return rec
 
 
 def _mean_cell(ctx: SweepContext, cell: Cell) -> dict:

@@ -135,7 +135,7 @@ def run_sweep(dataset_path: str | Path, out: str | Path, config: SweepConfig, *,
         "groups": len(mine),
         "counters": {k: ctx.counters.get(k, 0) for k in
                      ("encoder_trainings", "embedding_passes", "reference_embedding_passes",
-                      "bc_trainings", "bc_rep_head_trainings", "sim_evaluations",
+                      "bc_trainings", "bc_rep_head_trainings", "peer_trainings", "sim_evaluations",
                       "sim_reference_evaluations", "policy_exports")},
         "timings_s": {k: round(v, 3) for k, v in sorted(ctx.timings.items())},
         "wall_s": round(time.perf_counter() - t_start, 3),

@@ -86,7 +86,8 @@ SAVED = Saved(
             "encoder_options.augment": "augment", "encoder_options.input_stage": "input-stage",
             "method_options": ("head-dim", _head_dim), "bc_steps": "bc-steps",
             "bc_epochs": "bc-epochs", "bc_batch_size": "bc-batch-size", "bc_lr": "bc-lr",
-            "bc_use_state": "bc-state", "sim_task": "sim-task", "sim_episodes": "sim-episodes",
+            "bc_use_state": "bc-state", "peer_steps": "peer-steps", "peer_batch_size": "peer-batch-size",
+            "sim_task": "sim-task", "sim_episodes": "sim-episodes",
             "sim_unseen": ("no-unseen", negated), "keep_policies": "keep-policies",
             "device": "device"},
     # settings only the library sets, at these values from the command line
@@ -102,7 +103,7 @@ def register(app: typer.Typer) -> None:
         paths: List[Path] = typer.Argument(..., help="DATASET (from ingest); with --merge: the shard sweep directories to combine."),
         out: Path = typer.Option(..., "--out", help="Sweep directory (created, or resumed when it exists)."),
         algos: str = typer.Option(",".join(method_names()), "--algos", help=f"Self-supervised encoders to compare ({', '.join(method_names())}); random (the untrained encoder) is scored for every seed anyway, naming it also saves it in OUT/encoders/."),
-        policies: str = typer.Option("vinn,bc,bc-rep", "--policies", help="Policies: vinn, bc (end to end), bc-rep (head on the frozen encoder)."),
+        policies: str = typer.Option("vinn,bc,bc-rep", "--policies", help="Policies: vinn, bc (end to end), bc-rep (head on the frozen encoder); and LeRobot's act and diffusion (the lerobot extra; train-policy's defaults, --peer-steps)."),
         demos: str = typer.Option("1,2,5,10,all", "--demos", help="Dataset sizes in demos ('all' = every training episode)."),
         seeds: int = typer.Option(3, "--seeds", help="Number of seeds (seed values --seed, --seed+1, ...): split, subsets, training."),
         seed: int = typer.Option(0, "--seed", help="First seed value."),
@@ -122,6 +123,8 @@ def register(app: typer.Typer) -> None:
         bc_epochs: Optional[float] = typer.Option(None, "--bc-epochs", help="BC training epochs over its subset (instead of --bc-steps)."),
         bc_batch_size: int = typer.Option(32, "--bc-batch-size", help="BC batch size."),
         bc_lr: float = typer.Option(3e-4, "--bc-lr", help="BC learning rate (AdamW)."),
+        peer_steps: int = typer.Option(2000, "--peer-steps", help="ACT / Diffusion Policy training steps per cell (as train-policy --steps)."),
+        peer_batch_size: int = typer.Option(8, "--peer-batch-size", help="ACT / Diffusion Policy frames per step."),
         bc_state: bool = typer.Option(False, "--bc-state", help="Also feed the joint state to the BC head."),
         weighting: Optional[str] = typer.Option(None, "--weighting", help=f"VINN weighting: nearest, softmax or uniform (default {_V.weighting})."),
         temperature: Optional[float] = typer.Option(None, "--temperature", help=f"VINN softmax temperature (default {_V.temperature})."),
@@ -188,7 +191,8 @@ def register(app: typer.Typer) -> None:
             encoder_options={k: v for k, v in (("augment", augment), ("input_stage", input_stage)) if v},
             method_options=head_options(algo_list, head_dim) if head_dim else {},
             bc_steps=bc_steps, bc_epochs=bc_epochs, bc_batch_size=bc_batch_size, bc_lr=bc_lr,
-            bc_use_state=bc_state, sim_task=sim_task, sim_episodes=sim_episodes,
+            bc_use_state=bc_state, peer_steps=peer_steps, peer_batch_size=peer_batch_size,
+            sim_task=sim_task, sim_episodes=sim_episodes,
             sim_unseen=not no_unseen, sim_control="step" if step_targets else "ramp",
             keep_policies=keep_policies, device=device)
         runs_on = ExecutorConfig.from_options(

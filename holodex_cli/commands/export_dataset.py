@@ -26,7 +26,8 @@ def register(app: typer.Typer) -> None:
         video: bool = typer.Option(True, "--video/--images", help="Frames as MP4 video (lossy) or as "
                                    "PNG images in the parquet (lossless)."),
         action: str = typer.Option("next", "--action", help=r"next: action = s\[t+1], the next frame's "
-                                   r"state; delta: s\[t+k] - s_t; both: action = next, action.delta = delta."),
+                                   r"state; command: c\[t+1], the commanded target at the next frame (a dataset with a command topic); "
+                                   r"delta: s\[t+k] - s_t; both: action = next, action.delta = delta."),
         skip: Optional[int] = typer.Option(None, "--skip", help="k of the delta action (default: the "
                                            "dataset's frame-skip)."),
         task: Optional[str] = typer.Option(None, "--task", help="Task string of every episode (default: "

@@ -105,7 +105,8 @@ def register(app: typer.Typer) -> None:
     @sim.command("eval")
     @configurable()
     def eval_command(
-        policy: str = typer.Argument(..., help="Policy bundle directory, or a reference: 'teacher' "
+        policy: str = typer.Argument(..., help="Policy bundle directory, a LeRobot ACT / Diffusion Policy folder "
+                                     "(holodex train-policy, or lerobot-train on an exported dataset), or a reference: 'teacher' "
                                      "(privileged), 'random', 'replay' (a demo played back blind) "
                                      "'state-nn' (VINN on the joint state) or 'pose-nn' (VINN "
                                      "retrieving by the object's true pose: a perfect encoder); "
@@ -126,6 +127,7 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.sim.evaluate import evaluate
         from holodex_cli.sim.references import REFERENCE_NAMES, reference_policy
 
+        peer, demos_of = False, demos  # peer: a LeRobot folder, no retrieval diagnostic
         if policy in REFERENCE_NAMES:
             loaded = reference_policy(policy, demos=demos)
             label = policy if demos is None else f"{policy}:{demos}"
@@ -138,20 +140,27 @@ def register(app: typer.Typer) -> None:
             if demos is not None:
                 raise UsageError("--demos is only for the replay, state-nn and pose-nn references; a "
                                  "policy bundle carries its own demos")
-            from holodex_cli.runtime import Policy
+            from holodex_cli.peers.policy import LeRobotPolicy, is_lerobot_policy_dir
 
-            loaded = Policy.load(policy)
+            if is_lerobot_policy_dir(policy):  # LeRobot's ACT / Diffusion Policy (train-policy)
+                loaded, peer = LeRobotPolicy(policy), True
+                demos_of = loaded.dataset_path
+            else:
+                from holodex_cli.runtime import Policy
+
+                loaded = Policy.load(policy)
             label = str(policy)
         if task is None:
             from holodex_cli.errors import UsageError
             from holodex_cli.sim.evaluate import recorded_task
 
-            task = recorded_task(loaded, demos)
+            task = recorded_task(loaded, demos_of)
             if task is None:
                 raise UsageError("give --task: the policy does not name a sim-recorded dataset")
         result = evaluate(loaded, task, episodes=episodes, seed=seed, objects=objects,
                           video=video, progress=_ui.rich_progress, demos=demos,
-                          ramp=ramp_targets, trace=trace, scene=scene)
+                          ramp=ramp_targets, trace=trace, scene=scene,
+                          retrieval=not peer)
         result.policy = label
         if json_out:
             _ui.print_json(result.to_dict())

@@ -20,7 +20,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -217,8 +217,14 @@ def num_steps(config: BCConfig, frames: int) -> int:
 
 def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None,
              encoder_spec: Any = None, features: np.ndarray | None = None,
-             progress: ProgressFactory = null_progress, description: str = "train BC") -> BCModel:
+             progress: ProgressFactory = null_progress, description: str = "train BC",
+             checkpoint: Callable[[int, dict[str, Any]], None] | None = None,
+             checkpoint_every: int = 0, resume: Mapping[str, Any] | None = None) -> BCModel:
     """Train BC (no ``encoder``: a fresh ``config.arch`` backbone, end to end) or BC-Rep.
+
+    ``checkpoint(step, state)`` is called every ``checkpoint_every`` steps (not after the last)
+    with everything ``resume`` needs to continue bit for bit: the net, the optimiser, the batch
+    generator, the step and the curve.
 
     BC-Rep: ``encoder`` is a trained SSL backbone (``encoder_spec`` its
     :class:`~holodex_cli.models.encoder_store.EncoderSpec`) kept frozen in eval mode.
@@ -268,10 +274,17 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
     gen = torch.Generator().manual_seed(config.seed)
     batch = min(config.batch_size, n)
     curve: list[dict[str, float]] = []
+    start = 0
+    if resume is not None:
+        net.load_state_dict(resume["net"])
+        opt.load_state_dict(resume["optimizer"])
+        gen.set_state(resume["generator"])
+        start, curve = int(resume["step"]), list(resume["curve"])
     net.train()
     t0 = time.perf_counter()
     with progress(description, total=steps, unit="step") as task:
-        for step in range(steps):
+        task.advance(start)
+        for step in range(start, steps):
             idx = torch.randint(0, n, (batch,), generator=gen)
             if features is not None:
                 pred = net.head_forward(feats_t[idx.to(device)], states_t[idx.to(device)])
@@ -289,6 +302,10 @@ def train_bc(data: BCData, config: BCConfig, *, encoder: nn.Module | None = None
             curve.append({"step": step, "loss": value,
                           "time_s": round(time.perf_counter() - t0, 4)})
             task.advance(1, loss=value)
+            if checkpoint is not None and checkpoint_every and (step + 1) % checkpoint_every == 0 \
+                    and step + 1 < steps:
+                checkpoint(step + 1, {"net": net.state_dict(), "optimizer": opt.state_dict(),
+                                      "generator": gen.get_state(), "step": step + 1, "curve": curve})
     net.eval()
     return BCModel(net=net.cpu(), cameras=list(cameras), image_size=image_size, mean=mean, std=std,
                    input_stage=input_stage_of(net.encoder),

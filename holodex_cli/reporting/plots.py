@@ -17,7 +17,8 @@ from holodex_cli.reporting.tables import ALGO_NAMES, ALGO_ORDER, mean_std, metho
 
 log = logging.getLogger(__name__)
 DPI = 110
-POLICY_TITLES = {"vinn": "VINN", "bc-rep": "BC-Rep", "bc": "BC (end to end)"}
+POLICY_TITLES = {"vinn": "VINN", "act": "ACT (LeRobot)", "diffusion": "Diffusion Policy (LeRobot)",
+                 "bc-rep": "BC-Rep", "bc": "BC (end to end)"}
 
 
 def _figure(ncols: int, width: float = 4.2, height: float = 3.4):
@@ -64,7 +65,8 @@ def _one_size(cells: list[dict[str, Any]]) -> bool:
 
 
 def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
-    policies = [p for p in ("vinn", "bc-rep", "bc") if any(c["policy"] == p for c in cells)]
+    cells = [c for c in cells if c.get("mse") is not None]  # the peers have no held-out error
+    policies = [p for p in POLICY_TITLES if any(c["policy"] == p for c in cells)]
     if not policies or _one_size(cells):
         return None
     fig, axes = _figure(len(policies))
@@ -89,7 +91,7 @@ def error_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
 
 def success_vs_demos(cells: list[dict[str, Any]], out: Path) -> Path | None:
     sim_cells = [c for c in cells if c.get("sim")]
-    policies = [p for p in ("vinn", "bc-rep", "bc") if any(c["policy"] == p for c in sim_cells)]
+    policies = [p for p in POLICY_TITLES if any(c["policy"] == p for c in sim_cells)]
     if not policies or _one_size(sim_cells):
         return None
     fig, axes = _figure(len(policies))

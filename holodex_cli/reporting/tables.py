@@ -22,10 +22,13 @@ from holodex_cli.models.ssl import METHODS
 from holodex_cli.stats import wilson_interval as wilson
 
 ALGO_NAMES = {**{a: m.label for a, m in METHODS.items()}, "random": "random-init encoder"}  # SSL registry's labels
-POLICY_ORDER = {"vinn": 0, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10, "random-policy": 11,
+# the peers between VINN and BC-Rep; a random-init encoder's VINN after the mean action (+4)
+POLICY_ORDER = {"vinn": 0, "act": 0.3, "diffusion": 0.6, "bc-rep": 1, "bc": 2, "mean": 3, "teacher": 10,
+                "random-policy": 11,
                 "replay": 12, "state-nn": 13}
 # sim-only references, no dataset size (demos 0)
 SIM_REFERENCES = ("teacher", "random-policy", "replay", "state-nn")
+PEER_TITLES = {"act": "ACT (LeRobot)", "diffusion": "Diffusion Policy (LeRobot)"}
 ALGO_ORDER = {a: i for i, a in enumerate([*METHODS, "scratch", "random", "none"])}
 
 
@@ -42,6 +45,8 @@ def method_label(policy: str, algo: str) -> str:
         return "Mean action (ref.)"
     if policy == "bc":
         return "BC"
+    if policy in PEER_TITLES:
+        return PEER_TITLES[policy]
     name = ALGO_NAMES.get(algo, algo)
     if algo == "random":
         return "VINN (random-init, ref.)"

@@ -17,7 +17,7 @@ from typing import Any
 
 from holodex_cli.reporting.tables import mean_std, method_key, method_label, wilson
 
-CONTENDERS = ("vinn", "bc-rep", "bc")  # the policies under study; everything else is a reference
+CONTENDERS = ("vinn", "act", "diffusion", "bc-rep", "bc")  # the policies under study; everything else is a reference
 
 
 def difference_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]:

@@ -219,3 +219,24 @@ def test_nothing_is_written_outside_out(tmp_path, capsys, source, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["back", "home", "lr"]
     assert not [p for p in (tmp_path / "back").iterdir() if p.name.startswith(".")]
     assert not [p for p in (tmp_path / "lr").iterdir() if p.name.startswith(".")]
+
+
+def test_command_actions_episodes_and_image_size(tmp_path):
+    """``action="command"``: c[t+1], the commanded target in effect at the next frame (its own on
+    the last); ``episodes`` exports only those; ``image_size`` resizes as the encoders do."""
+    from holodex_cli.imageops import crop_resize
+    from holodex_cli.io.lerobot_export import export_lerobot
+
+    ds = make_dataset(tmp_path / "ds", episodes=3, frames=6, cameras=("cam_1",), size=32, commands=True)
+    summary = export_lerobot(ds.path, tmp_path / "lr", video=False, action="command", episodes=[0, 2],
+                             image_size=16)
+    assert summary["episodes"] == 2 and summary["frames"] == 12
+    lr = lerobot_dataset(tmp_path / "lr")
+    for i, ep in enumerate((0, 2)):
+        rows = ds.rows([ep])
+        c = np.asarray(ds.commands[rows])
+        want = c[np.minimum(np.arange(len(c)) + 1, len(c) - 1)]
+        got = np.stack([lr[i * 6 + j]["action"].numpy() for j in range(6)])
+        np.testing.assert_allclose(got, want, atol=1e-6)
+        frame = chw_to_hwc(lr[i * 6]["observation.images.cam_1"])
+        np.testing.assert_array_equal(frame, crop_resize(np.array(ds.images("cam_1")[rows[:1]]), size=16)[0])

@@ -84,7 +84,7 @@ def test_export_options_are_checked(tmp_path, capsys):
     one_line_error(code, err, "--format must be one of lerobot")
     code, _, err = run(["export-dataset", ds.path, "--format", "lerobot", "--action", "jerk",
                         "--out", tmp_path / "o"], capsys)
-    one_line_error(code, err, "--action must be one of next, delta, both")
+    one_line_error(code, err, "--action must be one of next, command, delta, both")
     code, _, err = run(["export-dataset", tmp_path / "nope", "--format", "lerobot", "--out", tmp_path / "o"], capsys)
     assert code == 2
     assert not (tmp_path / "o").exists()
@@ -101,3 +101,11 @@ def test_without_lerobot_the_error_names_the_extra(tmp_path, capsys):
     code, _, err = run(["ingest", root, "--out", tmp_path / "back"], capsys)
     one_line_error(code, err, "holodex[lerobot]")
     assert code == 3 and not (tmp_path / "back").exists()
+
+
+def test_command_actions_need_a_dataset_with_commands(tmp_path, capsys):
+    ds = make_dataset(tmp_path / "ds", episodes=1, frames=4)
+    code, _, err = run(["export-dataset", ds.path, "--format", "lerobot", "--action", "command",
+                        "--out", tmp_path / "lr"], capsys)
+    one_line_error(code, err, str(ds.path), "--action command needs commanded targets")
+    assert code == 3 and not (tmp_path / "lr").exists()
