@@ -244,15 +244,7 @@ def _peer_cell(ctx: SweepContext, cell: Cell) -> dict:
         if ctx.sim_task is None or cfg.sim_episodes <= 0:
             return rec
         with ctx.timed("sim"):
-            policy = LeRobotPolicy(out, device=cfg.device)
-            seed = derived_seed(cell.seed, "sim")  # the same episodes as every policy of the seed
-            sim: dict[str, Any] = {"task": ctx.sim_task}
-            for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
-                sim[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects, progress=_closed_loop(ctx, cell, objects),
-                                                     control=cfg.sim_control)
-                ctx.counters["sim_evaluations"] += 1
-        rec["sim"] = sim
+            rec["sim"] = _score(ctx, cell, LeRobotPolicy(out, device=cfg.device))
     return rec
 
 
@@ -341,15 +333,21 @@ def _policy_and_sim(ctx: SweepContext, cell: Cell, rec: dict[str, Any],
         if not score:
             return
         with ctx.timed("sim"):
-            policy = adapters.load_policy(path)
-            seed = derived_seed(cell.seed, "sim")  # the same episodes for every policy of a seed
-            out: dict[str, Any] = {"task": ctx.sim_task}
-            for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
-                out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed,
-                                                     objects, progress=_closed_loop(ctx, cell, objects),
-                                                     control=cfg.sim_control)
-                ctx.counters["sim_evaluations"] += 1
-        rec["sim"] = out
+            rec["sim"] = _score(ctx, cell, adapters.load_policy(path))
+
+
+def _score(ctx: SweepContext, cell: Cell, policy: Any) -> dict[str, Any]:
+    """A cell's policy in closed loop on training (and unseen) objects: the same episodes for
+    every policy of a seed."""
+    cfg = ctx.config
+    seed = derived_seed(cell.seed, "sim")
+    out: dict[str, Any] = {"task": ctx.sim_task}
+    for objects in ("train", "unseen") if cfg.sim_unseen else ("train",):
+        out[objects] = adapters.sim_evaluate(policy, ctx.sim_task, cfg.sim_episodes, seed, objects,
+                                             progress=_closed_loop(ctx, cell, objects),
+                                             control=cfg.sim_control)
+        ctx.counters["sim_evaluations"] += 1
+    return out
 
 
 def _save_strip(ctx: SweepContext, cell: Cell, ev: metrics.VinnEval) -> str:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from holodex_cli.artifacts import atomic_file
-from holodex_cli.errors import InputError
+from holodex_cli.errors import InputError, UsageError
 
 FORMAT = 2  # 2: weights_only-loadable (1 pickled numpy objects)
 _NAME = re.compile(r"^step_(\d{8})\.pt$")
@@ -76,6 +76,16 @@ def from_plain(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return type(obj)(from_plain(v) for v in obj)
     return obj
+
+
+def check_same_run(mine: dict[str, Any], theirs: dict[str, Any], path: Any) -> None:
+    """UsageError naming what differs when a ``--resume`` would continue another run's checkpoint
+    (``mine`` / ``theirs``: the fields that decide the result, e.g. a config's fingerprint)."""
+    diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+    if diff:
+        shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
+        raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); "
+                         "use the same options or delete the checkpoint directory", path=path)
 
 
 def save_checkpoint(directory: Path, step: int, payload: dict[str, Any], keep: int = 2) -> Path:

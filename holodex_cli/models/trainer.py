@@ -31,7 +31,7 @@ from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.models import distributed
 from holodex_cli.models.augment import BatchAugment
 from holodex_cli.models.backbones import load_pretrained
-from holodex_cli.models.checkpoint import (checkpoint_dir, load_latest, rng_state,
+from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, load_latest, rng_state,
                                            save_checkpoint, set_rng_state)
 from holodex_cli.models.embed import autocast_dtype
 from holodex_cli.models.encoder_store import EncoderSpec
@@ -150,13 +150,7 @@ class _Run:
         if ckpt is None:
             log.warning("`resume`: no checkpoint in %s; starting from scratch", self.ckpt_dir)
             return
-        mine, theirs = fingerprint(self.c), ckpt["config"]
-        diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
-        if diff:
-            shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
-            raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); "
-                             "use the same options or delete the checkpoint directory",
-                             path=ckpt["path"])
+        check_same_run(fingerprint(self.c), ckpt["config"], ckpt["path"])
         if ckpt["world_size"] != self.ctx.world_size:
             raise UsageError(f"`resume`: the checkpoint was made with {ckpt['world_size']} "
                              f"process(es), this run has {self.ctx.world_size}", path=ckpt["path"])

@@ -67,8 +67,8 @@ def train_baseline(config: BaselineConfig, progress: ProgressFactory = null_prog
     from holodex_cli.artifacts import provenance
     from holodex_cli.bundle.bc import write_bc_bundle
     from holodex_cli.models.bc import BCConfig, bc_data, train_bc
-    from holodex_cli.models.checkpoint import (checkpoint_dir, load_latest, rng_state, save_checkpoint,
-                                               set_rng_state)
+    from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, load_latest, rng_state,
+                                               save_checkpoint, set_rng_state)
     from holodex_cli.models.encoder_store import camera_preprocess_from_dataset, load_encoder
 
     config.validate()
@@ -106,12 +106,7 @@ def train_baseline(config: BaselineConfig, progress: ProgressFactory = null_prog
         if found is None:
             log.warning("`resume`: no checkpoint in %s; starting from scratch", ckpt_dir)
         else:
-            mine, theirs = fingerprint(config), found["config"]
-            diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
-            if diff:
-                shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
-                raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); use "
-                                 "the same options or delete the checkpoint directory", path=found["path"])
+            check_same_run(fingerprint(config), found["config"], found["path"])
             set_rng_state(found["rng"])
             resume = found["state"]
             log.info("resumed from %s (step %d)", found["path"], int(resume["step"]))

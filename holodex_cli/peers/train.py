@@ -117,8 +117,8 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
     from torch.utils.data import default_collate
 
     from holodex_cli.io.lerobot_export import export_lerobot
-    from holodex_cli.models.checkpoint import (checkpoint_dir, list_checkpoints, load_latest,
-                                               rng_state, save_checkpoint, set_rng_state)
+    from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, list_checkpoints,
+                                               load_latest, rng_state, save_checkpoint, set_rng_state)
     from holodex_cli.models.device import resolve_device
     from holodex_cli.threads import set_threads
 
@@ -163,13 +163,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
             if found is None:
                 log.warning("`resume`: no checkpoint in %s; starting from scratch", ckpt_dir)
             else:
-                theirs, mine = found["config"], fingerprint(config)
-                diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
-                if diff:
-                    shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
-                    raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); "
-                                     "use the same options or delete the checkpoint directory",
-                                     path=found["path"])
+                check_same_run(fingerprint(config), found["config"], found["path"])
                 try:
                     policy.load_state_dict(found["policy"])
                     optimizer.load_state_dict(found["optimizer"])

@@ -5,20 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from holodex_cli.cli import main
 from holodex_cli.errors import UsageError
 from holodex_cli.peers.baselines import BaselineConfig, train_baseline
+from tests.commands.cli import run as run_cli
+from tests.peers.interrupt import Stop, stop_after
 from tests.synthetic import make_dataset
 
 
 def run(argv, capsys):
-    try:
-        main([*map(str, argv)])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, " ".join(out.out.split()), " ".join(out.err.split())
+    code, out, err = run_cli(capsys, *argv)
+    return code, " ".join(out.split()), " ".join(err.split())
 
 
 @pytest.fixture(scope="module")
@@ -70,28 +66,8 @@ def test_an_interrupted_baseline_resumes_bit_for_bit(dataset, tmp_path):
                               bc={"steps": 8, "image_size": 32, "batch_size": 8, "arch": "small"}, **kw)
 
     train_baseline(config(tmp_path / "whole"))
-
-    class Stop(Exception):
-        pass
-
-    def stopping(description, total=None, unit=""):
-        class Bar:
-            n = 0
-
-            def __enter__(self):
-                return self
-
-            def __exit__(self, *exc):
-                return False
-
-            def advance(self, k=1, **_):
-                self.n += k
-                if self.n > 4:
-                    raise Stop
-        return Bar()
-
     with pytest.raises(Stop):
-        train_baseline(config(tmp_path / "cut"), progress=stopping)
+        train_baseline(config(tmp_path / "cut"), progress=stop_after(4))
     assert not (tmp_path / "cut").exists() and (tmp_path / "cut.ckpt").is_dir()
     with pytest.raises(UsageError, match="options differ from the checkpointed run"):
         train_baseline(BaselineConfig(dataset=str(dataset.path), out=str(tmp_path / "cut"), policy="bc",

@@ -9,21 +9,16 @@ import re
 
 import pytest
 
-from holodex_cli.cli import main
 from holodex_cli.errors import InputError, UsageError
 from holodex_cli.peers.config import PeerConfig
 from holodex_cli.peers.policy import check_folder, holodex_meta, is_lerobot_policy_dir
+from tests.commands.cli import run as run_cli
 from tests.synthetic import make_dataset
 
 
 def run(argv, capsys):
-    try:
-        main([*map(str, argv)])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, " ".join(out.out.split()), " ".join(out.err.split())
+    code, out, err = run_cli(capsys, *argv)
+    return code, " ".join(out.split()), " ".join(err.split())
 
 
 @pytest.mark.parametrize("fields, message", [

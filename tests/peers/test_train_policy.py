@@ -19,6 +19,8 @@ os.environ["HF_DATASETS_OFFLINE"] = "1"
 
 from holodex_cli.cli import main  # noqa: E402
 from holodex_cli.peers.config import PeerConfig  # noqa: E402
+from tests.commands.cli import run as run_cli  # noqa: E402
+from tests.peers.interrupt import Stop, stop_after  # noqa: E402
 from tests.synthetic import make_dataset  # noqa: E402
 
 pytestmark = pytest.mark.timeout(600)
@@ -27,13 +29,8 @@ OPTIONS = {"act": ["--chunk-size", "4"], "diffusion": ["--horizon", "8", "--infe
 
 
 def run(argv, capsys):
-    try:
-        main([*map(str, argv)])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, out.out, " ".join(out.err.split())
+    code, out, err = run_cli(capsys, *argv)
+    return code, out, " ".join(err.split())
 
 
 @pytest.fixture(scope="module")
@@ -126,28 +123,8 @@ def test_an_interrupted_run_resumes_bit_for_bit(dataset, tmp_path):
                           image_size=32, chunk_size=4, checkpoint_every=2, num_threads=1, **kw)
 
     whole = train_peer(config(tmp_path / "whole"))
-
-    class Stop(Exception):
-        pass
-
-    def stopping(description, total=None, unit=""):
-        class Bar:
-            n = 0
-
-            def __enter__(self):
-                return self
-
-            def __exit__(self, *exc):
-                return False
-
-            def advance(self, k=1, **_):
-                self.n += k
-                if description.startswith("train") and self.n > 2:
-                    raise Stop
-        return Bar()
-
     with pytest.raises(Stop):
-        train_peer(config(tmp_path / "cut"), progress=stopping)
+        train_peer(config(tmp_path / "cut"), progress=stop_after(2))
     assert not (tmp_path / "cut").exists() and (tmp_path / "cut.ckpt").is_dir()
     resumed = train_peer(config(tmp_path / "cut", resume=True))
     assert resumed.steps == whole.steps == 4
