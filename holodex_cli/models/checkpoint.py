@@ -13,6 +13,7 @@ scalars (the numpy RNG state, curve values) are stored as tagged bytes and rebui
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import pickle
 import re
@@ -25,6 +26,7 @@ import torch
 from holodex_cli.artifacts import atomic_file
 from holodex_cli.errors import InputError, UsageError
 
+log = logging.getLogger(__name__)
 FORMAT = 2  # 2: weights_only-loadable (1 pickled numpy objects)
 _NAME = re.compile(r"^step_(\d{8})\.pt$")
 
@@ -86,6 +88,17 @@ def check_same_run(mine: dict[str, Any], theirs: dict[str, Any], path: Any) -> N
         shown = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in diff[:4])
         raise UsageError(f"`resume`: options differ from the checkpointed run ({shown}); "
                          "use the same options or delete the checkpoint directory", path=path)
+
+
+def resume_from(directory: Path, mine: dict[str, Any]) -> dict[str, Any] | None:
+    """The newest checkpoint in ``directory`` for a ``--resume``, checked to be this run's
+    (``mine``: its fingerprint); None, with a warning, when there is none yet."""
+    found = load_latest(directory)
+    if found is None:
+        log.warning("`resume`: no checkpoint in %s; starting from scratch", directory)
+        return None
+    check_same_run(mine, found["config"], found["path"])
+    return found
 
 
 def save_checkpoint(directory: Path, step: int, payload: dict[str, Any], keep: int = 2) -> Path:

@@ -31,7 +31,7 @@ from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.models import distributed
 from holodex_cli.models.augment import BatchAugment
 from holodex_cli.models.backbones import load_pretrained
-from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, load_latest, rng_state,
+from holodex_cli.models.checkpoint import (checkpoint_dir, resume_from, rng_state,
                                            save_checkpoint, set_rng_state)
 from holodex_cli.models.embed import autocast_dtype
 from holodex_cli.models.encoder_store import EncoderSpec
@@ -146,11 +146,9 @@ class _Run:
         return make_validator(self.p) if self.ctx.is_main else None
 
     def _resume(self) -> None:
-        ckpt = load_latest(self.ckpt_dir)
+        ckpt = resume_from(self.ckpt_dir, fingerprint(self.c))
         if ckpt is None:
-            log.warning("`resume`: no checkpoint in %s; starting from scratch", self.ckpt_dir)
             return
-        check_same_run(fingerprint(self.c), ckpt["config"], ckpt["path"])
         if ckpt["world_size"] != self.ctx.world_size:
             raise UsageError(f"`resume`: the checkpoint was made with {ckpt['world_size']} "
                              f"process(es), this run has {self.ctx.world_size}", path=ckpt["path"])

@@ -67,8 +67,8 @@ def train_baseline(config: BaselineConfig, progress: ProgressFactory = null_prog
     from holodex_cli.artifacts import provenance
     from holodex_cli.bundle.bc import write_bc_bundle
     from holodex_cli.models.bc import BCConfig, bc_data, train_bc
-    from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, load_latest, rng_state,
-                                               save_checkpoint, set_rng_state)
+    from holodex_cli.models.checkpoint import (checkpoint_dir, resume_from, rng_state, save_checkpoint,
+                                               set_rng_state)
     from holodex_cli.models.encoder_store import camera_preprocess_from_dataset, load_encoder
 
     config.validate()
@@ -101,15 +101,11 @@ def train_baseline(config: BaselineConfig, progress: ProgressFactory = null_prog
     if ckpt_dir.exists() and not config.resume:
         shutil.rmtree(ckpt_dir)
     resume = None
-    if config.resume:
-        found = load_latest(ckpt_dir)
-        if found is None:
-            log.warning("`resume`: no checkpoint in %s; starting from scratch", ckpt_dir)
-        else:
-            check_same_run(fingerprint(config), found["config"], found["path"])
-            set_rng_state(found["rng"])
-            resume = found["state"]
-            log.info("resumed from %s (step %d)", found["path"], int(resume["step"]))
+    found = resume_from(ckpt_dir, fingerprint(config)) if config.resume else None
+    if found is not None:
+        set_rng_state(found["rng"])
+        resume = found["state"]
+        log.info("resumed from %s (step %d)", found["path"], int(resume["step"]))
 
     def keep(step: int, state: dict[str, Any]) -> None:
         save_checkpoint(ckpt_dir, step, {"config": fingerprint(config), "state": state, "rng": rng_state()})

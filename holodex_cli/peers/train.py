@@ -117,8 +117,8 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
     from torch.utils.data import default_collate
 
     from holodex_cli.io.lerobot_export import export_lerobot
-    from holodex_cli.models.checkpoint import (check_same_run, checkpoint_dir, list_checkpoints,
-                                               load_latest, rng_state, save_checkpoint, set_rng_state)
+    from holodex_cli.models.checkpoint import (checkpoint_dir, list_checkpoints, resume_from,
+                                               rng_state, save_checkpoint, set_rng_state)
     from holodex_cli.models.device import resolve_device
     from holodex_cli.threads import set_threads
 
@@ -158,25 +158,21 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
         clip = float(pcfg.get_optimizer_preset().grad_clip_norm)
         gen = torch.Generator().manual_seed(config.seed)
         start, curve, elapsed = 0, [], 0.0
-        if config.resume:
-            found = load_latest(ckpt_dir)
-            if found is None:
-                log.warning("`resume`: no checkpoint in %s; starting from scratch", ckpt_dir)
-            else:
-                check_same_run(fingerprint(config), found["config"], found["path"])
-                try:
-                    policy.load_state_dict(found["policy"])
-                    optimizer.load_state_dict(found["optimizer"])
-                    if scheduler is not None:
-                        scheduler.load_state_dict(found["scheduler"])
-                except (RuntimeError, ValueError, KeyError) as e:
-                    raise InputError(f"checkpoint does not fit this model: {str(e).splitlines()[0]}",
-                                     path=found["path"]) from None
-                gen.set_state(found["generator"])
-                set_rng_state(found["rng"])
-                start, curve = int(found["step"]), list(found["curve"])
-                elapsed = float(found["train_seconds"])
-                log.info("resumed from %s (step %d)", found["path"], start)
+        found = resume_from(ckpt_dir, fingerprint(config)) if config.resume else None
+        if found is not None:
+            try:
+                policy.load_state_dict(found["policy"])
+                optimizer.load_state_dict(found["optimizer"])
+                if scheduler is not None:
+                    scheduler.load_state_dict(found["scheduler"])
+            except (RuntimeError, ValueError, KeyError) as e:
+                raise InputError(f"checkpoint does not fit this model: {str(e).splitlines()[0]}",
+                                 path=found["path"]) from None
+            gen.set_state(found["generator"])
+            set_rng_state(found["rng"])
+            start, curve = int(found["step"]), list(found["curve"])
+            elapsed = float(found["train_seconds"])
+            log.info("resumed from %s (step %d)", found["path"], start)
         n_params = sum(p.numel() for p in policy.parameters())
         log.info("%s (%s, %.1fM parameters): %d frames of %d episodes at %d px, action %s, %d steps",
                  config.policy, config.model, n_params / 1e6, len(lds), meta.total_episodes, size,
