@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM at several points of ingest, train-encoder, export and ablate (the real
+"""SIGINT and SIGTERM at several points of ingest, train-encoder, train-policy (BC), export and ablate (the real
 console script, nothing patched): exit 130/143 with one line; ``--out`` then holds the old
 artefact intact (under --overwrite) or nothing, a sweep a resumable one; nothing temporary is
 left beside it once the next run has finished (issue 11).
@@ -32,6 +32,8 @@ POINTS = [(signal.SIGINT, 0.0), (signal.SIGTERM, 0.3), (signal.SIGINT, 1.0)]
 NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
 TRAIN = ["--backbone", "small", "--image-size", "32", "--steps", "12", "--batch-size", "8",
          "--val-episodes", "none", "--checkpoint-every", "4", "--threads", "1"]
+BASELINE = ["--policy", "bc", "--image-size", "32", "--steps", "12", "--batch-size", "8",
+            "--checkpoint-every", "4"]
 ABLATE = ["--algos", "byol", "--policies", "vinn,bc-rep", "--demos", "1,all", "--seeds", "1",
           "--k", "1", "--backbone", "small", "--image-size", "32", "--steps", "8", "--batch-size", "8",
           "--head-dim", "16", "--bc-steps", "8", "--sim-episodes", "0"]
@@ -59,6 +61,7 @@ def _argv(command: str, inputs: Path, out: Path) -> list[str]:
     return {"ingest": ["ingest", str(inputs / "recs")],
             "train-encoder": ["train-encoder", str(inputs / "ds"), *TRAIN],
             "export": ["export", str(inputs / "idx")],
+            "train-policy": ["train-policy", str(inputs / "ds"), *BASELINE],
             "ablate": ["ablate", str(inputs / "ds"), *ABLATE]}[command] + ["--out", str(out)]
 
 
@@ -73,6 +76,11 @@ def _old_artefact(command: str, inputs: Path, out: Path) -> None:
         make_dataset(out, episodes=1, frames=5, size=16, state_dim=4, seed=7)
     elif command == "train-encoder":
         make_encoder(out, Dataset.open(inputs / "ds"), seed=7)
+    elif command == "train-policy":
+        from holodex_cli.peers.baselines import BaselineConfig, train_baseline
+
+        train_baseline(BaselineConfig(dataset=str(inputs / "ds"), out=str(out), checkpoint_every=0,
+                                      bc={"steps": 2, "image_size": 32, "batch_size": 4, "arch": "small"}))
     else:
         export_policy(inputs / "idx", out, {"k": 3})
 
@@ -128,7 +136,7 @@ def _check_interrupted(r: subprocess.CompletedProcess, signum: int) -> None:
     assert r.stdout == ""
 
 
-KINDS = {"ingest": "dataset", "train-encoder": "encoder", "export": "policy"}
+KINDS = {"ingest": "dataset", "train-encoder": "encoder", "train-policy": "policy", "export": "policy"}
 
 
 @pytest.mark.slow  # ~4 runs of the console script per command (about 10 s each on 2 cores)
