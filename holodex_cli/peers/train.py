@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -117,8 +116,8 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
     from torch.utils.data import default_collate
 
     from holodex_cli.io.lerobot_export import export_lerobot
-    from holodex_cli.models.checkpoint import (checkpoint_dir, list_checkpoints, resume_from,
-                                               rng_state, save_checkpoint, set_rng_state)
+    from holodex_cli.models.checkpoint import (checkpoint_dir, resume_from, rng_state,
+                                               save_checkpoint, set_rng_state)
     from holodex_cli.models.device import resolve_device
     from holodex_cli.threads import set_threads
 
@@ -151,7 +150,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
         pre, post = factory.make_pre_post_processors(pcfg, dataset_stats=meta.stats)
         lds = lrd.LeRobotDataset(REPO_ID, root=export_dir,
                                  delta_timestamps=resolve_delta_timestamps(pcfg, meta))
-        rows = _training_rows(lds, getattr(pcfg, "drop_n_last_frames", 0) if config.policy == "diffusion" else 0)
+        rows = _training_rows(lds, getattr(pcfg, "drop_n_last_frames", 0))  # diffusion's; ACT has none
         optimizer = pcfg.get_optimizer_preset().build(policy.get_optim_params())
         sched_cfg = pcfg.get_scheduler_preset()
         scheduler = sched_cfg.build(optimizer, config.steps) if sched_cfg is not None else None
@@ -235,10 +234,6 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
                 source=provenance(command, {"dataset": ds.path}))
     if not config.keep_checkpoints:
         shutil.rmtree(ckpt_dir, ignore_errors=True)
-    elif list_checkpoints(ckpt_dir) == [] and not any(ckpt_dir.iterdir()):
-        ckpt_dir.rmdir()
-    if not math.isfinite(last):
-        raise TrainingError(f"{config.policy} ended with a non-finite loss")
     return PeerResult(out=out, config=resolved, steps=config.steps, final_loss=last,
                       train_seconds=round(elapsed, 2), parameters=int(n_params), curve=curve)
 

@@ -84,6 +84,8 @@ def test_the_action_statistics_are_the_datasets_next_commanded_targets(trained, 
     want = np.concatenate(want)
     np.testing.assert_allclose(stats["action.mean"].numpy(), want.mean(axis=0), rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(stats["action.std"].numpy(), want.std(axis=0), rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(stats["action.min"].numpy(), want.min(axis=0), atol=1e-5)
+    np.testing.assert_allclose(stats["action.max"].numpy(), want.max(axis=0), atol=1e-5)
 
 
 def test_the_runtime_acts_with_an_absolute_target_returned_as_a_step(trained, dataset):
@@ -100,6 +102,19 @@ def test_the_runtime_acts_with_an_absolute_target_returned_as_a_step(trained, da
     # a frame of another size is resized as the export resized it
     big = {c: np.repeat(np.repeat(images[c], 2, 0), 2, 1) for c in images}
     assert policy.act(big, state).shape == (16,)
+    # the mapping: the network's normalised output is un-normalised with the action statistics
+    # (a zero output is the mean commanded target under ACT's MEAN_STD, the middle of its range
+    # under Diffusion's MIN_MAX) and returned as a step from the state
+    import torch
+    from safetensors.torch import load_file
+
+    steps = json.loads((out / "policy_postprocessor.json").read_text())["steps"]
+    stats = {k: v.numpy().astype(np.float64) for k, v in load_file(str(out / steps[0]["state_file"])).items()}
+    mode = json.loads((out / "config.json").read_text())["normalization_mapping"]["ACTION"]
+    zero = stats["action.mean"] if mode == "MEAN_STD" else (stats["action.min"] + stats["action.max"]) / 2
+    policy.policy.select_action = lambda batch: torch.zeros(1, 16)
+    for s in (state, state + 0.3):
+        np.testing.assert_allclose(policy.act(images, s), zero - s, atol=1e-5)
 
 
 def test_sim_eval_scores_the_folder_in_closed_loop(trained, capsys):
