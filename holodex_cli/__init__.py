@@ -1,3 +1,3 @@
 """holodex: raw dexterous-hand demonstrations to visual nearest-neighbour policies."""
 
-__version__ = "0.5.0"
+__version__ = "0.6.0"

@@ -40,6 +40,7 @@ from holodex_cli import __version__
 from holodex_cli.commands import _ui
 from holodex_cli.commands._flags import FlagFilter
 from holodex_cli.errors import EXIT_USAGE, HolodexError, Interrupted, LossyResult, interrupt_handled, interrupt_notes
+from holodex_cli.extras import missing_extra
 
 # Each module in holodex_cli.commands that defines ``register(app)``; order is --help order.
 COMMAND_MODULES = [
@@ -147,7 +148,7 @@ _mark_finish(app)
 
 
 def _fail(message: str, code: int) -> None:
-    from rich.markup import escape  # a message is plain text: "holodex[lerobot]" is no markup tag
+    from rich.markup import escape  # a message is plain text: "holodex-vinn[lerobot]" is no markup tag
 
     _ui.err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     sys.exit(code)
@@ -255,6 +256,12 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(_click_exit_code(e))
         except KeyboardInterrupt as e:
             _interrupted(getattr(e, "signum", None))
+        except ModuleNotFoundError as e:  # a library of an extra this install lacks: one line
+            words = [a for a in _ui._state["argv"] if not a.startswith("-")][:1]
+            message = missing_extra(e, " ".join(["holodex", *words]))
+            if message is None or _ui._state["debug"]:
+                raise
+            _fail(message, EXIT_USAGE)
         # typer turns KeyboardInterrupt into a returned 130; a signal some command swallowed
         # is still an interrupt, unless it was that command's normal stop (serve)
         if (_received and not interrupt_handled(None)) or rv == 130:

@@ -19,7 +19,7 @@ LAYERS = {
     # base: artefacts, errors and small helpers
     "holodex_cli": 0,  # the package's __init__ (__version__)
     "errors": 0, "manifests": 0, "artefact_kinds": 0, "artifacts": 0, "imageops": 0, "stats": 0, "progress": 0, "words": 0,
-    "threads": 0, "policy": 0, "registry": 0, "camera_preprocess": 0,
+    "threads": 0, "policy": 0, "registry": 0, "camera_preprocess": 0, "extras": 0,
     # core pieces: dataset store, models, the numpy/faiss-only VINN core, the bundle
     # (format + both writers)
     "io": 1, "models": 1, "vinn_core": 1, "bundle": 1,
@@ -31,7 +31,8 @@ LAYERS = {
 # what the runtime may import of the package (it runs from a bundle alone)
 RUNTIME_ALLOWED = ("holodex_cli.runtime", "holodex_cli.vinn_core.vinn", "holodex_cli.vinn_core.retrieval",
                    "holodex_cli.vinn_core.faiss_index", "holodex_cli.bundle.format",
-                   "holodex_cli.imageops", "holodex_cli.registry", "holodex_cli.camera_preprocess")
+                   "holodex_cli.imageops", "holodex_cli.registry", "holodex_cli.camera_preprocess",
+                   "holodex_cli.extras")
 
 
 def _module_name(path: Path) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from holodex_cli.errors import UsageError
+from holodex_cli.extras import install_hint
 from holodex_cli.models.encoder_store import (EncoderSpec, camera_preprocess_from_dataset,
                                               load_encoder)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -176,7 +177,7 @@ def sim_unavailable_reason() -> str | None:
         import_mujoco()  # picks a working headless backend before mujoco is imported
         from holodex_cli.sim import evaluate  # noqa: F401
     except ImportError as e:
-        return f"the sim extra is not importable ({e}); install holodex[sim]"
+        return f"the sim extra is not importable ({e}); {install_hint('sim')}"
     except UsageError as e:
         return str(e)
     return None

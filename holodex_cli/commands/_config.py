@@ -55,6 +55,8 @@ class Saved:
     ``superseded`` lists it: a value an older release's command always used for that setting,
     read as today's (the rule that replaced it, e.g. IVF's probe count). Any other
     saved field is an error too, so a field added to a config without a table entry is caught.
+    ``absent``: option -> value for a saved config that lacks the field (made before the option
+    existed): the behaviour the older release had, where today's default differs.
     ``inputs``: manifest -> [(role, path, option)] of the inputs the artefact was made from
     (option None: a positional argument, in order), for ``holodex rerun``.
     """
@@ -66,6 +68,7 @@ class Saved:
     ignore: frozenset = frozenset()
     fixed: dict[str, Any] = dataclasses.field(default_factory=dict)
     superseded: dict[str, tuple] = dataclasses.field(default_factory=dict)
+    absent: dict[str, Any] = dataclasses.field(default_factory=dict)
     inputs: Callable[[dict], list[tuple[str, str, Optional[str]]]] = lambda m: []
     # extra options for a rerun (e.g. no checkpoints beside --out), or manifest -> those options
     rerun_options: Union[tuple[str, ...], Callable[[dict], tuple[str, ...]]] = ()
@@ -265,6 +268,11 @@ def from_manifest(path: Path, manifest: dict, saved: Optional[Saved], name: str)
                                  f"be given as --{flag} ({e})", path=path) from None
         if value is not None and value != []:
             out[flag] = value
+    saved_fields = {f for f, _ in _flatten(cfg, saved)}
+    for field, value in saved.absent.items():
+        if field not in saved_fields:
+            entry = saved.fields[field]
+            out[entry if isinstance(entry, str) else entry[0]] = value
     return out
 
 

@@ -25,7 +25,8 @@ def register(app: typer.Typer) -> None:
                                           "--hz; a divisor of it keeps every n-th tick)."),
         video: bool = typer.Option(True, "--video/--images", help="Frames as MP4 video (lossy) or as "
                                    "PNG images in the parquet (lossless)."),
-        action: str = typer.Option("next", "--action", help=r"next: action = s\[t+1], the next frame's "
+        action: str = typer.Option("auto", "--action", help=r"auto: command where the dataset has "
+                                   r"commanded targets, else next; next: action = s\[t+1], the next frame's "
                                    r"state; command: c\[t+1], the commanded target at the next frame (a dataset with a command topic); "
                                    r"delta: s\[t+k] - s_t; both: action = next, action.delta = delta."),
         skip: Optional[int] = typer.Option(None, "--skip", help="k of the delta action (default: the "

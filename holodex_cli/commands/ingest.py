@@ -36,12 +36,13 @@ SAVED = Saved(
     fields={"cameras": ("camera-topic", pairs), "depth": ("depth", pairs), "no_depth": "no-depth",
             "state": "state", "command": "command", "hz": "hz", "state_sync": "state-sync",
             "tolerance": "tolerance", "min_motion": "min-motion", "skip": "skip",
-            "crop": ("crop", _crops), "size": "size", "time_source": "time-source",
+            "crop": ("crop", _crops), "size": "size", "fit": "fit", "time_source": "time-source",
             "salvage": "salvage", "fail_on_nan": "fail-on-nan", "video.files": ("video", pairs),
             "video.offset": "video-offset", "video.tolerance_s": "video-tolerance"},
     # decoding threads: do not change the dataset
     ignore=frozenset({"workers", "video.threads"}),
     fixed={"video.auto": True},  # the sidecar video lookup: always on from the command line
+    absent={"fit": "squash"},  # a dataset made before 0.6.0 resized whatever the aspect ratio
     inputs=_sources)
 
 
@@ -72,6 +73,9 @@ def register(app: typer.Typer) -> None:
         skip: int = typer.Option(1, "--skip", help="Frame-skip k stored as the policies' default (a_t = s[t*+k] - s_t)."),
         crop: List[str] = typer.Option([], "--crop", help="x,y,w,h for every camera or CAMERA=x,y,w,h; repeatable."),
         size: Optional[int] = typer.Option(None, "--size", help="Store images at S x S."),
+        fit: str = typer.Option("crop", "--fit", help="A frame that is not square at --size: crop "
+                                "(the centre square, of --crop if given: no distortion) | squash "
+                                "(resized as is, the aspect ratio changes)."),
         time_source: str = typer.Option("auto", "--time-source", help="Message time: auto (header.stamp when "
                                         "sane, else log time) | header | log."),
         salvage: bool = typer.Option(False, "--salvage", help="Keep the readable prefix of truncated files "
@@ -106,7 +110,7 @@ def register(app: typer.Typer) -> None:
         cfg = IngestConfig(cameras=parse_cameras([*camera_topic, *camera]), depth=parse_depth(depth),
                            no_depth=no_depth,
                            state=state, command=command, hz=hz, state_sync=state_sync, tolerance=tolerance,
-                           min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size,
+                           min_motion=min_motion, skip=skip, crop=parse_crops(crop), size=size, fit=fit,
                            time_source=time_source, salvage=salvage, fail_on_nan=fail_on_nan,
                            video=VideoConfig(files=parse_videos(video), offset=video_offset,
                                              tolerance_s=video_tolerance))

@@ -15,6 +15,7 @@ from pathlib import Path
 import typer
 
 from holodex_cli.commands._flags import speaks_flags
+from holodex_cli.extras import install_hint
 
 
 def register(app: typer.Typer) -> None:
@@ -36,7 +37,7 @@ def register(app: typer.Typer) -> None:
         try:
             import zmq  # noqa: F401
         except ImportError:
-            raise UsageError("holodex serve needs pyzmq: pip install 'holodex[serve]'") from None
+            raise UsageError(f"holodex serve needs pyzmq: {install_hint('serve')}") from None
         from holodex_cli.runtime import Policy
         from holodex_cli.runtime.server import PolicyServer, ServeConfig
 

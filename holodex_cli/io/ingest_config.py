@@ -40,6 +40,10 @@ class IngestConfig:
     skip: int = 1
     crop: dict[str, Crop] = field(default_factory=dict)  # camera name (or "*") -> x, y, w, h
     size: int | None = None  # stored images are size x size
+    # how a frame that is not square becomes size x size: "crop" (default: the centre square of
+    # the frame, or of `crop`, so nothing is distorted) or "squash" (resized as is: the aspect
+    # ratio changes; what ingest did before 0.6.0)
+    fit: str = "crop"
     time_source: str = "auto"  # "auto" | "header" | "log"
     salvage: bool = False
     fail_on_nan: bool = False

@@ -17,6 +17,9 @@ MAX_SIZE = 4096
 MAX_TICKS = 20_000_000  # per episode (46 days at 5 Hz): beyond that a clock is corrupt
 
 
+FITS = ("crop", "squash")  # IngestConfig.fit
+
+
 def check_bounds(cfg: "IngestConfig") -> None:
     """UsageError (exit 3) for an option outside its documented range."""
     def finite(x: Any) -> bool:
@@ -30,6 +33,8 @@ def check_bounds(cfg: "IngestConfig") -> None:
         raise UsageError(f"`state_sync` must be linear or nearest, got {cfg.state_sync!r}")
     if cfg.time_source not in ("auto", "header", "log"):
         raise UsageError(f"`time_source` must be auto, header or log, got {cfg.time_source!r}")
+    if cfg.fit not in FITS:
+        raise UsageError(f"`fit` must be one of {', '.join(FITS)}, got {cfg.fit!r}")
     if cfg.size is not None and not 0 < cfg.size <= MAX_SIZE:
         raise UsageError(f"`size` must be > 0 and at most {MAX_SIZE}, got {cfg.size}")
     if cfg.tolerance is not None and not (finite(cfg.tolerance) and 0 < cfg.tolerance <= MAX_TOLERANCE_S):

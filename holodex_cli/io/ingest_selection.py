@@ -8,6 +8,7 @@ another image size) is unusable: ``EpisodeUnusable`` skips it, the others are ke
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Iterator
 
 from holodex_cli.errors import HolodexError, UsageError
@@ -15,6 +16,15 @@ from holodex_cli.io.dataset import CameraSpec
 from holodex_cli.io.ingest_config import EpisodeUnusable, IngestConfig
 from holodex_cli.io.recording import Recording
 from holodex_cli.io.topics import Selection, select_topics
+
+log = logging.getLogger(__name__)
+
+
+def centre_square(region: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """The largest square in the middle of ``region`` (x, y, w, h): what `fit` crop stores."""
+    x, y, w, h = region
+    side = min(w, h)
+    return x + (w - side) // 2, y + (h - side) // 2, side, side
 
 
 def camera_specs(sel: Selection, cfg: IngestConfig) -> list[CameraSpec]:
@@ -35,6 +45,12 @@ def camera_specs(sel: Selection, cfg: IngestConfig) -> list[CameraSpec]:
             except ValueError as e:
                 raise UsageError(f"camera {cam.name}: {e}") from None
         h, w = (crop[3], crop[2]) if crop else (probe.height, probe.width)
+        if cfg.size and h != w:
+            if cfg.fit == "crop":
+                crop = centre_square(crop or (0, 0, w, h))
+            else:
+                log.warning("camera %s: %dx%d frames are squashed to %dx%d (the aspect ratio "
+                            "changes; `fit` crop keeps it)", cam.name, w, h, cfg.size, cfg.size)
         if cfg.size:
             h = w = cfg.size
         specs.append(CameraSpec(name=cam.name, topic=cam.topic, height=h, width=w,

@@ -11,7 +11,6 @@ import numpy as np
 from holodex_cli.artefact_kinds import KINDS
 from holodex_cli.artifacts import MANIFEST
 from holodex_cli.manifests import load_manifest
-from holodex_cli.io.images import decode_image, image_encoding
 from holodex_cli.io.messages import IMAGE_KINDS, JOINT_STATE, to_image, to_joints
 from holodex_cli.io.recording import Recording, UndecodableTopic
 from holodex_cli.io.sources import resolve_sources
@@ -37,6 +36,8 @@ def _first_message_info(rec: Recording, topic: str, kind: str | None, raw: Any) 
     """Image size/encoding or joint names from a topic's first message."""
     msg = rec.decode(raw)
     if kind in IMAGE_KINDS:
+        from holodex_cli.io.images import decode_image, image_encoding  # OpenCV: the train extra
+
         im = to_image(kind, msg)
         info: dict[str, Any] = {"encoding": image_encoding(im)}
         try:

@@ -3,7 +3,7 @@
 A LeRobot v3 dataset is a folder with ``meta/info.json`` (format version, fps, features),
 ``meta/episodes/``, ``meta/tasks.parquet``, ``data/`` (parquet) and ``videos/`` (MP4) or images
 inside the parquet. It is written and read through the ``lerobot`` package's own dataset class
-(the optional extra ``holodex[lerobot]``), imported only by the functions that need it and
+(the optional extra ``holodex-vinn[lerobot]``), imported only by the functions that need it and
 always offline (no hub access). ``read_info`` checks the layout with plain JSON first, so a
 folder that is not a LeRobot dataset, or of another format version, fails with one clear line
 and without importing lerobot (whose loader would otherwise try to download what is missing).
@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from holodex_cli.errors import FormatVersionError, InputError, UsageError
+from holodex_cli.extras import install_hint
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ STATE_KEY = "observation.state"
 DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 SUPPORTED_MAJOR = 3
 REPO_ID = "local/holodex"  # lerobot wants a hub-style id; with ``root`` given it is only a label
-EXTRA = 'pip install "holodex[lerobot]"'
+EXTRA = install_hint("lerobot")
 _NUMERIC = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "uint16",
             "uint32", "uint64", "bool")
 

@@ -6,7 +6,8 @@ Written through ``lerobot``'s own writer (``LeRobotDataset.create`` + ``add_fram
 * ``observation.images.<camera>``: the stored RGB frames, as MP4 (``video=True``, lerobot's
   encoder, codec ``vcodec``) or as lossless PNG images inside the parquet (``video=False``);
 * ``observation.state``: the joint state, the joint names kept as the feature's ``names``;
-* ``action``: ``next`` (default): the state of the next exported frame of the same episode,
+* ``action``: ``auto`` (default): ``command`` where the dataset has commanded targets, else
+  ``next``; ``next``: the state of the next exported frame of the same episode,
   s[t+1] (its own state on the last frame), as absolute joint targets; ``command``: the
   commanded joint target in effect at the next exported frame, c[t+1] (a dataset ingested with a
   command topic; the teacher's targets lead the measured state, and press into what the hand
@@ -44,7 +45,7 @@ from holodex_cli.progress import ProgressFactory, null_progress
 
 log = logging.getLogger(__name__)
 
-ACTIONS = ("next", "command", "delta", "both")
+ACTIONS = ("auto", "next", "command", "delta", "both")
 
 
 def _fps(hz: float, fps: int | None) -> tuple[int, int]:
@@ -89,8 +90,20 @@ def _task(ds: Dataset, ep: Any, task: str | None) -> str:
     return ds.path.resolve().name
 
 
+def resolve_action(action: str, ds: Dataset) -> str:
+    """``auto`` -> ``command`` where ``ds`` has commanded targets, else ``next``; ``command`` on a
+    dataset without them is refused."""
+    if action == "auto":
+        return "command" if ds.commands is not None else "next"
+    if action == "command" and ds.commands is None:
+        raise UsageError("`action` command needs commanded targets, and this dataset was ingested "
+                         "without a command topic; use next (the next frame's state) or auto",
+                         path=ds.path)
+    return action
+
+
 def export_lerobot(dataset: str | Path, out: str | Path, *, fps: int | None = None, video: bool = True,
-                   action: str = "next", skip: int | None = None, task: str | None = None,
+                   action: str = "auto", skip: int | None = None, task: str | None = None,
                    vcodec: str = "h264", overwrite: bool = False, image_size: int | None = None,
                    episodes: Sequence[int] | None = None,
                    progress: ProgressFactory = null_progress) -> dict[str, Any]:
@@ -104,9 +117,7 @@ def export_lerobot(dataset: str | Path, out: str | Path, *, fps: int | None = No
         raise UsageError(f"`image_size` must be within 16..1024, got {image_size}")
     out = check_output_path(out)
     ds = Dataset.open(dataset)
-    if action == "command" and ds.commands is None:
-        raise UsageError("`action` command needs commanded targets, and this dataset was ingested "
-                         "without a command topic; use next (the next frame's state)", path=ds.path)
+    action = resolve_action(action, ds)
     rate, step = _fps(ds.hz, fps)
     chosen = list(ds.episodes)
     if episodes is not None:

@@ -1,5 +1,5 @@
 """ROS 1 ``.bag`` files and ROS 2 sqlite3 (``.db3``) bags, read through the optional ``rosbags``
-library (``pip install 'holodex[rosbags]'``).
+library (``pip install 'holodex-vinn[rosbags]'``).
 
 ROS 1 bags carry their message definitions; ROS 2 sqlite3 bags are decoded with rosbags' bundled
 ROS 2 type store (plus any full definitions stored in the bag for types it does not know).
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Collection, Iterator
 
 from holodex_cli.errors import InputError
+from holodex_cli.extras import install_hint
 from holodex_cli.io.recording import RawMessage, Recording, TopicInfo, UndecodableTopic
 
 if TYPE_CHECKING:
@@ -29,7 +30,7 @@ def require_rosbags(path: Path, what: str) -> None:
         import rosbags  # noqa: F401
     except ImportError:
         raise InputError(f"reading {what} needs the optional 'rosbags' package; install it with "
-                         f"pip install 'holodex[rosbags]'", path=path) from None
+                         f"{install_hint('rosbags')}", path=path) from None
 
 
 class _RosbagsRecording(Recording):

@@ -21,11 +21,12 @@ from typing import Any, Iterator
 import numpy as np
 
 from holodex_cli.errors import InputError
+from holodex_cli.extras import install_hint
 
 # CompressedVideo ``format`` -> FFmpeg decoder name
 DECODERS = {"h264": "h264", "h265": "hevc", "hevc": "hevc", "av1": "libdav1d", "vp9": "vp9"}
 _FALLBACK = {"libdav1d": "av1"}  # FFmpeg's native AV1 decoder when dav1d is not built in
-MISSING_AV = "reading video needs PyAV: pip install 'holodex[video]' (or pip install av)"
+MISSING_AV = f"reading video needs PyAV: {install_hint('video')} (or pip install av)"
 
 
 def require_av(path: object | None = None) -> Any:

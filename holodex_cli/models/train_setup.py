@@ -77,6 +77,10 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     train_eps, val_eps = split_episodes([e.index for e in ds.episodes], config.episodes,
                                          config.val_episodes)
     train_rows, val_rows = ds.rows(train_eps), ds.rows(val_eps)
+    if not val_eps and config.algo != RANDOM:
+        log.warning("%s: no held-out episode (the dataset has %d); training goes on without "
+                    "validation figures, so nothing shows whether the encoder helps: record more "
+                    "demos, or hold some out with `val_episodes`", ds.path, len(ds.episodes))
     n_samples = len(cameras) * len(train_rows)
     global_batch = config.batch_size * world_size
     untrained = config.algo == RANDOM  # no steps: the training-only fields stay unset

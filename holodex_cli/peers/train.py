@@ -28,6 +28,7 @@ from holodex_cli.artifacts import atomic_directory, check_new_output, provenance
 from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.io.lerobot import EXTRA, IMAGE_PREFIX, REPO_ID, lerobot_scratch
+from holodex_cli.io.lerobot_export import export_lerobot, resolve_action as resolve_export_action
 from holodex_cli.peers.config import (ACT_MODELS, DIFFUSION_MODELS, MAX_IMAGE_SIZE, PeerConfig,
                                       fingerprint)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -63,12 +64,7 @@ def import_lerobot_policies() -> Any:
 
 
 def resolve_action(config: PeerConfig, ds: Dataset) -> str:
-    if config.action == "auto":
-        return "command" if ds.commands is not None else "next"
-    if config.action == "command" and ds.commands is None:
-        raise UsageError("`action` command needs commanded targets, and this dataset has none (it "
-                         "was ingested without a command topic); use next or auto", path=ds.path)
-    return config.action
+    return resolve_export_action(config.action, ds)
 
 
 def resolve_image_size(config: PeerConfig, ds: Dataset) -> int:
@@ -115,7 +111,6 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
     import torch
     from torch.utils.data import default_collate
 
-    from holodex_cli.io.lerobot_export import export_lerobot
     from holodex_cli.models.checkpoint import (checkpoint_dir, resume_from, rng_state,
                                                save_checkpoint, set_rng_state)
     from holodex_cli.models.device import resolve_device

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from holodex_cli.bundle.format import ENCODER_STATE, Bundle, BundleError
+from holodex_cli.extras import install_hint
 
 BACKENDS = ("auto", "onnx", "torch")
 
@@ -39,7 +40,7 @@ def choose_backend(requested: str, bundle: Bundle, onnx_files: Sequence[str | No
             raise BundleError("has no ONNX encoder (exported before format 3); re-export it with "
                               "this version, or load it with backend='torch'", path=bundle.path)
         if not onnxruntime_available():
-            raise ValueError("backend='onnx' needs ONNX Runtime: pip install 'holodex[deploy]' "
+            raise ValueError(f"backend='onnx' needs ONNX Runtime: {install_hint('deploy')} "
                              "(or onnxruntime), or use backend='torch'")
     return requested
 

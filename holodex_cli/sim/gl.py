@@ -16,6 +16,7 @@ import subprocess
 import sys
 
 from holodex_cli.errors import UsageError
+from holodex_cli.extras import install_hint
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +99,7 @@ def import_mujoco():
         import mujoco
     except ImportError as e:
         raise UsageError(f"the simulator needs MuJoCo ({e}); install the extra: "
-                         "pip install 'holodex[sim]'") from None
+                         f"{install_hint('sim')}") from None
     except RuntimeError as e:  # mujoco rejects an unknown MUJOCO_GL value at import
         raise UsageError(f"{e}; set MUJOCO_GL to egl or osmesa (or unset it to choose "
                          "automatically)") from None

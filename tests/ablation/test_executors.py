@@ -86,7 +86,7 @@ def test_a_missing_extra_says_what_to_install(sweep_dataset, tmp_path, capsys, m
                          "--executor", executor, "--jobs", "2")
     assert code == 3 and out == ""
     assert err.strip() == (f"error: the {executor} executor needs {module}: pip install "
-                           f"'holodex[cluster]'")
+                           f'"holodex-vinn[cluster]"')
     assert not (tmp_path / "sw").exists()  # nothing written before the check
 
 

@@ -142,6 +142,19 @@ def test_a_saved_config_is_a_config_file_of_its_own_stage_only(tmp_path, capsys,
     assert rc == EXIT_USAGE and "holodex sim eval keeps no saved config" in err
 
 
+def test_a_dataset_saved_before_fit_existed_is_remade_squashed(tmp_path, capsys, recording):
+    """A manifest of 0.5.0 or older has no options.fit: its config reads as --fit squash, what
+    ingest then did, so --config and rerun remake the same frames."""
+    code, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--size", "16", "--fit", "squash")
+    assert code == 0, err
+    m = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    m["options"].pop("fit")
+    (tmp_path / "old.json").write_text(json.dumps(m))
+    code, _, err = run(capsys, "ingest", recording, "--out", tmp_path / "again", "--config", tmp_path / "old.json")
+    assert code == 0, err
+    assert json.loads((tmp_path / "again" / "manifest.json").read_text())["options"]["fit"] == "squash"
+
+
 def test_a_saved_field_without_an_option_is_refused(tmp_path, capsys, recording):
     code, _, _ = run(capsys, "ingest", recording, "--out", tmp_path / "ds", "--size", "16")
     assert code == 0

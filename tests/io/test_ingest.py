@@ -107,7 +107,7 @@ def test_depth_encodings_become_millimetres(tmp_path, flavour, encoding):
 def test_crop_and_size(tmp_path):
     cams = [Cam("/cam_1/color", "rgb8", width=32, height=24), Cam("/cam_1/depth", "16UC1", width=64, height=48)]
     path = write_recording(tmp_path / "a.mcap", Spec(cams=cams, duration=0.6))
-    ingest([path], tmp_path / "ds", IngestConfig(crop={"cam_1": (4, 2, 16, 12)}, size=8))
+    ingest([path], tmp_path / "ds", IngestConfig(crop={"cam_1": (4, 2, 16, 12)}, size=8, fit="squash"))
     ds = Dataset.open(tmp_path / "ds")
     c = ds.camera("cam_1")
     assert (c.height, c.width, c.source_height, c.source_width, tuple(c.crop)) == (8, 8, 24, 32, (4, 2, 16, 12))
@@ -118,6 +118,33 @@ def test_crop_and_size(tmp_path):
         ingest([path], tmp_path / "bad", IngestConfig(crop={"*": (30, 2, 16, 12)}))
     with pytest.raises(UsageError, match="`crop` for unknown camera 'cam_9'; cameras: cam_1"):
         ingest([path], tmp_path / "bad", IngestConfig(crop={"cam_9": (0, 0, 4, 4)}))
+
+
+def test_size_keeps_the_aspect_ratio_by_default(tmp_path, caplog):
+    """`fit` crop (default): a 32x24 frame stored at 8x8 is its centre 24x24 square, resized (the
+    same pixels as that crop given by hand); of a given crop, its centre square; a square frame
+    gets no crop. `fit` squash resizes the whole frame and says so in one warning."""
+    path = write_recording(tmp_path / "a.mcap", Spec(cams=[Cam("/cam_1/color", "rgb8", width=32, height=24)],
+                                                      duration=0.6))
+    ingest([path], tmp_path / "fit", IngestConfig(size=8))
+    ingest([path], tmp_path / "hand", IngestConfig(size=8, crop={"*": (4, 0, 24, 24)}, fit="squash"))
+    fit, hand = Dataset.open(tmp_path / "fit"), Dataset.open(tmp_path / "hand")
+    assert tuple(fit.camera("cam_1").crop) == (4, 0, 24, 24)
+    assert np.array_equal(np.asarray(fit.images("cam_1")), np.asarray(hand.images("cam_1")))
+    assert json.loads((tmp_path / "fit" / "manifest.json").read_text())["options"]["fit"] == "crop"
+    ingest([path], tmp_path / "of_crop", IngestConfig(size=8, crop={"*": (4, 2, 16, 12)}))
+    assert tuple(Dataset.open(tmp_path / "of_crop").camera("cam_1").crop) == (6, 2, 12, 12)
+    with caplog.at_level("WARNING"):
+        ingest([path], tmp_path / "squash", IngestConfig(size=8, fit="squash"))
+    assert Dataset.open(tmp_path / "squash").camera("cam_1").crop is None
+    assert [r.getMessage() for r in caplog.records if "squashed" in r.getMessage()] == [
+        "camera cam_1: 32x24 frames are squashed to 8x8 (the aspect ratio changes; `fit` crop keeps it)"]
+    square = write_recording(tmp_path / "sq.mcap", Spec(cams=[Cam("/cam_1/color", "rgb8", width=24, height=24)],
+                                                        duration=0.6))
+    ingest([square], tmp_path / "square", IngestConfig(size=8))
+    assert Dataset.open(tmp_path / "square").camera("cam_1").crop is None
+    with pytest.raises(UsageError, match="`fit` must be one of crop, squash, got 'pad'"):
+        ingest([path], tmp_path / "bad", IngestConfig(size=8, fit="pad"))
 
 
 def test_min_motion_keeps_original_tick_indices(tmp_path):

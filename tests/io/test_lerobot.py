@@ -240,3 +240,23 @@ def test_command_actions_episodes_and_image_size(tmp_path):
         np.testing.assert_allclose(got, want, atol=1e-6)
         frame = chw_to_hwc(lr[i * 6]["observation.images.cam_1"])
         np.testing.assert_array_equal(frame, crop_resize(np.array(ds.images("cam_1")[rows[:1]]), size=16)[0])
+
+
+def test_the_default_action_is_the_command_where_the_dataset_has_one(tmp_path, capsys):
+    """``--action auto`` (the default): c[t+1] for a dataset ingested with a command topic, the
+    next frame's state for one without; meta/holodex.json and the summary name what was written."""
+    with_commands = make_dataset(tmp_path / "c", episodes=1, frames=5, cameras=("cam_1",), size=16,
+                                 commands=True)
+    without = make_dataset(tmp_path / "s", episodes=1, frames=5, cameras=("cam_1",), size=16)
+    for ds, want_mode, values in ((with_commands, "command", with_commands.commands),
+                                  (without, "next", without.states)):
+        out = tmp_path / f"lr_{want_mode}"
+        code, stdout, err = run(["export-dataset", ds.path, "--format", "lerobot", "--images",
+                                 "--out", out], capsys)
+        assert code == 0, err
+        assert f"action: {want_mode}" in stdout
+        assert json.loads((out / "meta" / "holodex.json").read_text())["action"] == want_mode
+        lr = lerobot_dataset(out)
+        v = np.asarray(values)
+        want = v[np.minimum(np.arange(5) + 1, 4)]
+        np.testing.assert_allclose(np.stack([lr[j]["action"].numpy() for j in range(5)]), want, atol=1e-6)

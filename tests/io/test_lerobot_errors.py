@@ -84,7 +84,7 @@ def test_export_options_are_checked(tmp_path, capsys):
     one_line_error(code, err, "--format must be one of lerobot")
     code, _, err = run(["export-dataset", ds.path, "--format", "lerobot", "--action", "jerk",
                         "--out", tmp_path / "o"], capsys)
-    one_line_error(code, err, "--action must be one of next, command, delta, both")
+    one_line_error(code, err, "--action must be one of auto, next, command, delta, both")
     code, _, err = run(["export-dataset", tmp_path / "nope", "--format", "lerobot", "--out", tmp_path / "o"], capsys)
     assert code == 2
     assert not (tmp_path / "o").exists()
@@ -94,12 +94,12 @@ def test_export_options_are_checked(tmp_path, capsys):
 def test_without_lerobot_the_error_names_the_extra(tmp_path, capsys):
     ds = make_dataset(tmp_path / "ds", episodes=1, frames=4)
     code, _, err = run(["export-dataset", ds.path, "--format", "lerobot", "--out", tmp_path / "o"], capsys)
-    one_line_error(code, err, "holodex[lerobot]")
+    one_line_error(code, err, "holodex-vinn[lerobot]")
     assert code == 3 and not (tmp_path / "o").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".o.")]
     root = lerobot_dir(tmp_path)
     code, _, err = run(["ingest", root, "--out", tmp_path / "back"], capsys)
-    one_line_error(code, err, "holodex[lerobot]")
+    one_line_error(code, err, "holodex-vinn[lerobot]")
     assert code == 3 and not (tmp_path / "back").exists()
 
 

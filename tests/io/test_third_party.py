@@ -82,5 +82,5 @@ def test_ros2_sqlite_bag_through_rosbags(third_party):
 def test_missing_rosbags_gives_install_hint(third_party, monkeypatch):
     monkeypatch.setitem(sys.modules, "rosbags", None)
     with pytest.raises(InputError, match=r"example\.bag: reading ROS 1 bags needs the optional 'rosbags' package; "
-                                         r"install it with pip install 'holodex\[rosbags\]'"):
+                                         r'install it with pip install "holodex-vinn\[rosbags\]"'):
         source_for(third_party / "ros1" / "example.bag").open()

@@ -94,7 +94,7 @@ def test_missing_video_file_names_it(tmp_path, capsys):
 def test_video_needs_the_extra(tmp_path, monkeypatch):
     path = write_video_recording(tmp_path / "ep.mcap", Spec(cams=[], duration=1.0), [VideoCam("/cam_1/video")])
     monkeypatch.setitem(sys.modules, "av", None)  # as if PyAV were not installed
-    with pytest.raises(InputError, match=r"holodex\[video\]"):
+    with pytest.raises(InputError, match=r"holodex-vinn\[video\]"):
         ingest([path], tmp_path / "ds", IngestConfig())
 
 

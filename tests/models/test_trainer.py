@@ -127,3 +127,19 @@ def test_embed_matches_a_direct_forward_and_restores_the_mode(tiny_dataset, tmp_
         direct = backbone(to_model_input(torch.from_numpy(frames), spec.image_size, spec.mean, spec.std))
     np.testing.assert_allclose(a, direct.numpy(), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_a_dataset_without_a_held_out_episode_trains_with_a_warning(tmp_path, caplog):
+    ds = make_dataset(tmp_path / "one", episodes=1, frames=12, size=32)
+    with caplog.at_level("WARNING"):
+        result = train_encoder(tiny_config(ds.path, tmp_path / "enc", "byol", steps=2, batch_size=8))
+    assert result.steps == 2
+    lines = [r.getMessage() for r in caplog.records if "no held-out episode" in r.getMessage()]
+    assert lines == [f"{ds.path}: no held-out episode (the dataset has 1); training goes on without "
+                     "validation figures, so nothing shows whether the encoder helps: record more "
+                     "demos, or hold some out with `val_episodes`"]
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        two = make_dataset(tmp_path / "two", episodes=2, frames=12, size=32)
+        train_encoder(tiny_config(two.path, tmp_path / "enc2", "byol", steps=2, batch_size=8))
+    assert not [r for r in caplog.records if "no held-out episode" in r.getMessage()]

@@ -22,7 +22,7 @@ PLAIN_FINGERPRINT_0_4_0 = "1311d5b45ab588ea"  # SweepConfig().fingerprint() of h
 @pytest.mark.skipif(HAS_LEROBOT, reason="lerobot is installed here")
 def test_peers_without_lerobot_are_refused_before_any_work(tmp_path):
     with pytest.raises(UsageError, match=r'`policies` act come from the optional lerobot package: '
-                                         r'pip install "holodex\[lerobot\]"'):
+                                         r'pip install "holodex-vinn\[lerobot\]"'):
         tiny_config(policies=["vinn", "act"]).validate()
 
 

@@ -92,4 +92,4 @@ def test_sim_eval_of_an_unsafe_folder_fails_with_the_file_named(tmp_path, capsys
 def test_without_the_extra_train_policy_says_what_to_install(tmp_path, capsys):
     ds = make_dataset(tmp_path / "ds", episodes=2, frames=6)
     code, out, err = run(["train-policy", ds.path, "--policy", "act", "--out", tmp_path / "p"], capsys)
-    assert code == 3 and 'pip install "holodex[lerobot]"' in err and not (tmp_path / "p").exists()
+    assert code == 3 and 'pip install "holodex-vinn[lerobot]"' in err and not (tmp_path / "p").exists()

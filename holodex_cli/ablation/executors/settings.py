@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 from holodex_cli.errors import UsageError
+from holodex_cli.extras import install_hint
 
 EXECUTORS = ("local", "submitit", "ray")
 SUBMITIT_CLUSTERS = ("auto", "slurm", "local")
-# one line where the extra is missing (as the other extras': pip install 'holodex[...]')
-MISSING_EXTRA = "the {executor} executor needs {module}: pip install 'holodex[cluster]'"
+# one line where the extra is missing (as the other extras': extras.install_hint)
+MISSING_EXTRA = "the {executor} executor needs {module}: " + install_hint("cluster")
 SLURM_DEFAULT_TIME_MIN = 24 * 60  # submitit's own default is 5 minutes: every real cell is longer
 # submitit's local executor kills a job after 2 minutes unless told otherwise: a week instead
 LOCAL_TIMEOUT_MIN = 7 * 24 * 60
