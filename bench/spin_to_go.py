@@ -11,8 +11,9 @@ just the handle.
 ``offline``: for 500 frames, the nearest frame of the other demos by image embedding, under
 variants of the image distance (a crop of the rows below the fingers, the joint-state term
 λ·|s - s_i| with both distances scaled by their medians, the backbone's 2 x 2 grid pooled
-finer, retrieval restricted to the M demos whose first frame looks most like the query's), and
-by privileged references: the median handle-angle error, the median "to go" error and how
+finer, retrieval restricted to the M demos whose first frame looks most like the query's, or,
+privileged, to the 5 demos turning the same way whose post stands nearest), and by privileged
+references: the median handle-angle error, the median "to go" error and how
 often the picked demo turns the other way.
 
     python bench/spin_to_go.py closed-loop DATASET --seed 2000 --seed 2500 [--episodes 30]
@@ -117,13 +118,23 @@ def offline(args) -> None:
         print(f"  {name:<52} angle {med[0]:5.1f} deg, to go {med[1]:5.1f} deg, "
               f"other way {100 * a[:, 2].mean():4.1f}%", flush=True)
 
-    def by_distance(emb: np.ndarray | None, lam: float = 0.0, demos: int | None = None) -> list:
+    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+
+    def by_distance(emb: np.ndarray | None, lam: float = 0.0, demos: int | None = None,
+                    by_post: bool = False) -> list:
         picks = []
         for q in queries:
             others = np.flatnonzero(episode != episode[q])
-            if demos is not None:  # the M demos whose first frame is nearest the query demo's
-                cand = [e for e in first if e != episode[q]]
-                d0 = [((emb[first[e]] - emb[first[int(episode[q])]]) ** 2).sum() for e in cand]
+            eq = int(episode[q])
+            if demos is not None and by_post:  # privileged: same way, the M nearest posts
+                cand = [e for e in first if e != eq and way[first[e]] == way[first[eq]]] or \
+                    [e for e in first if e != eq]  # (a tiny set may have no demo turning this way)
+                d0 = [abs(wrap(table["goal"][first[e]] - table["goal"][first[eq]])) for e in cand]
+                keep = np.asarray(cand)[np.argsort(d0)[:demos]]
+                others = np.flatnonzero(np.isin(episode, keep))
+            elif demos is not None:  # the M demos whose first frame is nearest the query demo's
+                cand = [e for e in first if e != eq]
+                d0 = [((emb[first[e]] - emb[first[eq]]) ** 2).sum() for e in cand]
                 keep = np.asarray(cand)[np.argsort(d0)[:demos]]
                 others = np.flatnonzero(np.isin(episode, keep))
             gap = np.linalg.norm(states[others] - states[q], axis=1)
@@ -148,8 +159,9 @@ def offline(args) -> None:
         report(f"{name}, 4 x 4 grid", by_distance(embeddings(path, grid=4)))
         for m in (10, 3, 1):
             report(f"{name}, within the {m} demo(s) whose first frame is nearest", by_distance(full, demos=m))
+        report(f"{name}, within the 5 same-way demos whose post is nearest (privileged)",
+               by_distance(full, demos=5, by_post=True))
     report("joint state only", by_distance(None, lam=1.0))
-    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
     for name, key in (("privileged: handle angle only", table["angle"]),
                       ("privileged: to go only", table["goal"] - table["angle"])):
         picks = []

@@ -45,7 +45,7 @@ def test_offline_and_closed_loop_rows(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert "3 demos" in out[0]
     rows = _rows(out[1:])
-    assert len(rows) == 3 + 1 + 1 + 3 + 3  # 3 state terms, crop, grid, 3 demo limits, 3 references
+    assert len(rows) == 3 + 1 + 1 + 3 + 1 + 3  # 3 state terms, crop, grid, 3 + 1 demo limits, 3 references
     assert rows["privileged: handle angle only"][0] <= min(r[0] for r in rows.values()) + 1e-9
     assert rows["privileged: to go only"][1] <= min(r[1] for r in rows.values()) + 1e-9
     assert all(0.0 <= r[2] <= 100.0 for r in rows.values())
