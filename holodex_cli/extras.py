@@ -20,7 +20,7 @@ MODULE_EXTRAS = {
     "onnx": "train", "onnxruntime": "deploy", "faiss": "deploy", "numpy": "deploy",
     "mujoco": "sim", "imageio": "sim", "imageio_ffmpeg": "sim", "av": "video",
     "rosbags": "rosbags", "lerobot": "lerobot", "zmq": "serve", "submitit": "cluster",
-    "ray": "cluster",
+    "ray": "cluster", "tensorboard": "logs",
 }
 
 

@@ -28,7 +28,8 @@ SAVED = Saved(
             "device": "device", "precision": "precision", "channels_last": "channels-last",
             "episodes": ("episodes", index_list), "val_episodes": ("val-episodes", index_list),
             "val_every": "val-every", "checkpoint_every": "checkpoint-every",
-            "keep_checkpoints": "keep-checkpoints", "seed": "seed", "num_threads": "threads",
+            "keep_checkpoints": "keep-checkpoints", "tensorboard": "tensorboard", "seed": "seed",
+            "num_threads": "threads",
             "method_options": ("opt", pairs)},
     # dataset: the argument; out, resume, overwrite: this run's output; warmup_steps: resolved
     # (from the command line always 5% of the steps)
@@ -111,6 +112,7 @@ def register(app: typer.Typer) -> None:
         checkpoint_every: int = typer.Option(500, "--checkpoint-every", help="Steps between checkpoints in OUT.ckpt/ (0: none)."),
         keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints", help="Keep OUT.ckpt/ after success."),
         resume: bool = typer.Option(False, "--resume", help="Continue from the newest checkpoint in OUT.ckpt/."),
+        tensorboard: bool = typer.Option(False, "--tensorboard", help="TensorBoard event files: live in OUT.ckpt/tensorboard/ (tensorboard --logdir OUT.ckpt/tensorboard), then kept as OUT/tensorboard/ (needs the logs extra)."),
         seed: int = typer.Option(0, "--seed", help="Random seed."),
         threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch/FAISS (default: cores / processes)."),
         opt: Optional[List[str]] = typer.Option(None, "--opt", help="Method option KEY=VALUE, repeatable (e.g. proj_hidden_dim=1024, tau_base=0.97, temperature=0.1)."),
@@ -134,7 +136,8 @@ def register(app: typer.Typer) -> None:
             device=device, precision=precision, channels_last=channels_last,
             episodes=parse_index_list(episodes), val_episodes=parse_index_list(val_episodes, "--val-episodes"),
             val_every=val_every, checkpoint_every=checkpoint_every,
-            keep_checkpoints=keep_checkpoints, resume=resume, seed=seed, num_threads=threads,
+            keep_checkpoints=keep_checkpoints, tensorboard=tensorboard, resume=resume, seed=seed,
+            num_threads=threads,
             method_options=_method_options(list(opt or [])), overwrite=overwrite)
         with _ui.guarded_output(out, [dataset, pretrained], rank_zero_only=True,
                                 extra={checkpoint_dir(out): "--out's checkpoint directory"}), \

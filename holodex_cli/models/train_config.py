@@ -30,7 +30,7 @@ DEFAULT_WEIGHT_DECAY = {"adam": 0.0, "sgd": 1e-4, "lars": 1.5e-6}
 
 # Fields that may differ between a run and its --resume without changing the result.
 RESUME_FREE_FIELDS = ("resume", "overwrite", "checkpoint_every", "keep_checkpoints", "out",
-                      "num_threads", "val_every")
+                      "num_threads", "val_every", "tensorboard")
 
 
 @dataclass
@@ -76,6 +76,7 @@ class TrainConfig:
     checkpoint_every: int = 500  # steps; 0: never
     keep_checkpoints: bool = False  # keep OUT.ckpt/ after a successful run
     log_every: int = 10
+    tensorboard: bool = False  # TensorBoard event files (OUT.ckpt/tensorboard/, then OUT/tensorboard/)
     seed: int = 0
     resume: bool = False
     overwrite: bool = False

@@ -6,7 +6,7 @@ import copy
 import csv
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import nn
@@ -51,10 +51,14 @@ def bare_backbone(backbone: nn.Module) -> nn.Module:
 def write_encoder(out: str | Path, overwrite: bool, backbone: nn.Module, spec: EncoderSpec,
                   config: Any, *, method: dict, training: dict, validation: dict,
                   train_rows: list[dict], val_rows: list[dict], baseline: dict | None,
-                  command: str | None, inputs: dict[str, str]) -> dict[str, Any]:
+                  command: str | None, inputs: dict[str, str],
+                  before_seal: Callable[[Path], None] | None = None) -> dict[str, Any]:
+    """``before_seal``: called with the output being written (e.g. to copy the event files in)."""
     # out may not be, contain or lie inside an input (the dataset, --pretrained): exit 3
     with atomic_directory(out, overwrite=overwrite, inputs=list(inputs.values())) as tmp:
         write_curve(tmp, train_rows, val_rows, baseline)
+        if before_seal is not None:
+            before_seal(Path(tmp))
         return save_encoder(tmp, bare_backbone(backbone), spec,
                             config=dataclasses.asdict(config), method=method, training=training,
                             validation=validation,

@@ -40,6 +40,7 @@ from holodex_cli.models.ssl import RANDOM, SSLMethod, build_method
 from holodex_cli.models.ssl.random_init import random_init_backbone
 from holodex_cli.models.device import resolve_device
 from holodex_cli.models.train_config import TrainConfig, fingerprint
+from holodex_cli.models.train_log import LOG_DIR, TrainLog
 from holodex_cli.models.train_output import write_encoder
 from holodex_cli.models.train_setup import Prepared, prepare
 from holodex_cli.models.validation import MEASURE, Validation, Validator
@@ -136,6 +137,7 @@ class _Run:
         self.validator = self._validator()
         if c.resume:
             self._resume()
+        self.log = TrainLog(self.ckpt_dir / LOG_DIR if c.tensorboard and ctx.is_main else None)
         self.model = self.method
         if ctx.enabled:
             self.model = torch.nn.parallel.DistributedDataParallel(
@@ -204,6 +206,8 @@ class _Run:
         k = self.c.val_k
         record = validation_record(res, step, step / self.p.steps_per_epoch, k, self.baseline)
         self.validations.append(record)
+        self.log.scalars(step, "validation", held_out_mse=res.at(k),
+                         untrained_encoder=self.baseline["mse_at_k"], mean_action=res.mean_action_mse)
         log.info("step %d: held-out action MSE (z-scored, as in the report) at k=%d: %.3f; "
                  "untrained encoder %.3f, mean-action predictor %.3f (lower is better)",
                  step, k, res.at(k), self.baseline["mse_at_k"], res.mean_action_mse)
@@ -274,6 +278,8 @@ class _Run:
                     self.curve.append({"step": step + 1, "epoch": round((step + 1) / spe, 4),
                                        "loss": mean_loss, "lr": self.optimizer.param_groups[0]["lr"],
                                        "images_per_s": round(rate, 2)})
+                    self.log.scalars(step + 1, "train", **{k: self.curve[-1][k] for k in
+                                                           ("loss", "lr", "images_per_s", "epoch")})
                     self.acc = {"loss": 0.0, "n": 0}
                     t_log, n_log = now, 0
                     task.advance(0, loss=float(mean_loss), epoch=f"{(step + 1) / spe:.2f}")
@@ -308,7 +314,7 @@ class _Run:
                           "images_per_s": ips},
                 validation={"last": last_val, "baseline": self.baseline},
                 train_rows=self.curve, val_rows=self.validations, baseline=self.baseline,
-                command=self.command, inputs=inputs)
+                command=self.command, inputs=inputs, before_seal=self.log.copy_into)
             out = Path(c.out)
             if not c.keep_checkpoints:
                 shutil.rmtree(self.ckpt_dir, ignore_errors=True)
