@@ -77,7 +77,8 @@ def prepare(config: TrainConfig, device: torch.device, world_size: int = 1,
     train_eps, val_eps = split_episodes([e.index for e in ds.episodes], config.episodes,
                                          config.val_episodes)
     train_rows, val_rows = ds.rows(train_eps), ds.rows(val_eps)
-    if not val_eps and config.algo != RANDOM:
+    if not val_eps and config.val_episodes is None and config.algo != RANDOM:
+        # (an explicit empty `val_episodes`, as a sweep's, is a choice: no warning)
         log.warning("%s: no held-out episode (the dataset has %d); training goes on without "
                     "validation figures, so nothing shows whether the encoder helps: record more "
                     "demos, or hold some out with `val_episodes`", ds.path, len(ds.episodes))

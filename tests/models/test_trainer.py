@@ -142,4 +142,7 @@ def test_a_dataset_without_a_held_out_episode_trains_with_a_warning(tmp_path, ca
     with caplog.at_level("WARNING"):
         two = make_dataset(tmp_path / "two", episodes=2, frames=12, size=32)
         train_encoder(tiny_config(two.path, tmp_path / "enc2", "byol", steps=2, batch_size=8))
+        # none held out on purpose (a sweep holds its test episodes out itself): no warning
+        train_encoder(tiny_config(two.path, tmp_path / "enc3", "byol", steps=2, batch_size=8,
+                                  val_episodes=[]))
     assert not [r for r in caplog.records if "no held-out episode" in r.getMessage()]
