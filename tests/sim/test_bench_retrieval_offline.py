@@ -1,21 +1,15 @@
 """bench/retrieval_offline.py on a tiny sim recording: every row it promises, with sane figures."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from holodex_cli.io.ingest import IngestConfig, ingest
+from tests.bench_scripts import load_bench
 
 SPIN_SEED = 4
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "retrieval_offline.py"
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("retrieval_offline", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("retrieval_offline")
 
 
 def test_rows_for_each_encoder_and_the_references(touch_recording, tmp_path, capsys):
@@ -87,9 +81,7 @@ def test_an_encoder_of_one_camera_embeds_only_that_camera(touch_recording, tmp_p
 
 
 def test_pixel_retrieval_rows_with_regions_of_interest(touch_recording, tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("pixel_retrieval", BENCH.with_name("pixel_retrieval.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_bench("pixel_retrieval")
     rec, _ = touch_recording
     ingest([rec], tmp_path / "ds", IngestConfig())
     assert module.main([str(tmp_path / "ds"), "--task", "touch", "--roi", "cam_1=4,4,16,16",

@@ -1,20 +1,10 @@
 """bench/spin_to_go.py on a tiny spin recording: every row it promises, the privileged rows at
 their floor, and pose-nn scored with and without the post's term."""
 
-import importlib.util
 import re
-from pathlib import Path
 
 from holodex_cli.io.ingest import IngestConfig, ingest
-
-BENCH = Path(__file__).resolve().parents[2] / "bench" / "spin_to_go.py"
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("spin_to_go", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.bench_scripts import load_bench
 
 
 ROW = re.compile(r"\s+angle\s+([\d.]+) deg, to go\s+([\d.]+) deg, other way\s+([\d.]+)%$")
@@ -39,7 +29,7 @@ def test_offline_and_closed_loop_rows(tmp_path, capsys):
     ingest([tmp_path / "rec"], tmp_path / "ds", IngestConfig())
     train_encoder(TrainConfig(dataset=str(tmp_path / "ds"), out=str(tmp_path / "enc"), algo="random",
                               backbone="small-spatial", image_size=32))
-    bench = _bench()
+    bench = load_bench("spin_to_go")
     assert bench.main(["offline", str(tmp_path / "ds"), "--encoder", str(tmp_path / "enc"),
                        "--queries", "15"]) == 0
     out = capsys.readouterr().out.splitlines()
