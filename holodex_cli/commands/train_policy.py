@@ -51,6 +51,7 @@ def register(app: typer.Typer) -> None:
         checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="Steps between checkpoints in OUT.ckpt/ (default: act / diffusion 500, bc / bc-rep 100; 0: none)."),
         keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints", help="Keep OUT.ckpt/ (and its LeRobot export) after success."),
         resume: bool = typer.Option(False, "--resume", help="Continue from the newest checkpoint in OUT.ckpt/."),
+        tensorboard: bool = typer.Option(False, "--tensorboard", help="act / diffusion: the loss curve as TensorBoard events, live in OUT.ckpt/tensorboard/, kept as OUT/tensorboard/ (the logs extra)."),
         threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing folder."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON document."),
@@ -64,6 +65,11 @@ def register(app: typer.Typer) -> None:
         from holodex_cli.models.checkpoint import checkpoint_dir
 
         chosen = parse_index_list(episodes)
+        if policy in ("bc", "bc-rep") and tensorboard:
+            from holodex_cli.errors import UsageError
+
+            raise UsageError("--tensorboard is for act / diffusion (bc and bc-rep train in minutes; "
+                             "their loss curve is in the bundle's manifest)")
         if policy in ("bc", "bc-rep"):
             from holodex_cli.peers.baselines import BaselineConfig, train_baseline
 
@@ -99,7 +105,7 @@ def register(app: typer.Typer) -> None:
                          n_obs_steps=n_obs_steps, inference_steps=inference_steps, device=device,
                          seed=seed, checkpoint_every=500 if checkpoint_every is None else checkpoint_every,
                          keep_checkpoints=keep_checkpoints, resume=resume, num_threads=threads,
-                         overwrite=overwrite).validate()
+                         tensorboard=tensorboard, overwrite=overwrite).validate()
         from holodex_cli.peers.train import import_lerobot_policies, train_peer
 
         import_lerobot_policies()  # the missing extra is one line, before any work

@@ -137,6 +137,8 @@ class _Run:
         self.validator = self._validator()
         if c.resume:
             self._resume()
+        if c.tensorboard and ctx.is_main and not c.resume:  # a fresh run: no earlier run's events
+            shutil.rmtree(self.ckpt_dir / LOG_DIR, ignore_errors=True)
         self.log = TrainLog(self.ckpt_dir / LOG_DIR if c.tensorboard and ctx.is_main else None)
         self.model = self.method
         if ctx.enabled:

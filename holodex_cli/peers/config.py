@@ -60,6 +60,7 @@ class PeerConfig:
     checkpoint_every: int = 500  # steps; 0: never
     keep_checkpoints: bool = False
     log_every: int = 10
+    tensorboard: bool = False  # TensorBoard events: OUT.ckpt/tensorboard/ live, then OUT/tensorboard/
     resume: bool = False
     overwrite: bool = False
     num_threads: int | None = None
@@ -105,7 +106,7 @@ class PeerConfig:
 
 # fields that may change between a run and its --resume
 RESUME_FREE_FIELDS = ("resume", "overwrite", "checkpoint_every", "keep_checkpoints", "out",
-                      "num_threads", "log_every", "device")
+                      "num_threads", "log_every", "device", "tensorboard")
 
 
 def fingerprint(config: PeerConfig) -> dict[str, Any]:

@@ -114,6 +114,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
     from holodex_cli.models.checkpoint import (checkpoint_dir, resume_from, rng_state,
                                                save_checkpoint, set_rng_state)
     from holodex_cli.models.device import resolve_device
+    from holodex_cli.models.train_log import LOG_DIR, TrainLog
     from holodex_cli.threads import set_threads
 
     config.validate()
@@ -172,6 +173,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
                  config.policy, config.model, n_params / 1e6, len(lds), meta.total_episodes, size,
                  action, config.steps)
         policy.train()
+        events = TrainLog(ckpt_dir / LOG_DIR if config.tensorboard else None)
         t0, loss_acc, n_acc, last = time.perf_counter(), 0.0, 0, float("nan")
         with progress(f"train {config.policy}", total=config.steps, unit="step") as bar:
             bar.advance(start)
@@ -194,6 +196,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
                 if done % config.log_every == 0 or done == config.steps:
                     curve.append({"step": done, "loss": loss_acc / n_acc,
                                   "lr": optimizer.param_groups[0]["lr"]})
+                    events.scalars(done, "train", **{k: curve[-1][k] for k in ("loss", "lr")})
                     loss_acc, n_acc = 0.0, 0
                 bar.advance(1, loss=last)
                 if config.checkpoint_every and done % config.checkpoint_every == 0 and done < config.steps:
@@ -209,6 +212,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
                            n_action_steps=config.resolved_action_steps(), lr=config.resolved_lr())
         stored = {c: list(ds.image_shape(c)[:2]) for c in ds.cameras}
         with atomic_directory(out, config.overwrite, inputs=[config.dataset]) as tmp:
+            events.copy_into(tmp)
             policy.save_pretrained(tmp)
             pre.save_pretrained(tmp)
             post.save_pretrained(tmp)

@@ -186,3 +186,22 @@ def test_a_folder_lerobot_train_wrote_on_an_export_scores_the_same_way(dataset, 
     assert code == 0, err
     result = json.loads(stdout)
     assert result["episodes"] == 1 and result["rate_hz"] == 5.0
+
+
+def test_tensorboard_events_hold_the_peer_curve(dataset, tmp_path, capsys):
+    """--tensorboard: the loss curve as TensorBoard events in the folder, the manifest's curve."""
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tiny = [a for a in TINY if a not in ("--steps", "4")]
+    code, _, err = run(["train-policy", dataset.path, "--policy", "act", "--steps", "20", *tiny,
+                        *OPTIONS["act"], "--out", tmp_path / "p", "--tensorboard"], capsys)
+    assert code == 0, err
+    acc = EventAccumulator(str(tmp_path / "p" / "tensorboard"))
+    acc.Reload()
+    curve = json.loads((tmp_path / "p" / "manifest.json").read_text())["curve"]
+    assert [e.step for e in acc.Scalars("train/loss")] == [r["step"] for r in curve] == [10, 20]
+    assert [e.value for e in acc.Scalars("train/loss")] == pytest.approx([r["loss"] for r in curve], rel=1e-6)
+    code, _, err = run(["train-policy", dataset.path, "--policy", "bc", "--out", tmp_path / "b",
+                        "--tensorboard"], capsys)
+    assert code == 3 and "--tensorboard is for act / diffusion" in err and not (tmp_path / "b").exists()
