@@ -1,6 +1,6 @@
 """The robot computer's install (``pip install "holodex-vinn[deploy]"``, no torch): the runtime
-loads a bundle and acts as the full install does; ``inspect`` and ``act`` work; a command that
-makes a policy says in one line which extra to install.
+loads a bundle and acts as the full install does; ``inspect``, ``act`` and ``serve`` (with
+``[serve]``) work; a command that makes a policy says in one line which extra to install.
 
 In the full suite the training libraries are hidden from a fresh process (``sys.modules[m] =
 None``); CI also runs this file in a venv made with ``pip install ".[deploy,serve]" pytest``,
@@ -87,3 +87,40 @@ def test_ingest_names_the_train_extra(fixture_dir, tmp_path):
     assert res.stderr.strip().splitlines() == [
         'error: holodex ingest needs cv2, which is not installed: pip install "holodex-vinn[train]"']
     assert not (tmp_path / "out").exists()
+
+
+SERVE = """
+import json, socket, subprocess, sys, time
+import numpy as np
+from holodex_cli.runtime import PolicyClient
+fx = json.load(open(sys.argv[1] + "/expected.json"))
+frames = np.load(sys.argv[1] + "/frames.npz")
+s = socket.socket(); s.bind(("127.0.0.1", 0)); port = s.getsockname()[1]; s.close()
+server = subprocess.Popen([sys.executable, "-c", sys.argv[2], "serve", fx["bundle"], "--port", str(port)],
+                          stderr=subprocess.PIPE, text=True)
+try:
+    deadline = time.time() + 120
+    while True:
+        try:
+            with PolicyClient(f"tcp://127.0.0.1:{port}", timeout_s=1) as client:
+                got = [client.act({"cam_1": im}, st).tolist() for im, st in zip(frames["images"], frames["states"])]
+            break
+        except Exception:
+            if time.time() > deadline or server.poll() is not None:
+                raise SystemExit("server did not answer: " + server.stderr.read()[-2000:])
+            time.sleep(0.5)
+    print(json.dumps({"actions": got, "expected": fx["actions"]}))
+finally:
+    server.terminate()
+    server.wait(30)
+"""
+
+
+def test_serve_answers_as_the_full_install_acts(fixture_dir):
+    pytest.importorskip("zmq")
+    hide = "" if IN_DEPLOY_VENV else f"import sys\nfor m in {TRAINING!r}: sys.modules[m] = None\n"
+    server_code = hide + "import sys\nfrom holodex_cli.cli import main\nmain(sys.argv[1:])\n"
+    res = _run(SERVE, str(fixture_dir), server_code)
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    assert got["actions"] == got["expected"]
