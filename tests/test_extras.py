@@ -57,3 +57,38 @@ def test_a_command_without_the_train_extra_says_what_to_install(tmp_path):
 def test_help_needs_no_training_library():
     res = _cli_without(["torch", "cv2", "torchvision", "mcap", "matplotlib", "onnx"], "--help")
     assert res.returncode == 0 and "ingest" in res.stdout and "serve" in res.stdout
+
+
+def test_every_extra_named_exists_and_installs_its_module():
+    """MODULE_EXTRAS against pyproject.toml: each extra exists and (directly or through the
+    extras it includes) lists a distribution for the module, so the one-line hint is true."""
+    import tomllib
+
+    from holodex_cli.extras import MODULE_EXTRAS
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    dists = {"torch": "torch", "torchvision": "torchvision", "cv2": "opencv-python-headless",
+             "mcap": "mcap", "mcap_ros2": "mcap-ros2-support", "mcap_protobuf": "mcap-protobuf-support",
+             "foxglove_schemas_protobuf": "foxglove-schemas-protobuf", "google": "protobuf",
+             "zstandard": "zstandard", "lz4": "lz4", "matplotlib": "matplotlib", "onnx": "onnx",
+             "onnxruntime": "onnxruntime", "faiss": "faiss-cpu", "numpy": "numpy", "mujoco": "mujoco",
+             "imageio": "imageio", "imageio_ffmpeg": "imageio-ffmpeg", "av": "av", "rosbags": "rosbags",
+             "lerobot": "lerobot", "zmq": "pyzmq", "submitit": "submitit", "ray": "ray",
+             "tensorboard": "tensorboard"}
+    assert set(dists) == set(MODULE_EXTRAS)
+
+    def names(extra: str) -> set[str]:
+        out = set()
+        for req in extras[extra]:
+            name = req.split(";")[0].split("[")[0].split(">")[0].split("<")[0].split("=")[0].strip()
+            if name == DIST:  # "holodex-vinn[train]": the extras it includes
+                for inner in req.split("[", 1)[1].split("]")[0].split(","):
+                    out |= names(inner.strip())
+            else:
+                out.add(name)
+        return out
+
+    for module, extra in MODULE_EXTRAS.items():
+        assert extra in extras, f"{module}: no extra {extra!r} in pyproject.toml"
+        assert dists[module] in names(extra), f"{module}: [{extra}] does not install {dists[module]}"

@@ -246,7 +246,8 @@ def from_manifest(path: Path, manifest: dict, saved: Optional[Saved], name: str)
         raise InputError(f"--config: this {kind} has no saved {saved.section!r} config (not made "
                          f"by {name}?)", path=path)
     out: dict[str, Any] = {}
-    for field, value in _flatten(cfg, saved):
+    flat = _flatten(cfg, saved)
+    for field, value in flat:
         if field in saved.ignore:
             continue
         if field in saved.fixed:
@@ -268,7 +269,7 @@ def from_manifest(path: Path, manifest: dict, saved: Optional[Saved], name: str)
                                  f"be given as --{flag} ({e})", path=path) from None
         if value is not None and value != []:
             out[flag] = value
-    saved_fields = {f for f, _ in _flatten(cfg, saved)}
+    saved_fields = {f for f, _ in flat}
     for field, value in saved.absent.items():
         if field not in saved_fields:
             entry = saved.fields[field]

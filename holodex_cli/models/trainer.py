@@ -139,7 +139,7 @@ class _Run:
             self._resume()
         if c.tensorboard and ctx.is_main and not c.resume:  # a fresh run: no earlier run's events
             shutil.rmtree(self.ckpt_dir / LOG_DIR, ignore_errors=True)
-        self.log = TrainLog(self.ckpt_dir / LOG_DIR if c.tensorboard and ctx.is_main else None)
+        self.events = TrainLog(self.ckpt_dir / LOG_DIR if c.tensorboard and ctx.is_main else None)
         self.model = self.method
         if ctx.enabled:
             self.model = torch.nn.parallel.DistributedDataParallel(
@@ -208,7 +208,7 @@ class _Run:
         k = self.c.val_k
         record = validation_record(res, step, step / self.p.steps_per_epoch, k, self.baseline)
         self.validations.append(record)
-        self.log.scalars(step, "validation", held_out_mse=res.at(k),
+        self.events.scalars(step, "validation", held_out_mse=res.at(k),
                          untrained_encoder=self.baseline["mse_at_k"], mean_action=res.mean_action_mse)
         log.info("step %d: held-out action MSE (z-scored, as in the report) at k=%d: %.3f; "
                  "untrained encoder %.3f, mean-action predictor %.3f (lower is better)",
@@ -280,7 +280,7 @@ class _Run:
                     self.curve.append({"step": step + 1, "epoch": round((step + 1) / spe, 4),
                                        "loss": mean_loss, "lr": self.optimizer.param_groups[0]["lr"],
                                        "images_per_s": round(rate, 2)})
-                    self.log.scalars(step + 1, "train", **{k: self.curve[-1][k] for k in
+                    self.events.scalars(step + 1, "train", **{k: self.curve[-1][k] for k in
                                                            ("loss", "lr", "images_per_s", "epoch")})
                     self.acc = {"loss": 0.0, "n": 0}
                     t_log, n_log = now, 0
@@ -316,7 +316,7 @@ class _Run:
                           "images_per_s": ips},
                 validation={"last": last_val, "baseline": self.baseline},
                 train_rows=self.curve, val_rows=self.validations, baseline=self.baseline,
-                command=self.command, inputs=inputs, before_seal=self.log.copy_into)
+                command=self.command, inputs=inputs, before_seal=self.events.copy_into)
             out = Path(c.out)
             if not c.keep_checkpoints:
                 shutil.rmtree(self.ckpt_dir, ignore_errors=True)

@@ -28,7 +28,7 @@ from holodex_cli.artifacts import atomic_directory, check_new_output, provenance
 from holodex_cli.errors import InputError, TrainingError, UsageError
 from holodex_cli.io.dataset import Dataset
 from holodex_cli.io.lerobot import EXTRA, IMAGE_PREFIX, REPO_ID, lerobot_scratch
-from holodex_cli.io.lerobot_export import export_lerobot, resolve_action as resolve_export_action
+from holodex_cli.io.lerobot_export import export_lerobot, resolve_action
 from holodex_cli.peers.config import (ACT_MODELS, DIFFUSION_MODELS, MAX_IMAGE_SIZE, PeerConfig,
                                       fingerprint)
 from holodex_cli.progress import ProgressFactory, null_progress
@@ -61,10 +61,6 @@ def import_lerobot_policies() -> Any:
         raise UsageError(f"ACT and Diffusion Policy come from the optional lerobot package: {EXTRA} "
                          f"(in a venv of its own: lerobot 0.4 pins torch < 2.11; {e})") from None
     return factory
-
-
-def resolve_action(config: PeerConfig, ds: Dataset) -> str:
-    return resolve_export_action(config.action, ds)
 
 
 def resolve_image_size(config: PeerConfig, ds: Dataset) -> int:
@@ -123,7 +119,7 @@ def train_peer(config: PeerConfig, progress: ProgressFactory = null_progress,
 
     ds = Dataset.open(config.dataset)
     out = check_new_output(config.out, config.overwrite, inputs=[config.dataset])
-    action = resolve_action(config, ds)
+    action = resolve_action(config.action, ds)
     size = resolve_image_size(config, ds)
     device = resolve_device(config.device)
     set_threads(config.num_threads)
